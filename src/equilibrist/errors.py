@@ -1,0 +1,44 @@
+"""Exceptions raised by equilibrist.
+
+Every error a caller can cause derives from :class:`EquilibristError` *and* from the
+matching built-in, so ``except ValueError`` keeps working.  The messages name the
+field, the offending value and what is allowed; the CLI prints them as one line.
+"""
+
+from __future__ import annotations
+
+__all__ = ["DesignError", "EquilibristError", "ParameterError"]
+
+
+class EquilibristError(Exception):
+    """Base class of all errors raised on purpose by equilibrist."""
+
+
+class ParameterError(EquilibristError, ValueError):
+    """A robot parameter (or parameter file) is invalid.
+
+    Parameters
+    ----------
+    message
+        Full human-readable message, e.g. "`R` must be > 0: -1.0".
+    field
+        Name of the offending field or key, when there is one.
+    value
+        The offending value, when there is one.
+    """
+
+    def __init__(self, message: str, *, field: str | None = None, value: object = None):
+        super().__init__(message)
+        self.field = field
+        self.value = value
+
+    def __reduce__(self):  # keyword-only attributes survive pickling (worker processes)
+        return (_rebuild, (type(self), str(self), self.field, self.value))
+
+
+class DesignError(EquilibristError, ValueError):
+    """A controller design request cannot be satisfied (e.g. criterion (4.6) fails)."""
+
+
+def _rebuild(cls, message, field, value):
+    return cls(message, field=field, value=value)
