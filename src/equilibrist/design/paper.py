@@ -139,7 +139,9 @@ def gains_from_kappa(params: RobotParams, kappa: ArrayLike) -> NDArray[np.float6
     k1, k2, k3, k4, k5 = np.asarray(kappa, dtype=float)
     A, B, C = drive_relation(params)
     c1, c2 = params.c1, params.c2
-    return np.array([(A * k1 + B) / c1, (A * k2 - C) / c1, A * k3 / c1, A * k4 / c1, (A * k5 + c2) / c1])
+    return np.array(
+        [(A * k1 + B) / c1, (A * k2 - C) / c1, A * k3 / c1, A * k4 / c1, (A * k5 + c2) / c1]
+    )
 
 
 def paper_gains(params: RobotParams, poles: ArrayLike) -> NDArray[np.float64]:

@@ -97,7 +97,7 @@ def controllability_matrix(params: RobotParams) -> NDArray:
 def controllability_det_formula(params: RobotParams) -> float:
     """det U = -b_3^2 a_52 (b_3 a_41 - b_4 a_31)^3, the closed form of section 3."""
     q = paper_entries(params)
-    return -q["b3"] ** 2 * q["a52"] * (q["b3"] * q["a41"] - q["b4"] * q["a31"]) ** 3
+    return -(q["b3"] ** 2) * q["a52"] * (q["b3"] * q["a41"] - q["b4"] * q["a31"]) ** 3
 
 
 def open_loop_roots(params: RobotParams) -> NDArray:

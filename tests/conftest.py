@@ -1,0 +1,55 @@
+"""Shared fixtures and Hypothesis strategies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import strategies as st
+
+from equilibrist import RobotParams
+
+#: Section 7 robot (the paper's numbers are for it).
+PAPER = RobotParams()
+
+
+@pytest.fixture
+def params() -> RobotParams:
+    return RobotParams()
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20021213)
+
+
+def _pos(lo: float, hi: float):
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def robots(draw) -> RobotParams:
+    """Physically plausible robots over a wide range (masses 0.1-50 kg, sizes cm-m)."""
+    J_m = draw(_pos(1e-4, 1.0))
+    J_u = draw(_pos(1e-6, 1e-2))
+    gamma_star = -J_m / J_u
+    # keep gamma away from gamma* by more than the validation threshold
+    gamma = draw(
+        _pos(-100.0, 100.0).filter(lambda gm: abs(gm - gamma_star) > 0.01 * abs(gamma_star))
+    )
+    return RobotParams(
+        l=draw(_pos(0.05, 3.0)),
+        a=draw(_pos(0.01, 3.0)),
+        J_u=J_u,
+        J_m=J_m,
+        R=draw(_pos(0.01, 0.5)),
+        M=draw(_pos(0.1, 50.0)),
+        c1=draw(_pos(0.01, 10.0)) * draw(st.sampled_from([-1.0, 1.0])),
+        J=draw(_pos(1e-3, 10.0)),
+        m0=draw(_pos(0.1, 50.0)),
+        u0=draw(_pos(1.0, 100.0)),
+        c2=draw(_pos(0.0, 5.0)),
+        J0=draw(_pos(1e-5, 1.0)),
+        gamma=gamma,
+        m=draw(_pos(0.1, 50.0)),
+        g=draw(_pos(1.0, 25.0)),
+    )
