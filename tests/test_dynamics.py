@@ -159,10 +159,8 @@ def test_no_slip_velocities_numerically(params, rng):
         al, be, da, db = rng.uniform(-0.8, 0.8, 4)
         h = 1e-6
 
-        def pos(t):
-            return points(params, al + da * t, be + db * t)
-
-        pp, pm = pos(h), pos(-h)
+        pp = points(params, al + da * h, be + db * h)
+        pm = points(params, al - da * h, be - db * h)
         v = {k: (pp[k] - pm[k]) / (2 * h) for k in pp}
         P = points(params, al, be)
         w_board = da

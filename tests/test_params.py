@@ -157,12 +157,12 @@ def test_toml_g_optional(tmp_path):
 def test_toml_unknown_and_missing_keys(tmp_path):
     path = tmp_path / "r.toml"
     path.write_text(tomli_w.dumps({**SECTION7, "mass": 1.0}))
-    with pytest.raises(ParameterError, match="unknown key.*'mass'"):
+    with pytest.raises(ParameterError, match=r"unknown key.*'mass'"):
         load_params(path)
     bad = dict(SECTION7)
     del bad["J0"]
     path.write_text(tomli_w.dumps(bad))
-    with pytest.raises(ParameterError, match="missing key.*'J0'"):
+    with pytest.raises(ParameterError, match=r"missing key.*'J0'"):
         load_params(path)
 
 

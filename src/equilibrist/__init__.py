@@ -5,7 +5,7 @@ motor-driven reaction wheel.  The package implements the paper's model, analysis
 controller design and checks each result by an independent route.
 """
 
-from .errors import DesignError, EquilibristError, ParameterError
+from .errors import DesignError, EquilibristError, OutputError, ParameterError
 from .params import RobotParams, load_params, save_params
 
 __version__ = "0.1.0"
@@ -13,6 +13,7 @@ __version__ = "0.1.0"
 __all__ = [
     "DesignError",
     "EquilibristError",
+    "OutputError",
     "ParameterError",
     "RobotParams",
     "__version__",

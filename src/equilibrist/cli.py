@@ -147,9 +147,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Options whose value is a comma-separated list that may start with "-" (negative
+#: poles); argparse would take "-1,-2,..." for an option, so "--poles -1,..." is joined
+#: into "--poles=-1,..." before parsing.
+_LIST_OPTIONS = frozenset({"--poles"})
+
+
+def _join_list_values(argv: Sequence[str]) -> list[str]:
+    out: list[str] = []
+    it = iter(argv)
+    for tok in it:
+        if tok in _LIST_OPTIONS:
+            nxt = next(it, None)
+            out.append(tok if nxt is None else f"{tok}={nxt}")
+        else:
+            out.append(tok)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``equilibrist`` command; returns the exit code."""
     parser = build_parser()
+    argv = _join_list_values(sys.argv[1:] if argv is None else argv)
     try:
         args = parser.parse_args(argv)
         return args.func(args)

@@ -7,7 +7,7 @@ field, the offending value and what is allowed; the CLI prints them as one line.
 
 from __future__ import annotations
 
-__all__ = ["DesignError", "EquilibristError", "ParameterError"]
+__all__ = ["DesignError", "EquilibristError", "OutputError", "ParameterError"]
 
 
 class EquilibristError(Exception):
@@ -38,6 +38,10 @@ class ParameterError(EquilibristError, ValueError):
 
 class DesignError(EquilibristError, ValueError):
     """A controller design request cannot be satisfied (e.g. criterion (4.6) fails)."""
+
+
+class OutputError(EquilibristError, OSError):
+    """A result file cannot be written (missing folder, no permission, disk full)."""
 
 
 def _rebuild(cls, message, field, value):

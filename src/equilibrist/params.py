@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from .errors import ParameterError
+from .errors import OutputError, ParameterError
 
 __all__ = [
     "GAMMA_STAR_RTOL",
@@ -316,6 +316,8 @@ def save_params(params: RobotParams, path: str | os.PathLike[str]) -> None:
     try:
         tmp.write_text(lines + body, encoding="utf-8")
         os.replace(tmp, p)
+    except OSError as err:
+        raise OutputError(f"cannot write parameter file {str(p)!r}: {err.strerror}") from None
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -29,7 +29,7 @@ from .design.paper import (
 )
 from .params import RobotParams
 
-__all__ = ["ReproRow", "consistent_with_print", "reproduce", "format_table"]
+__all__ = ["ReproRow", "consistent_with_print", "format_table", "reproduce"]
 
 #: Section 7 values exactly as printed (strings keep the printed precision).
 PAPER_VALUES: dict[str, str] = {

@@ -32,10 +32,10 @@ __all__ = [
     "alpha_range",
     "eigenvectors",
     "mu_roots",
+    "reduced_tilt_system",
     "region_coefficients",
     "region_coefficients_paper",
     "region_value",
-    "reduced_tilt_system",
     "unstable_mode",
 ]
 

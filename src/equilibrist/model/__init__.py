@@ -15,8 +15,8 @@ from .dynamics import (
 from .kinematics import points
 from .linear import (
     closed_loop_matrix,
-    controllability_matrix,
     controllability_det_formula,
+    controllability_matrix,
     numerical_jacobian,
     open_loop_roots,
     paper_state_space,

@@ -54,7 +54,7 @@ def mass_matrix(params: RobotParams, state: ArrayLike) -> NDArray[np.float64]:
     a_aa = 2.0 * p.b * (1.0 + ca) + p.c * (beta**2 + 2.0 * beta * sa) + p.d
     a_bb = 2.0 * p.c * (1.0 + ca) + p.e
     a_ab = p.k * (1.0 + ca) + p.c * beta * sa + p.e
-    out = np.zeros(x.shape[:-1] + (3, 3))
+    out = np.zeros((*x.shape[:-1], 3, 3))
     out[..., 0, 0] = a_aa
     out[..., 0, 1] = out[..., 1, 0] = -a_ab
     out[..., 0, 2] = out[..., 2, 0] = p.a_alphaphi
@@ -85,7 +85,7 @@ def force_vector(params: RobotParams, state: ArrayLike, Q: ArrayLike) -> NDArray
     alpha, beta, da, db = x[..., 0], x[..., 1], x[..., 3], x[..., 4]
     ca, sa = np.cos(alpha), np.sin(alpha)
     I = p.b * sa - p.c * beta * ca
-    out = np.empty(x.shape[:-1] + (3,))
+    out = np.empty((*x.shape[:-1], 3))
     out[..., 0] = I * (da**2 + p.g / p.R) - 2.0 * p.c * (beta + sa) * da * db
     out[..., 1] = (p.c * beta - I) * da**2 + 2.0 * p.c * da * db * sa - p.g * p.c / p.R * sa
     out[..., 2] = np.broadcast_to(np.asarray(Q, dtype=float), x.shape[:-1])

@@ -1,0 +1,144 @@
+"""Command line: output, JSON, and one-line errors with exit code 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+import tomli_w
+
+from equilibrist import RobotParams
+from equilibrist.cli import main
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_reproduce_table(capsys):
+    code, out, err = _run(capsys, "reproduce")
+    assert code == 0 and not err
+    assert "mu1" in out and "k5_slow" in out and "erratum" in out
+
+
+def test_reproduce_json(capsys):
+    code, out, _ = _run(capsys, "reproduce", "--json")
+    assert code == 0
+    rows = json.loads(out)
+    assert {tuple(sorted(r)) for r in rows} == {("computed", "name", "note", "paper", "status")}
+    names = {r["name"] for r in rows}
+    assert {"mu1", "mu2", "a_alpha", "a_beta", "chi", "alpha_range"} <= names
+    assert {f"k{i}_{s}" for i in range(1, 6) for s in ("fast", "slow")} <= names
+    assert {r["status"] for r in rows} <= {"match", "erratum"}
+
+
+def test_params_round_trip(tmp_path, capsys):
+    path = tmp_path / "robot.toml"
+    code, out, _ = _run(capsys, "params", "--write", str(path))
+    assert code == 0 and path.exists()
+    code, out, _ = _run(capsys, "params", "--params", str(path), "--json")
+    assert json.loads(out)["parameters"] == RobotParams().to_dict()
+    code, out, _ = _run(capsys, "reproduce", "--params", str(path), "--json")
+    assert code == 0
+
+
+def test_design(capsys):
+    code, out, _ = _run(capsys, "design", "--k4-zero", "--json")
+    res = json.loads(out)
+    assert res["chi"] == pytest.approx(0.834855, abs=1e-6)
+    # eigenvalues of the stiff fast loop are computed to ~1e-6 (see test_design)
+    assert res["poles_achieved"] == pytest.approx(res["poles_requested"], rel=1e-5)
+    code, out, _ = _run(capsys, "design", "--poles", "-2,-3,-4,-5,-6")
+    assert code == 0 and "k1 =" in out
+
+
+def _assert_one_line_error(code, out, err, *fragments):
+    assert code == 2
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
+
+
+@pytest.mark.parametrize(
+    ("content", "fragments"),
+    [
+        ({"R": -1.0}, ["`R` must be > 0", "-1.0"]),
+        ({"c1": 0.0}, ["`c1` must be nonzero"]),
+        ({"gamma": -300.0}, ["gamma*"]),
+        ({"bogus": 1.0}, ["unknown key", "'bogus'"]),
+        ({"m": "three"}, ["`m` must be a real number", "'three'"]),
+    ],
+)
+def test_bad_parameter_files(tmp_path, capsys, content, fragments):
+    data = {**RobotParams().to_dict(), **content}
+    path = tmp_path / "bad.toml"
+    path.write_text(tomli_w.dumps(data))
+    _assert_one_line_error(*_run(capsys, "reproduce", "--params", str(path)), *fragments)
+
+
+def test_missing_key_and_missing_file(tmp_path, capsys):
+    data = RobotParams().to_dict()
+    del data["J"]
+    path = tmp_path / "bad.toml"
+    path.write_text(tomli_w.dumps(data))
+    _assert_one_line_error(*_run(capsys, "design", "--params", str(path)), "missing key", "'J'")
+    _assert_one_line_error(
+        *_run(capsys, "reproduce", "--params", str(tmp_path / "nope.toml")), "cannot read"
+    )
+    path.write_text("R = [")
+    _assert_one_line_error(*_run(capsys, "params", "--params", str(path)), "not a valid TOML")
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragments"),
+    [
+        (["reproduce", "--bogus"], ["unrecognized arguments", "--bogus"]),
+        (["frobnicate"], ["invalid choice", "frobnicate"]),
+        ([], ["required"]),
+        (["design", "--poles", "-1,-2"], ["`poles` must be 5 numbers"]),
+        (["design", "--poles", "-1,-1,-2,-3,-4"], ["distinct"]),
+        (["design", "--poles", "1,2,3,4,5"], ["negative"]),
+        (["design", "--poles", "a,b"], ["comma-separated numbers"]),
+    ],
+)
+def test_bad_options(capsys, argv, fragments):
+    _assert_one_line_error(*_run(capsys, *argv), *fragments)
+
+
+def test_k4_zero_refused_for_short_robot(tmp_path, capsys):
+    path = tmp_path / "short.toml"
+    path.write_text(tomli_w.dumps({**RobotParams().to_dict(), "l": 0.2, "a": 0.1}))
+    _assert_one_line_error(
+        *_run(capsys, "design", "--k4-zero", "--params", str(path)), "criterion (4.6) fails"
+    )
+
+
+def test_params_write_leaves_nothing_half_written(tmp_path, capsys):
+    target = tmp_path / "missing-dir" / "robot.toml"
+    code, _out, err = _run(capsys, "params", "--write", str(target))
+    assert code == 2 and "Traceback" not in err
+    assert "cannot write parameter file" in err
+    assert not target.exists()
+
+
+def test_console_script_subprocess(tmp_path):
+    """The installed entry point: exit code 2, one line, no traceback."""
+    path = tmp_path / "bad.toml"
+    path.write_text("R = -1\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "equilibrist", "reproduce", "--params", str(path)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in proc.stderr
