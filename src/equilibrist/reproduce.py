@@ -91,6 +91,13 @@ def consistent_with_print(computed: float, printed: str, *, zero_atol: float = 0
     return -0.5 * ulp - slack <= diff < ulp + slack
 
 
+def _how_printed(computed: float, printed: str) -> str:
+    """'rounds' or 'truncates' - how the computed value becomes the printed digits."""
+    dec = Decimal(printed)
+    ulp = float(Decimal(1).scaleb(dec.as_tuple().exponent))
+    return "rounds" if abs(abs(computed) - abs(float(dec))) <= 0.5 * ulp else "truncates"
+
+
 def _computed(params: RobotParams) -> tuple[dict[str, float], dict[str, float]]:
     mu1, mu2 = mu_roots(params)
     a_alpha, a_beta = region_coefficients(params)
@@ -162,7 +169,7 @@ def reproduce(params: RobotParams | None = None) -> list[ReproRow]:
         zero_atol = 1e-9 * extra["k_fast_scale"]
         ok = consistent_with_print(computed, printed, zero_atol=zero_atol)
         if ok:
-            note = "agrees with the printed digits"
+            note = f"{_how_printed(computed, printed)} to the printed {printed}"
             if name == "k4_fast":
                 note = f"zero by design (4.8); computed residue {computed:.2g}"
         elif params != RobotParams():
