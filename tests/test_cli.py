@@ -142,3 +142,38 @@ def test_console_script_subprocess(tmp_path):
     assert proc.stdout == ""
     assert len(proc.stderr.strip().splitlines()) == 1
     assert "Traceback" not in proc.stderr
+
+
+def test_simulate_recovers_and_writes_files(tmp_path, capsys):
+    out_dir = tmp_path / "run"
+    code, out, err = _run(
+        capsys, "simulate", "--controller", "paper-slow", "--alpha0", "0.002", "--out", str(out_dir)
+    )
+    assert code == 0, err
+    assert "converged" in out
+    for name in ("trajectory.csv", "trajectory.npz", "summary.json", "trajectory.png"):
+        assert (out_dir / name).stat().st_size > 0
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert "converged" in json.dumps(summary)
+
+
+def test_simulate_unrecoverable_start_reports_outcome(tmp_path, capsys):
+    code, out, _ = _run(
+        capsys, "simulate", "--alpha0", "0.15", "--duration", "3", "--out", str(tmp_path / "r")
+    )
+    assert code == 0
+    assert "floor" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragments"),
+    [
+        (["simulate", "--dt", "-1"], ["`--dt`", "-1"]),
+        (["simulate", "--controller", "bogus"], ["--controller", "bogus"]),
+        (["simulate", "--controller", "-1,2"], ["--controller"]),
+        (["simulate", "--duration", "nan"], ["--duration"]),
+    ],
+)
+def test_simulate_bad_options(tmp_path, capsys, argv, fragments):
+    _assert_one_line_error(*_run(capsys, *argv, "--out", str(tmp_path / "x")), *fragments)
+    assert not (tmp_path / "x").exists()

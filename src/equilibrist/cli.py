@@ -144,13 +144,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--k4-zero", action="store_true", help="scale the poles so that k4 = 0 (4.8)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_design)
+
+    from .sim.cli import register as register_simulate
+    from .sim.cli import run as run_simulate
+
+    p = register_simulate(sub, common)
+    p.set_defaults(func=lambda args: run_simulate(args, _params(args)))
     return parser
 
 
 #: Options whose value is a comma-separated list that may start with "-" (negative
 #: poles); argparse would take "-1,-2,..." for an option, so "--poles -1,..." is joined
 #: into "--poles=-1,..." before parsing.
-_LIST_OPTIONS = frozenset({"--poles"})
+_LIST_OPTIONS = frozenset({"--poles", "--controller"})
 
 
 def _join_list_values(argv: Sequence[str]) -> list[str]:

@@ -1,0 +1,156 @@
+"""Simulation outputs: trajectories as NPZ and CSV with named columns, summary JSON.
+
+Every file is written atomically: to a temporary file in the target directory, then
+renamed into place with :func:`os.replace`, so a reader never sees half a file.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..params import PARAM_FIELDS
+from .engine import RECORD_COLUMNS, Batch, Outcome
+
+__all__ = [
+    "TABLE_COLUMNS",
+    "summary",
+    "trajectory_table",
+    "write_csv",
+    "write_npz",
+    "write_summary",
+]
+
+#: Columns of :func:`trajectory_table` and of the CSV file.
+TABLE_COLUMNS: tuple[str, ...] = (
+    *RECORD_COLUMNS,
+    "friction_margin_board",
+    "friction_margin_floor",
+    "floor_clearance",
+    "board_overhang",
+    "outcome",
+)
+
+
+def _atomic_write(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None]) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return p
+
+
+def trajectory_table(batch: Batch, index: int = 0) -> dict[str, NDArray]:
+    """The recorded trajectory ``index`` with contact margins, ``{column: array}``.
+
+    Margins (positive: safe): ``friction_margin_*`` = mu N - |T| (N; ``inf`` for an
+    infinite mu), ``floor_clearance`` = height of the lower board end (m),
+    ``board_overhang`` = L - R |beta|, the board left beyond the contact point (m).
+    ``outcome`` repeats the trajectory's final outcome name on every row.
+    """
+    cols: dict[str, NDArray] = dict(batch.trajectory(index))
+    opts = batch.options
+    R = batch.params[index, PARAM_FIELDS.index("R")]
+    L = float(opts["board_half_length"])
+    with np.errstate(invalid="ignore"):
+        for where, mu in (("board", opts["mu_board"]), ("floor", opts["mu_floor"])):
+            normal, friction = cols[f"normal_{where}"], cols[f"friction_{where}"]
+            cols[f"friction_margin_{where}"] = (
+                np.full_like(normal, np.inf) if math.isinf(mu) else mu * normal - np.abs(friction)
+            )
+        al, be = cols["alpha"], cols["beta"]
+        z_o = R * (1.0 + np.cos(al) + be * np.sin(al))
+        cols["floor_clearance"] = z_o - L * np.abs(np.sin(al)) if math.isfinite(L) else z_o
+        cols["board_overhang"] = L - R * np.abs(be)
+    name = Outcome(int(batch.outcome[index])).name.lower()
+    cols["outcome"] = np.full(cols["t"].shape, name)
+    return cols
+
+
+def write_npz(batch: Batch, path: str | os.PathLike[str]) -> Path:
+    """Write the whole batch (outcomes, events, final states, records, inputs) as NPZ."""
+    arrays: dict[str, Any] = {
+        "outcome": batch.outcome,
+        "outcome_names": np.array([o.name.lower() for o in Outcome]),
+        "t_event": batch.t_event,
+        "final_state": batch.final_state,
+        "gains": batch.gains,
+        "params": batch.params,
+        "param_fields": np.array(PARAM_FIELDS),
+        "options_json": np.array(json.dumps(batch.options)),
+    }
+    if batch.records is not None:
+        arrays["records"] = batch.records
+        arrays["record_columns"] = np.array(RECORD_COLUMNS)
+    return _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
+
+
+def write_csv(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> Path:
+    """Write trajectory ``index`` as CSV with a header row of :data:`TABLE_COLUMNS`."""
+    cols = trajectory_table(batch, index)
+    n = cols["t"].shape[0]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(TABLE_COLUMNS)
+    for r in range(n):
+        w.writerow(
+            [cols[c][r] if c == "outcome" else repr(float(cols[c][r])) for c in TABLE_COLUMNS]
+        )
+    data = buf.getvalue().encode("utf-8")
+    return _atomic_write(path, lambda fh: fh.write(data))
+
+
+def summary(batch: Batch, *, max_listed: int = 1000) -> dict[str, Any]:
+    """JSON-ready summary: outcome counts, options and (up to ``max_listed``) per-run rows."""
+    out: dict[str, Any] = {
+        "n_trajectories": len(batch),
+        "counts": batch.counts(),
+        "options": batch.options,
+    }
+    n = min(len(batch), max_listed)
+    names = batch.outcome_names
+    out["trajectories"] = [
+        {
+            "outcome": names[i],
+            "t_event": float(batch.t_event[i]),
+            "final_state": [float(v) for v in batch.final_state[i]],
+            "gains": [float(v) for v in batch.gains[i]],
+        }
+        for i in range(n)
+    ]
+    if n < len(batch):
+        out["trajectories_left_out"] = len(batch) - n
+    return out
+
+
+def write_summary(batch: Batch, path: str | os.PathLike[str], **kwargs: Any) -> Path:
+    """Write :func:`summary` as JSON (non-finite numbers as strings "inf"/"nan")."""
+
+    def clean(v: Any) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            return str(v)
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [clean(x) for x in v]
+        return v
+
+    text = json.dumps(clean(summary(batch, **kwargs)), indent=2) + "\n"
+    return _atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
