@@ -150,6 +150,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = register_simulate(sub, common)
     p.set_defaults(func=lambda args: run_simulate(args, _params(args)))
+
+    from .region.cli import register as register_region
+
+    p = register_region(sub, common)
+    p.set_defaults(func=lambda args: args.region_func(args, _params(args)))
     return parser
 
 

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import OutputError, ParameterError
+from .fileio import atomic_write_bytes
 
 __all__ = [
     "GAMMA_STAR_RTOL",
@@ -312,12 +313,7 @@ def save_params(params: RobotParams, path: str | os.PathLike[str]) -> None:
     p = Path(path)
     lines = "# robot-equilibrist parameters, SI units (Golubev 2002, sect. 1 and 7)\n"
     body = tomli_w.dumps(params.to_dict())
-    tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
     try:
-        tmp.write_text(lines + body, encoding="utf-8")
-        os.replace(tmp, p)
-    except OSError as err:
-        raise OutputError(f"cannot write parameter file {str(p)!r}: {err.strerror}") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+        atomic_write_bytes(p, (lines + body).encode("utf-8"))
+    except OutputError as err:
+        raise OutputError(f"cannot write parameter file: {err}") from None

@@ -1,0 +1,324 @@
+"""Chunked, resumable, optionally distributed evaluation of closed-loop outcomes.
+
+A region computation is a long list of initial states, each simulated to an outcome
+class by the compiled engine (:func:`equilibrist.sim.simulate`).  The list is cut into
+chunks of about a second of work.  Each finished chunk is written to the output folder at
+once (atomically), next to a manifest that fingerprints the whole run, so an interrupted
+run resumes where it stopped and gives bit-for-bit the same result as an uninterrupted
+one.  Chunks run in this process (numba threads) or on a Dask cluster, which sends back
+only the outcome labels (int8).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import OutputError, ParameterError
+from ..fileio import atomic_write
+from ..params import RobotParams
+
+__all__ = ["RunConfig", "evaluate", "steps_per_second_estimate"]
+
+#: Throughput assumed for sizing chunks before anything was measured: trajectory-steps
+#: per second per core of the compiled engine (measured ~1e7 on this project's 2-core
+#: reference machine; see benchmarks/bench_engine.py).  Only chunk sizes depend on it.
+_STEPS_PER_SECOND_PER_CORE = 1.0e7
+
+_MANIFEST = "manifest.json"
+
+
+def steps_per_second_estimate(cores: int) -> float:
+    """The engine throughput used to size chunks, trajectory-steps/s."""
+    return _STEPS_PER_SECOND_PER_CORE * max(1, cores)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that decides the outcome of one initial state.
+
+    Attributes
+    ----------
+    params
+        The robot.
+    gains
+        Voltage gains k1..k5 of (4.3) (the saturated law (4.5)).
+    duration, dt, rate, delay, quantization
+        Simulation horizon and control timing, passed to :func:`equilibrist.sim.simulate`.
+    sim_options
+        Further keyword options of :func:`~equilibrist.sim.simulate` (board length,
+        friction, convergence ball, ...).
+    """
+
+    params: RobotParams
+    gains: tuple[float, ...]
+    duration: float = 10.0
+    dt: float = 1e-3
+    rate: float | None = 1000.0
+    delay: int = 0
+    quantization: float = 0.0
+    sim_options: dict[str, Any] = field(default_factory=dict)
+
+    def simulate_kwargs(self) -> dict[str, Any]:
+        return dict(
+            gains=np.asarray(self.gains, dtype=float),
+            duration=self.duration,
+            dt=self.dt,
+            rate=self.rate,
+            delay=self.delay,
+            quantization=self.quantization,
+            **self.sim_options,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["params"] = self.params.to_dict()
+        d["gains"] = [float(g) for g in self.gains]
+        return d
+
+    @property
+    def steps(self) -> int:
+        return max(1, round(self.duration / self.dt))
+
+
+def _fingerprint(config: RunConfig, states: NDArray[np.float64], chunk_size: int) -> str:
+    h = hashlib.sha256()
+    h.update(json.dumps(config.to_json(), sort_keys=True, default=repr).encode())
+    h.update(np.ascontiguousarray(states, dtype=np.float64).tobytes())
+    h.update(str(chunk_size).encode())
+    return h.hexdigest()
+
+
+def _run_chunk(config: RunConfig, states: NDArray[np.float64], threads: int | None) -> NDArray:
+    """Outcome labels of one chunk (module-level so Dask can pickle it)."""
+    from ..sim import simulate
+
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    batch = simulate(config.params, states, **config.simulate_kwargs())
+    return batch.outcome.astype(np.int8)
+
+
+def _atomic_save(path: Path, array: NDArray) -> None:
+    atomic_write(path, lambda fh: np.save(fh, array))
+
+
+def _prepare_folder(folder: Path, fingerprint: str, meta: dict[str, Any]) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create output folder {str(folder)!r}: {err.strerror}") from None
+    manifest = folder / _MANIFEST
+    if manifest.exists():
+        try:
+            old = json.loads(manifest.read_text())
+        except (OSError, ValueError):
+            old = {}
+        if old.get("fingerprint") != fingerprint:
+            raise ParameterError(
+                f"`--out` {str(folder)!r} holds chunks of a different run (other "
+                "controller, states or options); choose an empty folder or delete it"
+            )
+        return
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".manifest.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump({"fingerprint": fingerprint, **meta}, f, indent=2, default=repr)
+    os.replace(tmp, manifest)
+
+
+def evaluate(
+    config: RunConfig,
+    states: NDArray[np.float64],
+    *,
+    out_dir: str | os.PathLike[str] | None = None,
+    chunk_seconds: float = 1.0,
+    chunk_size: int | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    description: str = "simulating",
+    on_chunk: Callable[[int], None] | None = None,
+) -> NDArray[np.int8]:
+    """Outcome label of every initial state, chunk by chunk, resumable.
+
+    Parameters
+    ----------
+    config
+        Robot, controller and simulation options.
+    states
+        Initial states, shape (N, 6).
+    out_dir
+        Folder for the chunk files and the manifest; with it, finished chunks are kept
+        and a rerun of the same computation skips them.  None: keep nothing.
+    chunk_seconds
+        Target work per chunk, s (sizes chunks from the engine's throughput).
+    chunk_size
+        Explicit chunk size (trajectories), overriding ``chunk_seconds``.
+    scheduler
+        Address of an existing Dask scheduler (``tcp://host:8786``).
+    workers
+        Start a local Dask cluster with this many single-threaded worker processes.
+    progress
+        Show a progress bar (rich) with rate and ETA on stderr.
+    on_chunk
+        Called with the chunk index after each chunk is stored (tests use it to
+        interrupt a run).
+
+    Returns
+    -------
+    ndarray of int8, shape (N,)
+        :class:`equilibrist.sim.Outcome` codes.
+    """
+    states = np.ascontiguousarray(np.asarray(states, dtype=float))
+    if states.ndim != 2 or states.shape[1] != 6:
+        raise ParameterError(f"`states` must have shape (N, 6), got {states.shape}")
+    n = states.shape[0]
+    distributed = scheduler is not None or workers is not None
+    if chunk_size is None:
+        cores = 1 if distributed else (os.cpu_count() or 1)
+        per_traj = config.steps / steps_per_second_estimate(cores)
+        chunk_size = max(1, math.ceil(chunk_seconds / per_traj))
+    if chunk_size < 1:
+        raise ParameterError(f"`chunk_size` must be >= 1: {chunk_size}")
+    bounds = [(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
+    labels = np.full(n, -1, dtype=np.int8)
+
+    folder = Path(out_dir) if out_dir is not None else None
+    todo: list[int] = []
+    if folder is not None:
+        fp = _fingerprint(config, states, chunk_size)
+        _prepare_folder(folder, fp, {"n": n, "chunk_size": chunk_size, "config": config.to_json()})
+        for ci, (a, b) in enumerate(bounds):
+            f = folder / f"chunk-{ci:06d}.npy"
+            if f.exists():
+                labels[a:b] = np.load(f)
+            else:
+                todo.append(ci)
+    else:
+        todo = list(range(len(bounds)))
+
+    def store(ci: int, out: NDArray) -> None:
+        a, b = bounds[ci]
+        labels[a:b] = out
+        if folder is not None:
+            _atomic_save(folder / f"chunk-{ci:06d}.npy", out)
+        if on_chunk is not None:
+            on_chunk(ci)
+
+    with _Progress(
+        progress, description, total=n, done=n - sum(_len(bounds, c) for c in todo)
+    ) as bar:
+        if not todo:
+            pass
+        elif distributed:
+            _run_dask(config, states, bounds, todo, scheduler, workers, store, bar)
+        else:
+            for ci in todo:
+                a, b = bounds[ci]
+                store(ci, _run_chunk(config, states[a:b], None))
+                bar.advance(b - a)
+    return labels
+
+
+def _len(bounds: Sequence[tuple[int, int]], ci: int) -> int:
+    a, b = bounds[ci]
+    return b - a
+
+
+def _run_dask(config, states, bounds, todo, scheduler, workers, store, bar) -> None:
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ParameterError(
+            "`--scheduler`/`--workers` need Dask: pip install 'dask[distributed]'"
+        ) from None
+    cluster = None
+    if scheduler is not None:
+        client = Client(scheduler)
+    else:
+        cluster = LocalCluster(
+            n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client = Client(cluster)
+    try:
+        futures = {}
+        for ci in todo:
+            a, b = bounds[ci]
+            fut = client.submit(_run_chunk, config, states[a:b], 1, pure=False)
+            futures[fut] = ci
+        for fut in as_completed(futures):
+            ci = futures[fut]
+            store(ci, np.asarray(fut.result(), dtype=np.int8))
+            bar.advance(_len(bounds, ci))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+class _Progress:
+    """A rich progress bar with rate and ETA, or nothing."""
+
+    def __init__(self, enabled: bool, description: str, *, total: int, done: int):
+        self.enabled = enabled
+        self.description = description
+        self.total = total
+        self.done = done
+
+    def __enter__(self) -> _Progress:
+        if self.enabled:
+            from rich.console import Console
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            self._p = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[rate]}"),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                console=Console(stderr=True),
+                transient=False,
+            )
+            self._p.__enter__()
+            self._task = self._p.add_task(
+                self.description, total=self.total, completed=self.done, rate=""
+            )
+            import time
+
+            self._t0 = time.perf_counter()
+            self._n0 = self.done
+        return self
+
+    def advance(self, k: int) -> None:
+        if self.enabled:
+            import time
+
+            self.done += k
+            el = time.perf_counter() - self._t0
+            rate = (self.done - self._n0) / el if el > 0 else 0.0
+            self._p.update(self._task, advance=k, rate=f"{rate:,.0f} traj/s")
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self._p.__exit__(*exc)

@@ -1,0 +1,299 @@
+"""Regions of attraction: theory limits, slices, bisection, Monte-Carlo, resume, Dask."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from scipy.integrate import solve_ivp
+
+from equilibrist import ParameterError, RobotParams
+from equilibrist.analysis.null_controllable import (
+    largest_along,
+    null_controllable_value,
+    unstable_voltage_mode,
+)
+from equilibrist.analysis.stabilizability import region_value
+from equilibrist.cli import main
+from equilibrist.design.paper import paper_slow_gains
+from equilibrist.model import voltage_state_space
+from equilibrist.region import (
+    RunConfig,
+    evaluate,
+    largest_recoverable,
+    limit_along,
+    recoverable_fraction,
+    region_slice,
+    slab_coefficients,
+)
+from equilibrist.region.theory import reduced, slab_lines
+from equilibrist.sim import Outcome, simulate
+
+from .conftest import robots
+
+P = RobotParams()
+CFG = RunConfig(params=P, gains=tuple(paper_slow_gains()), duration=4.0, dt=2e-3, rate=250.0)
+
+
+# ------------------------------------------------------------------------- theory
+def test_null_controllable_flywheel_speed_limit_is_no_load_speed():
+    """From rest with the flywheel spinning, the limit is |c1| u0 / c2 (motor no-load speed)."""
+    assert largest_along(P, [0, 0, 0, 0, 1]) == pytest.approx(abs(P.c1) * P.u0 / P.c2, rel=1e-9)
+
+
+def test_null_controllable_section7_numbers():
+    lam, _ = unstable_voltage_mode(P)
+    assert lam == pytest.approx(3.37994, abs=1e-5)
+    assert largest_along(P, [1, 0, 0, 0, 0]) == pytest.approx(0.032442, abs=1e-6)
+    assert largest_along(P, [0, 1, 0, 0, 0]) == pytest.approx(0.42860, abs=1e-5)
+    # far inside the paper's (5.18): the motor's back-EMF limits the flywheel
+    assert limit_along(P, "paper", np.eye(6)[0]) == pytest.approx(0.204636, abs=1e-6)
+    assert limit_along(P, "paper_exact", np.eye(6)[0]) == pytest.approx(0.215342, abs=1e-6)
+
+
+def test_slabs_match_analysis_modules(rng):
+    X = rng.normal(size=(200, 6)) * [0.1, 0.5, 1, 0.5, 1, 10]
+    np.testing.assert_allclose(
+        reduced(X) @ slab_coefficients(P, "null_controllable"),
+        null_controllable_value(P, reduced(X)),
+        rtol=1e-12,
+    )
+    np.testing.assert_allclose(
+        np.abs(reduced(X) @ slab_coefficients(P, "paper_exact")),
+        np.abs(region_value(P, reduced(X))) / P.u0,
+        rtol=1e-10,
+    )
+
+
+def test_slab_lines_in_a_slice():
+    base = np.array([0.0, 0.01, 0.0, 0.02, 0.0, 1.0])
+    c2, lo, hi = slab_lines(P, "null_controllable", axes=(0, 1), base=base)
+    c = slab_coefficients(P, "null_controllable")
+    # a point on the upper line has slab value exactly +1
+    x = 0.003
+    y = (hi - c2[0] * x) / c2[1]
+    s = base.copy()
+    s[0], s[1] = x, y
+    assert float(reduced(s) @ c) == pytest.approx(1.0, rel=1e-12)
+    assert lo < hi
+
+
+def _linear_run(x0, control, t_end):
+    A, B = voltage_state_space(P)
+    return solve_ivp(
+        lambda t, x: A @ x + B[:, 0] * control(t, x), (0, t_end), x0, rtol=1e-10, atol=1e-12
+    )
+
+
+@pytest.mark.parametrize("direction", [[1, 0, 0, 0, 0], [0, 1, 0, 0, 0], [0.3, -1, 2, 0.5, 4]])
+def test_null_controllable_boundary_by_simulation(direction, rng):
+    """Outside the slab the unstable mode escapes under any |u| <= u0; inside, the
+    relay u = -u0 sign(z) brings it to zero at the predicted time."""
+    lam, w = unstable_voltage_mode(P)
+    d = np.asarray(direction, dtype=float)
+    s = largest_along(P, d)
+    out = 1.03 * s * d
+    levels = rng.uniform(-P.u0, P.u0, 64)
+    for control in (
+        lambda t, x: P.u0,
+        lambda t, x: -P.u0,
+        lambda t, x: -P.u0 * np.sign(w @ x),
+        lambda t, x: levels[min(int(t / 0.05), 63)],
+    ):
+        sol = _linear_run(out, control, 2.0)
+        z = w @ sol.y
+        assert np.all(np.abs(z) >= abs(z[0]) * (1 - 1e-9))
+        assert abs(z[-1]) > 5 * abs(z[0])
+    x0 = 0.9 * s * d
+    z0 = w @ x0
+
+    def hit(t, x):
+        return w @ x
+
+    hit.terminal = True
+    A, B = voltage_state_space(P)
+    sol = solve_ivp(
+        lambda t, x: A @ x - B[:, 0] * P.u0 * np.sign(z0),
+        (0, 10),
+        x0,
+        rtol=1e-10,
+        atol=1e-12,
+        events=hit,
+    )
+    t_star = -np.log(1 - abs(z0) * lam / P.u0) / lam
+    assert sol.t_events[0][0] == pytest.approx(t_star, rel=1e-6)
+
+
+@settings(max_examples=50, deadline=None)
+@given(robots())
+def test_unstable_voltage_mode_is_a_normalised_left_eigenvector(p):
+    try:
+        lam, w = unstable_voltage_mode(p)
+    except ValueError:
+        return  # more than one unstable mode: the slab formula does not apply
+    A, B = voltage_state_space(p)
+    np.testing.assert_allclose(w @ A, lam * w, atol=1e-8 * np.abs(A).max() * np.abs(w).max())
+    assert w @ B[:, 0] == pytest.approx(1.0)
+    assert lam > 0
+
+
+# ------------------------------------------------------------------------ runner
+def _states(n, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n, 6))
+    x[:, 0] = rng.uniform(-0.006, 0.006, n)
+    x[:, 1] = rng.uniform(-0.1, 0.1, n)
+    return x
+
+
+def test_evaluate_equals_direct_simulation():
+    X = _states(60)
+    labels = evaluate(CFG, X, chunk_size=17, progress=False)
+    direct = simulate(P, X, **CFG.simulate_kwargs()).outcome
+    np.testing.assert_array_equal(labels, direct)
+    assert len(set(labels.tolist())) >= 2  # the sample mixes outcomes
+
+
+def test_interrupt_and_resume_gives_the_same_result(tmp_path):
+    X = _states(90, seed=3)
+    full = evaluate(CFG, X, chunk_size=10, progress=False)
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_third(ci):
+        if ci == 2:
+            raise Stop
+
+    out = tmp_path / "chunks"
+    with pytest.raises(Stop):
+        evaluate(CFG, X, chunk_size=10, out_dir=out, progress=False, on_chunk=stop_after_third)
+    assert len(list(out.glob("chunk-*.npy"))) == 3
+    assert not list(out.glob(".*tmp"))  # nothing half-written
+    seen = []
+    resumed = evaluate(CFG, X, chunk_size=10, out_dir=out, progress=False, on_chunk=seen.append)
+    assert seen == list(range(3, 9))  # only the missing chunks ran
+    np.testing.assert_array_equal(resumed, full)
+    # a third call computes nothing
+    seen.clear()
+    again = evaluate(CFG, X, chunk_size=10, out_dir=out, progress=False, on_chunk=seen.append)
+    assert seen == [] and np.array_equal(again, full)
+
+
+def test_resume_folder_of_another_run_is_refused(tmp_path):
+    X = _states(20)
+    evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    with pytest.raises(ParameterError, match="different run"):
+        evaluate(CFG, X * 1.01, chunk_size=10, out_dir=tmp_path, progress=False)
+
+
+def test_chunks_sized_for_about_a_second():
+    # 2000 steps per trajectory; 1 s at 1e7 steps/s/core is thousands of trajectories
+    X = _states(3)
+    labels = evaluate(CFG, X, progress=False, chunk_seconds=1.0)
+    assert labels.shape == (3,)
+
+
+def test_dask_local_cluster_equals_single_process(tmp_path):
+    pytest.importorskip("distributed")
+    X = _states(40, seed=7)
+    single = evaluate(CFG, X, chunk_size=8, progress=False)
+    dist = evaluate(CFG, X, chunk_size=8, workers=2, progress=False, out_dir=tmp_path / "c")
+    np.testing.assert_array_equal(dist, single)
+    assert len(list((tmp_path / "c").glob("chunk-*.npy"))) == 5
+
+
+# ------------------------------------------------------------------------- tasks
+def test_slice_layout_and_classes():
+    res = region_slice(CFG, x=("alpha", -0.006, 0.006, 7), y=("beta", -0.1, 0.1, 5), progress=False)
+    assert res.outcome.shape == (7, 5)
+    # point (i, j) is the state (x_i, y_j)
+    i, j = 1, 3
+    x = np.zeros(6)
+    x[0], x[1] = res.x_values[i], res.y_values[j]
+    assert simulate(P, x, **CFG.simulate_kwargs()).outcome[0] == res.outcome[i, j]
+    assert res.outcome[3, 2] == Outcome.CONVERGED  # the origin
+    assert sum(res.counts().values()) == 35
+
+
+def test_slice_rejects_bad_axes():
+    with pytest.raises(ParameterError, match="unknown coordinate"):
+        region_slice(CFG, x=("gamma", 0, 1, 3), y=("beta", 0, 1, 3), progress=False)
+    with pytest.raises(ParameterError, match="must differ"):
+        region_slice(CFG, x=("beta", 0, 1, 3), y=("beta", 0, 1, 3), progress=False)
+
+
+def test_bisection_brackets_the_boundary():
+    cfg = RunConfig(params=P, gains=tuple(paper_slow_gains()), duration=40.0, dt=1e-3, rate=1000.0)
+    dirs = np.eye(6)[[0, 1]]
+    res = largest_recoverable(
+        cfg, dirs, s_max=[0.01, 0.2], n_scan=16, tolerance=1e-3, progress=False
+    )
+    for d in range(2):
+        lo, hi = res.largest[d], res.first_failure[d]
+        assert 0 < lo < hi <= lo + 1e-3 * [0.01, 0.2][d] * 1.0001
+        ok = simulate(P, lo * dirs[d], **cfg.simulate_kwargs()).outcome[0]
+        bad = simulate(P, hi * dirs[d], **cfg.simulate_kwargs()).outcome[0]
+        assert ok == Outcome.CONVERGED and bad != Outcome.CONVERGED
+        # the nonlinear controller stays inside the linear null-controllable limit
+        assert lo < res.limits["null_controllable"][d]
+    assert res.largest[0] == pytest.approx(0.0028, abs=2e-4)
+    assert res.table(["alpha", "beta"])[0]["direction"] == "alpha"
+
+
+def test_montecarlo_deterministic_with_exact_ci():
+    lows = np.array([-0.004, -0.05, 0, 0, 0, 0])
+    highs = np.array([0.004, 0.05, 0, 0, 0, 0])
+    a = recoverable_fraction(CFG, lows=lows, highs=highs, n=80, seed=11, progress=False)
+    b = recoverable_fraction(CFG, lows=lows, highs=highs, n=80, seed=11, progress=False)
+    c = recoverable_fraction(CFG, lows=lows, highs=highs, n=80, seed=12, progress=False)
+    assert a.converged == b.converged and np.array_equal(a.samples, b.samples)
+    assert not np.array_equal(a.samples, c.samples)
+    assert a.ci_low <= a.fraction <= a.ci_high
+    assert sum(a.counts.values()) == 80
+    from scipy.stats import beta as beta_dist
+
+    # Clopper-Pearson bounds from the beta distribution
+    k, n = a.converged, a.n
+    if 0 < k < n:
+        assert a.ci_low == pytest.approx(beta_dist.ppf(0.025, k, n - k + 1), rel=1e-6)
+        assert a.ci_high == pytest.approx(beta_dist.ppf(0.975, k + 1, n - k), rel=1e-6)
+
+
+# --------------------------------------------------------------------------- CLI
+def test_cli_slice_writes_outputs(tmp_path, capsys):
+    out = tmp_path / "r"
+    code = main(
+        [
+            "region", "slice", "--x", "alpha:-0.006:0.006:6", "--y", "beta:-0.1:0.1:4",
+            "--duration", "4", "--dt", "0.002", "--rate", "250", "--out", str(out), "--no-progress",
+        ]
+    )  # fmt: skip
+    assert code == 0
+    for f in ("slice.png", "slice.csv", "slice.json"):
+        assert (out / f).stat().st_size > 0
+    meta = json.loads((out / "slice.json").read_text())
+    assert sum(meta["counts"].values()) == 24
+    assert set(meta["theory"]) == {"paper", "paper_exact", "null_controllable"}
+    lines = (out / "slice.csv").read_text().splitlines()
+    assert lines[0] == "alpha,beta,outcome" and len(lines) == 25
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["region", "slice", "--x", "alpha:1:0:5"], "NAME:LO:HI:N"),
+        (["region", "slice", "--x", "gamma:0:1:5"], "NAME:LO:HI:N"),
+        (["region", "slice", "--duration", "-1"], "`--duration`"),
+        (["region", "montecarlo", "--n", "0"], "`--n`"),
+        (["region", "bisect", "--direction", "alpha=x"], "must be a number"),
+        (["region", "slice", "--controller", "nope"], "--controller"),
+    ],
+)
+def test_cli_region_errors(tmp_path, capsys, argv, fragment):
+    code = main([*argv, "--out", str(tmp_path / "o"), "--no-progress"])
+    _, err = capsys.readouterr()
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and fragment in err
