@@ -110,6 +110,20 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    res = run_demo(_params(args), out_dir=args.out, animations=not args.no_animation)
+    print("Golubev (2002), section 7: printed values against equilibrist")
+    print(res.table)
+    print()
+    for name, outcome in res.outcomes.items():
+        print(f"{name}: {outcome}")
+    for path in res.files.values():
+        print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = _Parser(add_help=False)
     common.add_argument(
@@ -123,6 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"equilibrist {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser(
+        "demo",
+        parents=[common],
+        help="reproduce, design, simulate a recovery, write report/plots/animation",
+    )
+    p.add_argument(
+        "--out", default="equilibrist-out", help="output folder (default ./equilibrist-out)"
+    )
+    p.add_argument("--no-animation", action="store_true", help="skip the MP4/GIF (faster)")
+    p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("reproduce", parents=[common], help="section 7 numbers vs the paper")
     p.add_argument("--json", action="store_true", help="print a JSON list of rows")

@@ -1,0 +1,122 @@
+"""The main job on one robot: reproduce, design, simulate, and show the result.
+
+:func:`run_demo` reproduces section 7, designs both paper controllers, simulates a
+recovery from a small push on the nonlinear saturated model (1 kHz sampled control),
+and writes the HTML report, plots and animations to one folder.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .design.paper import PAPER_FAST_BASE_POLES, k4_zero_design, paper_slow_gains
+from .errors import OutputError
+from .params import RobotParams
+from .reproduce import format_table, reproduce
+
+__all__ = ["DemoResult", "run_demo"]
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """Paths written by :func:`run_demo` and the simulated outcomes."""
+
+    out_dir: Path
+    files: dict[str, Path] = field(default_factory=dict)
+    outcomes: dict[str, str] = field(default_factory=dict)
+    table: str = ""
+
+
+def _run(params: RobotParams, gains, alpha0: float, duration: float):
+    from .sim import simulate
+
+    x0 = np.array([alpha0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    batch = simulate(
+        params, x0, gains=gains, duration=duration, dt=1e-3, rate=1000.0, save_every=10
+    )
+    tr = batch.trajectory(0)
+    states = np.column_stack(
+        [tr[c] for c in ("alpha", "beta", "phi", "alpha_dot", "beta_dot", "phi_dot")]
+    )
+    return batch, tr["t"], states, tr["u"]
+
+
+def run_demo(
+    params: RobotParams | None = None,
+    *,
+    out_dir: str | os.PathLike[str] = "equilibrist-out",
+    alpha0_slow: float = 0.002,
+    alpha0_fast: float = 0.0005,
+    animations: bool = True,
+) -> DemoResult:
+    """Reproduce, design, simulate and write the report, plots and animations.
+
+    Parameters
+    ----------
+    params
+        The robot (default: section 7).
+    out_dir
+        Output folder (created if missing).
+    alpha0_slow, alpha0_fast
+        Initial tilt (rad) for the slow and the fast (k4 = 0) paper controller; both
+        start at rest.  The defaults lie inside each controller's region (see
+        ``equilibrist region table``).
+    animations
+        Also write ``slow.mp4`` and ``fast.gif``.
+    """
+    from .viz import write_animation, write_report, write_trajectory_plot
+
+    params = params or RobotParams()
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create output folder {str(out)!r}: {err.strerror}") from None
+    rows = reproduce(params)
+    slow_k = paper_slow_gains(params)
+    fast_k = k4_zero_design(params, PAPER_FAST_BASE_POLES).gains
+    b_slow, t_s, x_s, u_s = _run(params, slow_k, alpha0_slow, 40.0)
+    b_fast, t_f, x_f, u_f = _run(params, fast_k, alpha0_fast, 3.0)
+    files: dict[str, Path] = {}
+    files["slow_plot"] = write_trajectory_plot(
+        out / "slow.png", params, t_s, x_s, u_s, title=f"paper-slow from alpha0 = {alpha0_slow} rad"
+    )
+    files["fast_plot"] = write_trajectory_plot(
+        out / "fast.png", params, t_f, x_f, u_f, title=f"paper-fast from alpha0 = {alpha0_fast} rad"
+    )
+    if animations:
+        files["slow_animation"] = write_animation(
+            out / "slow.mp4", params, t_s, x_s, u_s, fps=20, speed=2.0, title="paper-slow, 2x"
+        )
+        files["fast_animation"] = write_animation(
+            out / "fast.gif",
+            params,
+            t_f,
+            x_f,
+            u_f,
+            fps=15,
+            speed=0.25,
+            size=(480, 360),
+            title="paper-fast, 4x slowed",
+        )
+    outcomes = {"paper-slow": b_slow.outcome_names[0], "paper-fast": b_fast.outcome_names[0]}
+    desc = (
+        f"Section 7 robot. paper-slow (poles -1 ... -1.04) from alpha0 = {alpha0_slow} rad: "
+        f"{outcomes['paper-slow']} at t = {b_slow.t_event[0]:.2f} s; paper-fast (k4 = 0, "
+        f"chi = {k4_zero_design(params, PAPER_FAST_BASE_POLES).chi:.4f}) from alpha0 = "
+        f"{alpha0_fast} rad: {outcomes['paper-fast']} at t = {b_fast.t_event[0]:.2f} s. "
+        "Nonlinear model (1.6), drive (4.1), saturated law (4.5), 1 kHz sampled control."
+    )
+    files["report"] = write_report(
+        out / "report.html",
+        params,
+        repro_rows=rows,
+        trajectories={"paper-slow": (t_s, x_s, u_s), "paper-fast": (t_f, x_f, u_f)},
+        plots={"paper-slow": files["slow_plot"], "paper-fast": files["fast_plot"]},
+        description=desc,
+    )
+    return DemoResult(out_dir=out, files=files, outcomes=outcomes, table=format_table(rows))
