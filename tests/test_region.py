@@ -297,3 +297,16 @@ def test_cli_region_errors(tmp_path, capsys, argv, fragment):
     _, err = capsys.readouterr()
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and fragment in err
+
+
+def test_cli_bisect_writes_json(tmp_path, capsys):
+    out = tmp_path / "b"
+    code = main(
+        ["region", "bisect", "--direction", "alpha=1", "--s-max", "0.01", "--duration", "4",
+         "--dt", "0.002", "--rate", "250", "--out", str(out), "--no-progress"]
+    )  # fmt: skip
+    text, _ = capsys.readouterr()
+    assert code == 0 and "largest recoverable" in text
+    rows = json.loads((out / "bisect.json").read_text())["rows"]
+    assert rows[0]["direction"] == "alpha=1"
+    assert rows[0]["limit_null_controllable"] == pytest.approx(0.032442, abs=1e-6)

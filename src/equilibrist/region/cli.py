@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import OutputError, ParameterError
 from ..fileio import atomic_write_bytes
 from ..params import RobotParams
 from .runner import RunConfig
@@ -154,7 +154,7 @@ def register(
     )
     p.add_argument(
         "--controllers",
-        default="paper-slow,paper-fast",
+        default="paper-slow;paper-fast",
         help="semicolon-separated controllers (default paper-slow;paper-fast)",
     )
     p.set_defaults(region_func=_cmd_table)
@@ -200,11 +200,20 @@ def _run_options(args: argparse.Namespace, out: Path | None) -> dict[str, Any]:
     }
 
 
+def _mkdir(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create output folder {str(folder)!r}: {err.strerror}") from None
+
+
 def _write_json(path: Path, data: Any) -> None:
+    _mkdir(path.parent)
     atomic_write_bytes(path, (json.dumps(data, indent=2, default=float) + "\n").encode())
 
 
 def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
+    _mkdir(path.parent)
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(header)
