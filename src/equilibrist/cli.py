@@ -186,7 +186,19 @@ def build_parser() -> argparse.ArgumentParser:
 #: Options whose value is a comma-separated list that may start with "-" (negative
 #: poles); argparse would take "-1,-2,..." for an option, so "--poles -1,..." is joined
 #: into "--poles=-1,..." before parsing.
-_LIST_OPTIONS = frozenset({"--poles", "--controller"})
+_LIST_OPTIONS = frozenset(
+    {
+        "--poles",
+        "--controller",
+        "--camera-deltas",
+        "--camera-bias",
+        "--camera-scale",
+        "--camera-geometry",
+        "--direction",
+        "--base",
+        "--box",
+    }
+)
 
 
 def _join_list_values(argv: Sequence[str]) -> list[str]:

@@ -3,6 +3,13 @@
 Hook it into the main parser with :func:`register`; :func:`run` executes the parsed
 arguments.  Invalid options raise :class:`~equilibrist.errors.ParameterError` naming the
 option, its value and the allowed range.
+
+With any of the measurement options (``--measurement``, ``--estimator``, ``--noise``,
+``--encoder-noise``, ``--camera-*``, ``--seed``) the run goes through
+:func:`equilibrist.sim.loop.simulate_loop` instead: ideal sensors or the section 6
+camera (:class:`~equilibrist.sim.measurement.CameraMeasurement`), and the paper's law
+on the measured state, on finite-difference velocities or on an observer's estimate
+(:mod:`equilibrist.sim.controllers`).  That path needs ``--rate``.
 """
 
 from __future__ import annotations
@@ -10,6 +17,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,9 +25,27 @@ from numpy.typing import NDArray
 from ..errors import ParameterError
 from ..params import RobotParams
 
-__all__ = ["gains_from_option", "register", "run"]
+if TYPE_CHECKING:
+    from .controllers import Controller
+    from .measurement import Measurement
+
+__all__ = ["gains_from_option", "loop_setup", "register", "run"]
 
 _CONTROLLERS = ("paper-slow", "paper-fast")
+_MEASUREMENTS = ("ideal", "camera")
+_ESTIMATORS = ("fd", "observer")
+#: Default camera geometry z'_1, z'_2, h, k: markers at a quarter and three quarters of
+#: the 1 m rod of section 7, the camera 2 m away, the image in metres (k = 1).
+_CAMERA_GEOMETRY = (0.25, 0.75, 2.0, 1.0)
+#: Options that only make sense with the camera.
+_CAMERA_OPTIONS = (
+    ("noise", "--noise"),
+    ("encoder_noise", "--encoder-noise"),
+    ("camera_geometry", "--camera-geometry"),
+    ("camera_deltas", "--camera-deltas"),
+    ("camera_bias", "--camera-bias"),
+    ("camera_scale", "--camera-scale"),
+)
 
 
 def register(
@@ -61,6 +87,60 @@ def register(
     )
     p.add_argument("--delay", type=int, default=0, help="delay in whole control samples")
     p.add_argument("--quantization", type=float, default=0.0, help="voltage step, V")
+    g = p.add_argument_group(
+        "measurement (runs the sampled loop; needs --rate)",
+        "Lists whose first value is negative need '=': --camera-deltas=-1e-3,0,0.",
+    )
+    g.add_argument(
+        "--measurement",
+        default=None,
+        help="ideal sensors of the reduced state, or the section 6 camera for alpha, "
+        "beta with an encoder for phi'",
+    )
+    g.add_argument(
+        "--estimator",
+        default=None,
+        help="velocities the sensors do not give: fd (backward differences) or observer "
+        "(steady-state Kalman filter); default fd for the camera, none for ideal sensors",
+    )
+    g.add_argument(
+        "--noise",
+        type=float,
+        default=None,
+        metavar="STD",
+        help="camera: Gaussian noise on each image coordinate, image units (metres at the "
+        "default k = 1)",
+    )
+    g.add_argument(
+        "--encoder-noise", type=float, default=None, metavar="STD", help="noise on phi', rad/s"
+    )
+    g.add_argument(
+        "--camera-geometry",
+        default=None,
+        metavar="Z1,Z2,H,K",
+        help="marker heights z'1 < z'2 (m), camera distance h (m), image scale k "
+        f"(default {','.join(map(str, _CAMERA_GEOMETRY))})",
+    )
+    g.add_argument(
+        "--camera-deltas",
+        default=None,
+        metavar="D1,D2,D3",
+        help="camera misalignment rotations delta1..3 of section 6, rad (the estimate "
+        "assumes an aligned camera)",
+    )
+    g.add_argument(
+        "--camera-bias",
+        default=None,
+        metavar="DA,DB",
+        help="constant errors d_alpha, d_beta of the angle estimates, rad",
+    )
+    g.add_argument(
+        "--camera-scale",
+        default=None,
+        metavar="PA,PB",
+        help="proportional errors dp_alpha, dp_beta of the angle estimates (each > -1)",
+    )
+    g.add_argument("--seed", type=int, default=None, help="seed of the noise (default 0)")
     p.add_argument("--save-every", type=int, default=10, help="record every n-th step")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
     p.add_argument("--out", type=Path, default=Path("sim-out"), help="output directory")
@@ -150,17 +230,35 @@ def run(args: argparse.Namespace, params: RobotParams) -> int:
         f"a whole number of --dt {args.dt:g} s steps",
     )
 
-    batch = simulate(
-        params,
-        x0,
-        gains=gains,
-        duration=steps * args.dt,
-        dt=args.dt,
-        rate=args.rate,
-        delay=args.delay,
-        quantization=args.quantization,
-        save_every=args.save_every,
-    )
+    if _uses_loop(args):
+        from .loop import simulate_loop
+
+        controller, measurement = loop_setup(args, params, gains)
+        batch = simulate_loop(
+            params,
+            x0,
+            controller,
+            measurement=measurement,
+            duration=steps * args.dt,
+            dt=args.dt,
+            rate=args.rate,
+            delay=args.delay,
+            quantization=args.quantization,
+            save_every=args.save_every,
+            seed=args.seed if args.seed is not None else 0,
+        )
+    else:
+        batch = simulate(
+            params,
+            x0,
+            gains=gains,
+            duration=steps * args.dt,
+            dt=args.dt,
+            rate=args.rate,
+            delay=args.delay,
+            quantization=args.quantization,
+            save_every=args.save_every,
+        )
     out = Path(args.out)
     written = [
         write_csv(batch, out / "trajectory.csv"),
@@ -179,3 +277,135 @@ def run(args: argparse.Namespace, params: RobotParams) -> int:
     for path in written:
         print(f"wrote {path}")
     return 0
+
+
+def _uses_loop(args: argparse.Namespace) -> bool:
+    names = ("measurement", "estimator", "seed", *(a for a, _ in _CAMERA_OPTIONS))
+    return any(getattr(args, a, None) is not None for a in names)
+
+
+def _floats(option: str, text: str, count: int, what: str) -> list[float]:
+    parts = [s for s in text.replace(" ", "").split(",") if s]
+    try:
+        values = [float(s) for s in parts]
+    except ValueError:
+        values = []
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise ParameterError(
+            f"`{option}` must be {count} finite comma-separated numbers {what}: {text!r}",
+            field=option,
+            value=text,
+        )
+    return values
+
+
+def loop_setup(
+    args: argparse.Namespace, params: RobotParams, gains: NDArray[np.float64]
+) -> tuple[Controller, Measurement]:
+    """Controller and measurement for the sampled loop from the measurement options.
+
+    Returns
+    -------
+    controller, measurement
+        For :func:`equilibrist.sim.loop.simulate_loop`.
+
+    Raises
+    ------
+    ParameterError
+        Naming the option, its value and what is allowed.
+    """
+    from ..analysis.camera import CameraSetup, MeasurementErrors
+    from .controllers import FiniteDifferenceFeedback, ObserverFeedback, StateFeedback
+    from .measurement import CAMERA_OUTPUTS, CameraMeasurement, IdealMeasurement
+
+    _require(
+        "--rate",
+        args.rate,
+        args.rate is not None,
+        "given (Hz) with the measurement options: the sensors and the estimator are sampled",
+    )
+    kind = args.measurement or "ideal"
+    _require("--measurement", kind, kind in _MEASUREMENTS, f"one of {', '.join(_MEASUREMENTS)}")
+    estimator = args.estimator
+    _require(
+        "--estimator",
+        estimator,
+        estimator is None or estimator in _ESTIMATORS,
+        f"one of {', '.join(_ESTIMATORS)}",
+    )
+    if kind != "camera":
+        for attr, option in _CAMERA_OPTIONS:
+            value = getattr(args, attr)
+            _require(option, value, value is None, "used with --measurement camera only")
+    if args.seed is not None:
+        _require("--seed", args.seed, args.seed >= 0, "an integer >= 0")
+    seed = 0 if args.seed is None else args.seed
+    for attr, option in (("noise", "--noise"), ("encoder_noise", "--encoder-noise")):
+        value = getattr(args, attr)
+        if value is not None:
+            _require(option, value, math.isfinite(value) and value >= 0, "a finite number >= 0")
+
+    noise_alpha_beta = (0.0, 0.0)
+    encoder_noise = args.encoder_noise or 0.0
+    if kind == "camera":
+        z1, z2, h, k = (
+            _CAMERA_GEOMETRY
+            if args.camera_geometry is None
+            else _floats("--camera-geometry", args.camera_geometry, 4, "z1,z2,h,k")
+        )
+        d1, d2, d3 = (
+            (0.0, 0.0, 0.0)
+            if args.camera_deltas is None
+            else _floats("--camera-deltas", args.camera_deltas, 3, "d1,d2,d3 (rad)")
+        )
+        da, db = (
+            (0.0, 0.0)
+            if args.camera_bias is None
+            else _floats("--camera-bias", args.camera_bias, 2, "d_alpha,d_beta (rad)")
+        )
+        pa, pb = (
+            (0.0, 0.0)
+            if args.camera_scale is None
+            else _floats("--camera-scale", args.camera_scale, 2, "dp_alpha,dp_beta")
+        )
+        option = "--camera-geometry"
+        try:
+            camera = CameraSetup(z1=z1, z2=z2, h=h, k=k)
+            option = "--camera-deltas"
+            camera = CameraSetup(z1=z1, z2=z2, h=h, k=k, delta1=d1, delta2=d2, delta3=d3)
+            option = "--camera-scale"
+            errors = MeasurementErrors(d_alpha=da, d_beta=db, dp_alpha=pa, dp_beta=pb)
+        except ParameterError as err:
+            text = getattr(args, option[2:].replace("-", "_"))
+            raise ParameterError(
+                f"`{option}` must describe a valid camera: {text!r} ({err})",
+                field=option,
+                value=text,
+            ) from None
+        measurement = CameraMeasurement(
+            params,
+            camera,
+            errors=errors,
+            noise_std=args.noise or 0.0,
+            encoder_noise_std=encoder_noise,
+            seed=seed,
+        )
+        noise_alpha_beta = measurement.angle_noise_std()
+        estimator = estimator or "fd"
+    elif estimator is None:
+        return StateFeedback(gains), IdealMeasurement()
+    else:
+        measurement = IdealMeasurement(outputs=CAMERA_OUTPUTS)
+    if estimator == "fd":
+        return FiniteDifferenceFeedback(gains, rate=args.rate), measurement
+    # the filter needs some noise to trust the model; floors well below any real sensor
+    std = (max(noise_alpha_beta[0], 1e-5), max(noise_alpha_beta[1], 1e-4), max(encoder_noise, 1e-3))
+    controller = ObserverFeedback(
+        params,
+        gains,
+        rate=args.rate,
+        delay=args.delay,
+        quantization=args.quantization,
+        measurement_std=std,
+    )
+    return controller, measurement
