@@ -3,13 +3,26 @@
 The scipy side is what a user would write: a plain-Python right-hand side for one state
 that builds the 3x3 mass matrix of (1.6) and calls ``numpy.linalg.solve``, the saturated
 law (4.5), and ``solve_ivp(method="RK45", rtol=1e-6)``.  The engine runs fixed-step RK4
-at dt = 1e-3 with all its event and contact checks on.  Both start from the same initial
-states (a small tilt, inside the paper-slow controller's region) and their final states
-are compared.
+with all its event and contact checks on.  Both start from the same initial states (a
+small tilt, inside the paper-slow controller's region) and run every trajectory to the
+end (``converge_tol=0``).  Three comparisons:
+
+(a) continuous control, engine at ``--dt`` (1e-3 s);
+(b) continuous control, engine at the coarsest dt of a ladder whose final states agree
+    with a tight reference (DOP853, rtol 1e-12, atol 1e-14) at least as well as
+    solve_ivp's do (matched accuracy); both errors are printed;
+(c) sampled-data control with zero-order hold at 1 kHz and 200 Hz: the engine holds u
+    over each period; solve_ivp has to be restarted at every sample (what a user has
+    to do, since the voltage jumps there).
+
+Timings are best of 3 on both sides (other jobs may share the machine; its load
+average is printed).  Final states are compared over the reduced state (alpha, beta,
+alpha', beta', phi').
 
 Run::
 
-    PYTHONPATH=src python benchmarks/bench_engine.py [--n-engine 20000] [--n-ivp 200]
+    PYTHONPATH=src python benchmarks/bench_engine.py            # ~1 min
+    PYTHONPATH=src python benchmarks/bench_engine.py --quick    # < 30 s
 """
 
 from __future__ import annotations
@@ -18,6 +31,7 @@ import argparse
 import math
 import os
 import time
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -26,6 +40,28 @@ from scipy.integrate import solve_ivp
 from equilibrist.design.paper import paper_slow_gains
 from equilibrist.params import RobotParams
 from equilibrist.sim import simulate
+
+REDUCED = [0, 1, 3, 4, 5]
+#: dt ladder for the matched-accuracy run, coarse to fine.
+DT_LADDER = (
+    0.25,
+    0.2,
+    0.125,
+    0.1,
+    0.0625,
+    0.05,
+    0.04,
+    0.025,
+    0.02,
+    0.0125,
+    0.01,
+    0.008,
+    0.005,
+    0.004,
+    0.0025,
+    0.002,
+    0.001,
+)
 
 
 def user_rhs(params: RobotParams, gains: np.ndarray, held: list[float] | None = None):
@@ -69,106 +105,203 @@ def user_rhs(params: RobotParams, gains: np.ndarray, held: list[float] | None = 
     return f
 
 
+def ivp_run(
+    p: RobotParams,
+    k: np.ndarray,
+    x0: np.ndarray,
+    t_stop: float,
+    rate: float | None,
+    **ivp_kw,
+) -> tuple[np.ndarray, int]:
+    """State at ``t_stop`` and rhs calls of one solve_ivp trajectory.
+
+    Sampled-data control (``rate``) restarts the integrator at every sample, the voltage
+    held over each period (zero-order hold).
+    """
+    if rate is None:
+        sol = solve_ivp(user_rhs(p, k), (0.0, t_stop), x0, **ivp_kw)
+        return sol.y[:, -1], sol.nfev
+    held = [0.0]
+    f = user_rhs(p, k, held)
+    x = x0.copy()
+    period = 1.0 / rate
+    nfev = 0
+    j = 0
+    while j * period < t_stop - 1e-12:
+        held[0] = min(max(k @ x[REDUCED], -p.u0), p.u0)
+        sol = solve_ivp(f, (j * period, min((j + 1) * period, t_stop)), x, **ivp_kw)
+        x = sol.y[:, -1]
+        nfev += sol.nfev
+        j += 1
+    return x, nfev
+
+
+def ivp_set(
+    p: RobotParams, k: np.ndarray, X0: np.ndarray, t_stop: np.ndarray, rate: float | None, **kw
+) -> tuple[np.ndarray, float]:
+    """:func:`ivp_run` over a set: final states and mean rhs calls."""
+    res = [ivp_run(p, k, X0[i], float(t_stop[i]), rate, **kw) for i in range(len(t_stop))]
+    return np.array([r[0] for r in res]), float(np.mean([r[1] for r in res]))
+
+
+def best_of(n: int, fn: Callable[[], object]) -> tuple[float, object]:
+    """Best wall time of ``n`` calls and the last result."""
+    best, out = math.inf, None
+    for _ in range(n):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def steps_done(batch, steps: int, dt: float) -> float:
+    """Steps actually taken: a trajectory stops at its first event."""
+    return float(np.where(batch.outcome == 0, steps, np.round(batch.t_event / dt)).sum())
+
+
+def max_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(np.asarray(a)[:, REDUCED] - np.asarray(b)[:, REDUCED]).max())
+
+
+def engine_line(n: int, steps: int, dt: float, t: float, batch) -> float:
+    done = steps_done(batch, steps, dt)
+    counts = ", ".join(f"{name} {c}" for name, c in batch.counts().items() if c)
+    print(
+        f"  engine    : {n} x {steps} RK4 steps (dt {dt:g}) in {t:.3f} s: "
+        f"{n / t:,.0f} trajectories/s, {done / t:.3e} trajectory-steps/s ({counts})"
+    )
+    return done / t
+
+
+def stop_times(batch, duration: float, n: int) -> np.ndarray:
+    """Where solve_ivp stops: the engine's event time, or the end.
+
+    A trajectory that falls is stopped by the engine at the event; solve_ivp is run to
+    the same time so both do the same work and their states are compared there.
+    """
+    return np.where(batch.outcome[:n] == 0, duration, batch.t_event[:n])
+
+
+def agreement(batch, ivp_final: np.ndarray, n: int) -> float:
+    diff = max_err(ivp_final, batch.final_state[:n])
+    ran = int(np.count_nonzero(batch.outcome[:n] == 0))
+    print(
+        f"  |engine - solve_ivp| at the stop time, max over the reduced state: {diff:.2e} "
+        f"({ran} of {n} ran to the end, the rest compared at the engine's event time)"
+    )
+    return diff
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n-engine", type=int, default=20000)
-    ap.add_argument("--n-ivp", type=int, default=200)
+    ap.add_argument("--quick", action="store_true", help="smaller sets, < 30 s")
+    ap.add_argument("--n-engine", type=int, default=None, help="engine batch (20000)")
+    ap.add_argument("--n-ivp", type=int, default=None, help="solve_ivp set, continuous (100)")
+    ap.add_argument("--n-zoh", type=int, default=None, help="solve_ivp set, sampled (4)")
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--dt", type=float, default=1e-3)
-    ap.add_argument(
-        "--rate",
-        type=float,
-        default=None,
-        help="control rate, Hz (sampled-data; solve_ivp restarted every sample)",
-    )
     args = ap.parse_args()
+    n_eng = args.n_engine or (4000 if args.quick else 20000)
+    n_ivp = min(args.n_ivp or (20 if args.quick else 100), n_eng)
+    n_zoh = min(args.n_zoh or (1 if args.quick else 4), n_eng)
+    T, dt = args.duration, args.dt
+    steps = round(T / dt)
 
     p = RobotParams()
     k = paper_slow_gains(p)
     rng = np.random.default_rng(2002)
-    X0 = np.zeros((args.n_engine, 6))
-    X0[:, 0] = rng.uniform(-0.002, 0.002, args.n_engine)
-    X0[:, 3] = rng.uniform(-0.002, 0.002, args.n_engine)
-    n_ivp = min(args.n_ivp, args.n_engine)
-    steps = round(args.duration / args.dt)
-    opts = dict(
-        gains=k,
-        duration=args.duration,
-        dt=args.dt,
-        converge_tol=0.0,  # run every trajectory to the end, like solve_ivp
-        rate=args.rate,
-    )
-    print(
-        f"scenario: paper-slow gains, {args.duration} s, dt {args.dt} s, "
-        f"{'continuous control' if args.rate is None else f'{args.rate:g} Hz ZOH'}"
-    )
-    print(
-        f"machine: {os.cpu_count()} CPUs, numba {numba.__version__}, "
-        f"{numba.get_num_threads()} threads"
-    )
+    X0 = np.zeros((n_eng, 6))
+    X0[:, 0] = rng.uniform(-0.002, 0.002, n_eng)
+    X0[:, 3] = rng.uniform(-0.002, 0.002, n_eng)
+    opts = {"gains": k, "duration": T, "converge_tol": 0.0}
 
+    print(
+        f"scenario: paper-slow gains, {T:g} s, |alpha0|, |alpha0'| <= 0.002, contact and "
+        f"event checks on; timings best of 3"
+    )
     t0 = time.perf_counter()
-    simulate(p, X0[:2], **opts)  # compile or load the cache
+    simulate(p, X0[:2], dt=dt, **opts)  # compile or load the cache
     t_compile = time.perf_counter() - t0
-    best = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        batch = simulate(p, X0, **opts)
-        best = min(best, time.perf_counter() - t0)
-    n = args.n_engine
-    eng_per_traj = best / n
-    # steps actually taken: a trajectory stops at its first event
-    done = np.where(batch.outcome == 0, steps, np.round(batch.t_event / args.dt)).sum()
     print(
-        f"engine  : {n} trajectories x {steps} RK4 steps in {best:.3f} s "
-        f"(best of 3; first call incl. compile/cache load {t_compile:.2f} s)"
+        f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} (1 min), "
+        f"numba {numba.__version__}, {numba.get_num_threads()} threads, threading layer "
+        f"{numba.threading_layer()}; first engine call (compile or cache load) "
+        f"{t_compile:.2f} s"
     )
-    print(f"          {n / best:,.0f} trajectories/s, {done / best:.3e} trajectory-steps/s")
-    print(f"          outcomes {dict((k_, v) for k_, v in batch.counts().items() if v)}")
+    rates: list[float] = []
 
-    t0 = time.perf_counter()
-    finals = []
-    nfev = 0
-    for i in range(n_ivp):
-        if args.rate is None:
-            sol = solve_ivp(user_rhs(p, k), (0.0, args.duration), X0[i], rtol=1e-6)
-            finals.append(sol.y[:, -1])
-            nfev += sol.nfev
+    # (a) continuous control at dt
+    print(f"\n(a) continuous control, engine dt {dt:g} s")
+    t_eng, batch = best_of(3, lambda: simulate(p, X0, dt=dt, **opts))
+    rates.append(engine_line(n_eng, steps, dt, t_eng, batch))
+    stop = stop_times(batch, T, n_ivp)
+    t_ivp, (ivp_final, nfev) = best_of(3, lambda: ivp_set(p, k, X0, stop, None, rtol=1e-6))
+    print(
+        f"  solve_ivp : {n_ivp} trajectories (RK45, rtol 1e-6) in {t_ivp:.3f} s: "
+        f"{n_ivp / t_ivp:,.1f} trajectories/s, {nfev:.0f} rhs calls each"
+    )
+    ratio_a = (t_ivp / n_ivp) / (t_eng / n_eng)
+    diff_a = agreement(batch, ivp_final, n_ivp)
+    print(f"  speed ratio per trajectory: {ratio_a:,.0f}x")
+
+    # (b) matched accuracy
+    print("\n(b) continuous control, matched accuracy against DOP853 rtol 1e-12 atol 1e-14")
+    ref, _ = ivp_set(p, k, X0, stop, None, method="DOP853", rtol=1e-12, atol=1e-14)
+    err_ivp = max_err(ivp_final, ref)
+    err_dt = max_err(batch.final_state[:n_ivp], ref)
+    chosen, err_eng = dt, err_dt
+    for cand in DT_LADDER:
+        if abs(round(T / cand) * cand - T) > 1e-9 * T or cand <= dt:
             continue
-        # sampled-data: hold u over each period, restart the integrator at each sample
-        held = [0.0]
-        f = user_rhs(p, k, held)
-        x = X0[i].copy()
-        period = 1.0 / args.rate
-        for j in range(round(args.duration * args.rate)):
-            held[0] = min(max(k @ x[[0, 1, 3, 4, 5]], -p.u0), p.u0)
-            sol = solve_ivp(f, (j * period, (j + 1) * period), x, rtol=1e-6)
-            x = sol.y[:, -1]
-            nfev += sol.nfev
-        finals.append(x)
-    t_ivp = time.perf_counter() - t0
-    ivp_per_traj = t_ivp / n_ivp
+        trial = simulate(p, X0[:n_ivp], dt=cand, **opts)
+        if not np.array_equal(trial.outcome, batch.outcome[:n_ivp]):
+            continue
+        e = max_err(trial.final_state, ref)
+        if e <= err_ivp:
+            chosen, err_eng = cand, e
+            break
     print(
-        f"solve_ivp: {n_ivp} trajectories (RK45, rtol 1e-6) in {t_ivp:.3f} s, "
-        f"{n_ivp / t_ivp:,.1f} trajectories/s, {nfev / n_ivp:.0f} rhs calls each"
+        f"  final-state error vs reference: solve_ivp RK45 rtol 1e-6 {err_ivp:.2e}; "
+        f"engine dt {chosen:g} s {err_eng:.2e} (coarsest of {DT_LADDER[0]:g} ... {dt:g} s "
+        f"within solve_ivp's error); engine dt {dt:g} s {err_dt:.2e}"
     )
+    steps_b = round(T / chosen)
+    t_b, batch_b = best_of(3, lambda: simulate(p, X0, dt=chosen, **opts))
+    engine_line(n_eng, steps_b, chosen, t_b, batch_b)
+    ratio_b = (t_ivp / n_ivp) / (t_b / n_eng)
+    print(f"  speed ratio per trajectory at matched accuracy: {ratio_b:,.0f}x")
 
-    # compare where the engine ran to the end (it stops at an event; solve_ivp does not)
-    ran = batch.outcome[:n_ivp] == 0
-    diff = np.abs(np.array(finals) - batch.final_state[:n_ivp])[ran]
-    red = [0, 1, 3, 4, 5]
-    worst = diff[:, red].max() if ran.any() else 0.0
+    # (c) sampled-data control, zero-order hold
+    ratios_c = []
+    for rate in (1000.0, 200.0):
+        print(f"\n(c) sampled-data control at {rate:g} Hz (zero-order hold), engine dt {dt:g} s")
+        t_e, bz = best_of(3, lambda rate=rate: simulate(p, X0, dt=dt, rate=rate, **opts))
+        rates.append(engine_line(n_eng, steps, dt, t_e, bz))
+        nz = n_zoh if rate >= 1000.0 else 2 * n_zoh
+        stop_z = stop_times(bz, T, nz)
+        t_i, (fz, nfev_z) = best_of(
+            3, lambda rate=rate, s_=stop_z: ivp_set(p, k, X0, s_, rate, rtol=1e-6)
+        )
+        print(
+            f"  solve_ivp : {nz} trajectories, restarted at each of up to {round(T * rate)} "
+            f"samples (RK45, rtol 1e-6), in {t_i:.3f} s: {nz / t_i:,.2f} trajectories/s, "
+            f"{nfev_z:.0f} rhs calls each"
+        )
+        agreement(bz, fz, nz)
+        ratio = (t_i / nz) / (t_e / n_eng)
+        ratios_c.append(ratio)
+        print(f"  speed ratio per trajectory: {ratio:,.0f}x")
+
     print(
-        f"agreement: {ran.sum()} of {n_ivp} ran to the end; max |final state difference| "
-        f"over the reduced state {worst:.2e}; tolerance 1e-4"
+        f"\nsummary: trajectory-steps/s at dt {dt:g}: "
+        f"{', '.join(f'{r:.2e}' for r in rates)} (continuous, 1 kHz, 200 Hz; target >= 3e7)"
     )
-    ratio = ivp_per_traj / eng_per_traj
     print(
-        f"speed ratio per trajectory: {ratio:,.0f}x "
-        f"(target >= 1000x); trajectory-steps/s target >= 3e7: "
-        f"{'met' if done / best >= 3e7 else 'NOT met'}"
+        f"         per-trajectory speed vs solve_ivp: (a) {ratio_a:,.0f}x, "
+        f"(b) {ratio_b:,.0f}x, (c) 1 kHz {ratios_c[0]:,.0f}x, 200 Hz {ratios_c[1]:,.0f}x "
+        f"(target >= 1000x); load average now {os.getloadavg()[0]:.2f}"
     )
-    if worst > 1e-4:
+    if diff_a > 1e-4:
         raise SystemExit("final states disagree beyond 1e-4")
 
 
