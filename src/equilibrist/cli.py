@@ -180,6 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = register_region(sub, common)
     p.set_defaults(func=lambda args: args.region_func(args, _params(args)))
+
+    from .compare import register as register_compare
+    from .compare import run as run_compare
+
+    p = register_compare(sub, common)
+    p.set_defaults(func=lambda args: run_compare(args, _params(args)))
     return parser
 
 

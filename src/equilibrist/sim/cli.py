@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 
 __all__ = ["gains_from_option", "loop_setup", "register", "run"]
 
-_CONTROLLERS = ("paper-slow", "paper-fast")
+_CONTROLLERS = ("paper-slow", "paper-fast", "lqr", "saturation-aware")
 _MEASUREMENTS = ("ideal", "camera")
 _ESTIMATORS = ("fd", "observer")
 #: Default camera geometry z'_1, z'_2, h, k: markers at a quarter and three quarters of
@@ -156,6 +156,14 @@ def gains_from_option(text: str, params: RobotParams) -> NDArray[np.float64]:
         return paper_slow_gains(params)
     if text == "paper-fast":
         return paper_fast_gains(params)
+    if text == "lqr":
+        from ..design.lqr import lqr
+
+        return lqr(params).gains
+    if text == "saturation-aware":
+        from ..design.saturation import saturation_aware_gains
+
+        return saturation_aware_gains(params)
     parts = [s for s in text.replace(" ", "").split(",") if s]
     try:
         k = np.array([float(s) for s in parts])
