@@ -16,6 +16,7 @@ nav:
       - python-control: howto/python-control.md
       - Gymnasium: howto/gymnasium.md
   - Regions of attraction: regions.md
+  - Better controllers: controllers.md
   - Errata: errata.md
   - API reference:
       - api/index.md

@@ -51,6 +51,7 @@ def main() -> int:
         f"p99 wall {t['p99'] * 1e3:.3f} ms, p99 CPU {t['cpu_p99'] * 1e3:.3f} ms; "
         f"budget {period * 1e3:.1f} ms -> median uses {t['median'] / period:.1%} of the period"
     )
+    print(f"failed solves (LQR fallback): {mpc.fallbacks}")
     print(f"saturated dLQR law, for comparison: {lqr_step * 1e6:.2f} us per step")
     ok = t["median"] < period and t["cpu_p99"] < period
     print("within the 200 Hz period:", "yes" if ok else "NO")

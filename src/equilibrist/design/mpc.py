@@ -327,13 +327,13 @@ class MPCController:
         if prev is not None:
             s.warm_start(x=np.append(prev[1:], prev[-1]))
         t0, c0 = time.perf_counter(), time.thread_time()
-        res = s.solve()
+        res = s.solve(raise_error=False)  # a failed solve falls back to LQR below
         self.solve_times.append(time.perf_counter() - t0)
         self.cpu_times.append(time.thread_time() - c0)
         self.iterations.append(int(res.info.iter))
         ok = res.info.status_val in (
-            osqp.constant("OSQP_SOLVED"),
-            osqp.constant("OSQP_SOLVED_INACCURATE"),
+            osqp.SolverStatus.OSQP_SOLVED,
+            osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
         )
         if not ok or res.x is None or not np.all(np.isfinite(res.x)):
             self.fallbacks += 1
