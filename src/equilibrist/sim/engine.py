@@ -177,6 +177,112 @@ class Batch:
         return plot_run(self, path, index=index)
 
 
+def validated_x0(x0: ArrayLike) -> NDArray[np.float64]:
+    """Initial states as a C-contiguous (N, 6) float array; ParameterError otherwise."""
+    X0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    if X0.ndim != 2 or X0.shape[1] != 6:
+        raise ParameterError(f"`x0` must have shape (6,) or (N, 6), got {np.shape(x0)}", field="x0")
+    if not np.all(np.isfinite(X0)):
+        raise ParameterError("`x0` must be finite", field="x0")
+    return np.ascontiguousarray(X0)
+
+
+@dataclass(frozen=True)
+class RunTiming:
+    """Step counts derived from validated run options."""
+
+    n_steps: int
+    ctrl_every: int
+    """RK4 steps per control sample (0: continuous control)."""
+    save_every: int
+    """Steps between records (0: record nothing)."""
+    n_save: int
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def validated_run_options(
+    *,
+    dt: float,
+    duration: float,
+    rate: float | None,
+    delay: int,
+    quantization: float,
+    board_half_length: float,
+    mu_board: float,
+    mu_floor: float,
+    converge_tol: float,
+    converge_tol_phi_dot: float,
+    hold_time: float,
+    fall_angle: float,
+    diverge_limit: float,
+    save_every: int | None,
+    require_rate: bool = False,
+) -> RunTiming:
+    """Check the options shared by :func:`simulate` and ``simulate_loop``.
+
+    Raises
+    ------
+    ParameterError
+        Naming the option, its value and what is allowed.
+    """
+    _check("dt", dt, math.isfinite(dt) and dt > 0, "> 0 (s)")
+    _check("duration", duration, math.isfinite(duration) and duration >= 0, ">= 0 (s)")
+    n_steps = round(duration / dt)
+    _check(
+        "duration",
+        duration,
+        abs(n_steps * dt - duration) <= 1e-9 * max(duration, dt),
+        f"a whole number of steps `dt` = {dt!r}",
+    )
+    if rate is None and not require_rate:
+        ctrl_every = 0
+    else:
+        ok = isinstance(rate, int | float) and math.isfinite(rate) and rate > 0
+        _check("rate", rate, ok, "> 0 (Hz)" if require_rate else "> 0 (Hz) or None")
+        ratio = 1.0 / (rate * dt)
+        ctrl_every = round(ratio)
+        _check(
+            "rate",
+            rate,
+            ctrl_every >= 1 and abs(ratio - ctrl_every) <= 1e-9 * ratio,
+            f"such that 1/(rate dt) is a whole number >= 1 (dt = {dt!r} s, so rate in "
+            f"{{{1 / dt:g}, {1 / (2 * dt):g}, {1 / (3 * dt):g}, ...}} Hz)",
+        )
+    _check("delay", delay, _is_int(delay) and delay >= 0, "an integer >= 0")
+    _check("delay", delay, delay == 0 or ctrl_every > 0, "0 for continuous control (give `rate`)")
+    _check(
+        "quantization",
+        quantization,
+        math.isfinite(quantization) and quantization >= 0,
+        ">= 0 (V)",
+    )
+    _check("board_half_length", board_half_length, board_half_length > 0, "> 0 (m)")
+    _check("mu_board", mu_board, mu_board >= 0, ">= 0 (inf allowed)")
+    _check("mu_floor", mu_floor, mu_floor >= 0, ">= 0 (inf allowed)")
+    _check("converge_tol", converge_tol, converge_tol >= 0, ">= 0")
+    _check("converge_tol_phi_dot", converge_tol_phi_dot, converge_tol_phi_dot >= 0, ">= 0")
+    _check("hold_time", hold_time, math.isfinite(hold_time) and hold_time >= 0, ">= 0 (s)")
+    _check("fall_angle", fall_angle, fall_angle > 0, "> 0 (rad)")
+    _check("diverge_limit", diverge_limit, diverge_limit > 0, "> 0 (rad/s)")
+    if save_every is None:
+        return RunTiming(n_steps=n_steps, ctrl_every=ctrl_every, save_every=0, n_save=0)
+    _check(
+        "save_every",
+        save_every,
+        _is_int(save_every) and save_every >= 1,
+        "an integer >= 1 or None",
+    )
+    return RunTiming(
+        n_steps=n_steps,
+        ctrl_every=ctrl_every,
+        save_every=int(save_every),
+        n_save=n_steps // int(save_every) + 1,
+    )
+
+
 def simulate(
     params: RobotParams | Sequence[RobotParams] | ArrayLike,
     x0: ArrayLike,
@@ -268,13 +374,8 @@ def simulate(
     >>> b.outcome_names
     ['converged']
     """
-    X0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    if X0.ndim != 2 or X0.shape[1] != 6:
-        raise ParameterError(f"`x0` must have shape (6,) or (N, 6), got {np.shape(x0)}", field="x0")
-    if not np.all(np.isfinite(X0)):
-        raise ParameterError("`x0` must be finite", field="x0")
+    X0 = validated_x0(x0)
     n = X0.shape[0]
-    X0 = np.ascontiguousarray(X0)
     P = params_matrix(params, n)
     K = np.asarray(gains, dtype=float)
     if K.shape == (5,):
@@ -287,44 +388,24 @@ def simulate(
         )
     K = np.ascontiguousarray(K)
 
-    _check("dt", dt, math.isfinite(dt) and dt > 0, "> 0 (s)")
-    _check("duration", duration, math.isfinite(duration) and duration >= 0, ">= 0 (s)")
-    n_steps = round(duration / dt)
-    _check(
-        "duration",
-        duration,
-        abs(n_steps * dt - duration) <= 1e-9 * max(duration, dt),
-        f"a whole number of steps `dt` = {dt!r}",
+    timing = validated_run_options(
+        dt=dt,
+        duration=duration,
+        rate=rate,
+        delay=delay,
+        quantization=quantization,
+        board_half_length=board_half_length,
+        mu_board=mu_board,
+        mu_floor=mu_floor,
+        converge_tol=converge_tol,
+        converge_tol_phi_dot=converge_tol_phi_dot,
+        hold_time=hold_time,
+        fall_angle=fall_angle,
+        diverge_limit=diverge_limit,
+        save_every=save_every,
     )
-    if rate is None:
-        ctrl_every = 0
-    else:
-        _check("rate", rate, math.isfinite(rate) and rate > 0, "> 0 (Hz) or None")
-        ratio = 1.0 / (rate * dt)
-        ctrl_every = round(ratio)
-        _check(
-            "rate",
-            rate,
-            ctrl_every >= 1 and abs(ratio - ctrl_every) <= 1e-9 * ratio,
-            f"such that 1/(rate dt) is a whole number >= 1 (dt = {dt!r} s, so rate in "
-            f"{{{1 / dt:g}, {1 / (2 * dt):g}, {1 / (3 * dt):g}, ...}} Hz)",
-        )
-    _check("delay", delay, isinstance(delay, int | np.integer) and delay >= 0, "an integer >= 0")
-    _check("delay", delay, delay == 0 or ctrl_every > 0, "0 for continuous control (give `rate`)")
-    _check(
-        "quantization",
-        quantization,
-        math.isfinite(quantization) and quantization >= 0,
-        ">= 0 (V)",
-    )
-    _check("board_half_length", board_half_length, board_half_length > 0, "> 0 (m)")
-    _check("mu_board", mu_board, mu_board >= 0, ">= 0 (inf allowed)")
-    _check("mu_floor", mu_floor, mu_floor >= 0, ">= 0 (inf allowed)")
-    _check("converge_tol", converge_tol, converge_tol >= 0, ">= 0")
-    _check("converge_tol_phi_dot", converge_tol_phi_dot, converge_tol_phi_dot >= 0, ">= 0")
-    _check("hold_time", hold_time, math.isfinite(hold_time) and hold_time >= 0, ">= 0 (s)")
-    _check("fall_angle", fall_angle, fall_angle > 0, "> 0 (rad)")
-    _check("diverge_limit", diverge_limit, diverge_limit > 0, "> 0 (rad/s)")
+    n_steps, ctrl_every = timing.n_steps, timing.ctrl_every
+    save_every_i, n_save = timing.save_every, timing.n_save
     bias = np.zeros(5) if measurement_bias is None else np.asarray(measurement_bias, float)
     scale = np.zeros(5) if measurement_scale is None else np.asarray(measurement_scale, float)
     for name, arr in (("measurement_bias", bias), ("measurement_scale", scale)):
@@ -334,17 +415,6 @@ def simulate(
                 f"got {arr.tolist()!r}",
                 field=name,
             )
-    if save_every is None:
-        save_every_i, n_save = 0, 0
-    else:
-        _check(
-            "save_every",
-            save_every,
-            isinstance(save_every, int | np.integer) and save_every >= 1,
-            "an integer >= 1 or None",
-        )
-        save_every_i = int(save_every)
-        n_save = n_steps // save_every_i + 1
 
     fopt = np.empty(kn.N_FOPT)
     fopt[kn.F_DT] = dt

@@ -46,10 +46,11 @@ from .engine import (
     RECORD_COLUMNS,
     Batch,
     Outcome,
-    _check,
     compiled_contact_forces,
     compiled_rhs,
     params_matrix,
+    validated_run_options,
+    validated_x0,
 )
 from .measurement import IdealMeasurement, Measurement
 
@@ -223,11 +224,7 @@ hold_time, fall_angle, diverge_limit, save_every
         raise ParameterError(
             f"`params` must be one RobotParams, got {type(params).__name__}", field="params"
         )
-    X0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    if X0.ndim != 2 or X0.shape[1] != 6:
-        raise ParameterError(f"`x0` must have shape (6,) or (N, 6), got {np.shape(x0)}", field="x0")
-    if not np.all(np.isfinite(X0)):
-        raise ParameterError("`x0` must be finite", field="x0")
+    X0 = validated_x0(x0)
     n = X0.shape[0]
     if backend not in BACKENDS:
         raise ParameterError(
@@ -244,55 +241,25 @@ hold_time, fall_angle, diverge_limit, save_every
             )
     measurement = IdealMeasurement() if measurement is None else measurement
 
-    _check("dt", dt, math.isfinite(dt) and dt > 0, "> 0 (s)")
-    _check("duration", duration, math.isfinite(duration) and duration >= 0, ">= 0 (s)")
-    n_steps = round(duration / dt)
-    _check(
-        "duration",
-        duration,
-        abs(n_steps * dt - duration) <= 1e-9 * max(duration, dt),
-        f"a whole number of steps `dt` = {dt!r}",
+    timing = validated_run_options(
+        dt=dt,
+        duration=duration,
+        rate=rate,
+        delay=delay,
+        quantization=quantization,
+        board_half_length=board_half_length,
+        mu_board=mu_board,
+        mu_floor=mu_floor,
+        converge_tol=converge_tol,
+        converge_tol_phi_dot=converge_tol_phi_dot,
+        hold_time=hold_time,
+        fall_angle=fall_angle,
+        diverge_limit=diverge_limit,
+        save_every=save_every,
+        require_rate=True,
     )
-    _check(
-        "rate", rate, isinstance(rate, int | float) and math.isfinite(rate) and rate > 0, "> 0 (Hz)"
-    )
-    ratio = 1.0 / (rate * dt)
-    ctrl_every = round(ratio)
-    _check(
-        "rate",
-        rate,
-        ctrl_every >= 1 and abs(ratio - ctrl_every) <= 1e-9 * ratio,
-        f"such that 1/(rate dt) is a whole number >= 1 (dt = {dt!r} s, so rate in "
-        f"{{{1 / dt:g}, {1 / (2 * dt):g}, {1 / (3 * dt):g}, ...}} Hz)",
-    )
-    _check(
-        "delay",
-        delay,
-        isinstance(delay, int | np.integer) and not isinstance(delay, bool) and delay >= 0,
-        "an integer >= 0",
-    )
-    _check(
-        "quantization", quantization, math.isfinite(quantization) and quantization >= 0, ">= 0 (V)"
-    )
-    _check("board_half_length", board_half_length, board_half_length > 0, "> 0 (m)")
-    _check("mu_board", mu_board, mu_board >= 0, ">= 0 (inf allowed)")
-    _check("mu_floor", mu_floor, mu_floor >= 0, ">= 0 (inf allowed)")
-    _check("converge_tol", converge_tol, converge_tol >= 0, ">= 0")
-    _check("converge_tol_phi_dot", converge_tol_phi_dot, converge_tol_phi_dot >= 0, ">= 0")
-    _check("hold_time", hold_time, math.isfinite(hold_time) and hold_time >= 0, ">= 0 (s)")
-    _check("fall_angle", fall_angle, fall_angle > 0, "> 0 (rad)")
-    _check("diverge_limit", diverge_limit, diverge_limit > 0, "> 0 (rad/s)")
-    if save_every is None:
-        save_every_i, n_save = 0, 0
-    else:
-        _check(
-            "save_every",
-            save_every,
-            isinstance(save_every, int | np.integer) and save_every >= 1,
-            "an integer >= 1 or None",
-        )
-        save_every_i = int(save_every)
-        n_save = n_steps // save_every_i + 1
+    n_steps, ctrl_every = timing.n_steps, timing.ctrl_every
+    save_every_i, n_save = timing.save_every, timing.n_save
     if seed is not None and (
         isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
     ):
