@@ -177,3 +177,22 @@ def test_simulate_unrecoverable_start_reports_outcome(tmp_path, capsys):
 def test_simulate_bad_options(tmp_path, capsys, argv, fragments):
     _assert_one_line_error(*_run(capsys, *argv, "--out", str(tmp_path / "x")), *fragments)
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["design", "--poles", ",,,"], "comma-separated numbers"),
+        (["design", "--poles", "-1e300,-2,-3,-4,-5"], "cannot be realised"),
+        (["design", "--k4-zero", "--poles", "-1e-300,-2e-300,-3e-300,-4e-300,-5e-300"], "chi"),
+        (["params", "--params", ""], "cannot read"),
+        (["params", "--write", ""], "cannot write"),
+    ],
+)
+def test_degenerate_inputs_are_refused(capsys, argv, fragment):
+    _assert_one_line_error(*_run(capsys, *argv), fragment)
+
+
+def test_usage_errors_use_the_documented_prefix(capsys):
+    code, _, err = _run(capsys, "design", "--poles", "x")
+    assert code == 2 and err.startswith("equilibrist: error: design: argument --poles")

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .errors import EquilibristError
+from .errors import DesignError, EquilibristError
 from .params import RobotParams, load_params, save_params
 
 __all__ = ["main"]
@@ -23,7 +23,8 @@ class _Parser(argparse.ArgumentParser):
     """ArgumentParser whose errors are one line and raise instead of exiting."""
 
     def error(self, message: str):  # type: ignore[override]
-        raise _UsageError(f"{self.prog}: {message}")
+        sub = self.prog.removeprefix("equilibrist").strip()
+        raise _UsageError(f"equilibrist: error: {sub + ': ' if sub else ''}{message}")
 
 
 class _UsageError(Exception):
@@ -32,7 +33,7 @@ class _UsageError(Exception):
 
 def _float_list(text: str) -> list[float]:
     try:
-        values = [float(v) for v in text.replace(" ", "").split(",") if v]
+        values = [float(v) for v in text.replace(" ", "").split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected comma-separated numbers like -1,-1.01,-1.02,-1.03,-1.04, got {text!r}"
@@ -41,7 +42,7 @@ def _float_list(text: str) -> list[float]:
 
 
 def _params(args: argparse.Namespace) -> RobotParams:
-    return load_params(args.params) if args.params else RobotParams()
+    return load_params(args.params) if args.params is not None else RobotParams()
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -60,7 +61,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _cmd_params(args: argparse.Namespace) -> int:
     p = _params(args)
-    if args.write:
+    if args.write is not None:
         save_params(p, args.write)
         print(f"wrote {args.write}")
         return 0
@@ -86,13 +87,24 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     p = _params(args)
     if args.k4_zero:
-        base = args.poles or list(PAPER_FAST_BASE_POLES)
+        base = list(PAPER_FAST_BASE_POLES) if args.poles is None else args.poles
         res = k4_zero_design(p, base)
         gains, poles, chi = res.gains, list(res.poles), res.chi
     else:
-        poles = args.poles or list(PAPER_SLOW_POLES)
+        poles = list(PAPER_SLOW_POLES) if args.poles is None else args.poles
         gains, chi = paper_gains(p, poles), None
-    achieved = np.sort(np.linalg.eigvals(closed_loop_matrix(p, gains)).real)
+    ev = np.linalg.eigvals(closed_loop_matrix(p, gains))
+    achieved = np.sort(ev.real)
+    # The closed form is exact, but a closed loop with gains of 1e300 cannot be
+    # evaluated in floating point: refuse what the eigenvalues do not confirm.
+    want = np.sort(np.asarray(poles, dtype=float))
+    mismatch = np.max(np.abs(achieved - want) / np.abs(want)) if np.all(np.isfinite(ev)) else np.inf
+    if not mismatch <= 1e-3 or np.any(ev.real >= 0):
+        raise DesignError(
+            f"`--poles` {sorted(float(x) for x in poles)} cannot be realised in floating "
+            f"point: the closed loop's eigenvalues are {achieved.tolist()} (gains up to "
+            f"{np.max(np.abs(gains)):.3g} V per unit); choose poles of moderate size"
+        )
     out = {
         "gains": {f"k{i + 1}": float(g) for i, g in enumerate(gains)},
         "poles_requested": sorted(float(x) for x in poles),

@@ -165,7 +165,17 @@ def paper_gains(params: RobotParams, poles: ArrayLike) -> NDArray[np.float64]:
         If the poles are not five distinct negative real numbers.
     """
     s = _check_poles(poles)
-    return gains_from_kappa(params, kappa_from_coeffs(params, char_poly_coeffs(s)))
+    try:
+        with np.errstate(all="raise"):
+            k = gains_from_kappa(params, kappa_from_coeffs(params, char_poly_coeffs(s)))
+    except FloatingPointError:
+        k = np.full(5, np.inf)
+    if not np.all(np.isfinite(k)):
+        raise DesignError(
+            f"`poles` {s.tolist()} overflow the closed form (3.7), (4.4): the gains are not "
+            "representable; choose poles of moderate size"
+        )
+    return k
 
 
 def z_c_bar(params: RobotParams) -> float:
@@ -214,7 +224,13 @@ def k4_zero_design(params: RobotParams, base_poles: ArrayLike) -> K4ZeroDesign:
         )
     a_bar = char_poly_coeffs(s)
     d = d_coefficients(params)
-    chi = float(np.sqrt(d["d43"] * a_bar[2] / (d["d45"] * a_bar[4])))
+    with np.errstate(all="ignore"):
+        chi = float(np.sqrt(d["d43"] * a_bar[2] / (d["d45"] * a_bar[4])))
+    if not (np.isfinite(chi) and chi > 0):
+        raise DesignError(
+            f"`base_poles` {s.tolist()} give no finite scale chi in (4.8): choose poles of "
+            "moderate size"
+        )
     poles = chi * s
     gains = paper_gains(params, poles)  # k4 vanishes up to rounding (tested)
     return K4ZeroDesign(chi=chi, base_poles=tuple(s), poles=tuple(poles), gains=gains)

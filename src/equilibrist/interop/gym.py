@@ -51,7 +51,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..analysis.stabilizability import alpha_range
 from ..errors import ParameterError
-from ..model.kinematics import points
 from ..params import RobotParams
 from ..sim.engine import DEFAULT_BOARD_HALF_LENGTH, DEFAULT_MU, Outcome
 from ..sim.stepper import RUNNING, Stepper
@@ -525,7 +524,8 @@ class EquilibristVectorEnv(VectorEnv):
 
 
 class _Renderer:
-    """Side view of the robot from a plain state array (matplotlib, no pyplot)."""
+    """Side view of the robot from a plain state array: the package's one drawing,
+    :class:`equilibrist.viz.drawing.RobotArtist`, on an Agg canvas (no pyplot)."""
 
     size_px = 480
 
@@ -533,44 +533,34 @@ class _Renderer:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
+        from ..viz.drawing import RobotArtist
+
         self.params = params
         self.half = board_half_length if math.isfinite(board_half_length) else 1.0
         dpi = 96
         self.fig = Figure(figsize=(self.size_px / dpi, self.size_px / dpi), dpi=dpi)
         self.canvas = FigureCanvasAgg(self.fig)
         self.ax = self.fig.add_axes((0, 0, 1, 1))
+        self.ax.axis("off")
+        self.artist = RobotArtist(self.ax, params, board_half_length=self.half, labels=False)
+        self.clock = self.ax.text(0.02, 0.96, "", transform=self.ax.transAxes, va="top")
 
     def draw(self, state: NDArray, t: float) -> NDArray[np.uint8]:
-        from matplotlib.patches import Circle
+        from ..viz.geometry import robot_geometry, view_windows
 
-        p = self.params
         x = np.nan_to_num(np.asarray(state, dtype=float))
-        alpha, beta, phi = x[0], x[1], x[2]
-        pts = points(p, alpha, beta)
-        o, bpt, g = pts["O_prime"], pts["B"], pts["G"]
-        along = np.array([math.cos(alpha), math.sin(alpha)])
-        span = 1.2 * max(p.l, self.half) + 2 * p.R
-        ax = self.ax
-        ax.clear()
-        ax.set_xlim(g[0] - 0.6 * span, g[0] + 0.6 * span)
-        ax.set_ylim(-0.1 * span, 1.1 * span)
-        ax.set_aspect("equal")
-        ax.axis("off")
-        ax.axhline(0.0, color="0.3", lw=2)
-        ax.add_patch(Circle(tuple(g), p.R, fc="0.75", ec="k"))
-        ends = np.stack([o - self.half * along, o + self.half * along])
-        ax.plot(ends[:, 0], ends[:, 1], color="saddlebrown", lw=4)
-        ax.plot([o[0], bpt[0]], [o[1], bpt[1]], color="k", lw=2)
-        r_w = 0.12 * p.l
-        ax.add_patch(Circle(tuple(bpt), r_w, fc="steelblue", ec="k", alpha=0.8))
-        spoke = alpha + phi + math.pi / 2
-        ax.plot(
-            [bpt[0], bpt[0] + r_w * math.cos(spoke)],
-            [bpt[1], bpt[1] + r_w * math.sin(spoke)],
-            color="w",
-            lw=2,
+        self.artist.update(x)
+        geom = robot_geometry(self.params, x[None, :], board_half_length=self.half)
+        window = view_windows(
+            self.params,
+            geom,
+            board_half_length=self.half,
+            flywheel_radius=self.artist.flywheel_radius,
+            follow=True,
+            aspect=1.0,
         )
-        ax.text(0.02, 0.96, f"t = {t:.2f} s", transform=ax.transAxes, va="top")
+        self.artist.set_window(np.asarray(window).reshape(-1, 4)[0])
+        self.clock.set_text(f"t = {t:.2f} s")
         self.canvas.draw()
         return np.asarray(self.canvas.buffer_rgba())[:, :, :3].copy()
 
