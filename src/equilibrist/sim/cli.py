@@ -15,18 +15,21 @@ on the measured state, on finite-difference velocities or on an observer's estim
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ParameterError
+from ..errors import OutputError, ParameterError
 from ..params import RobotParams
 
 if TYPE_CHECKING:
     from .controllers import Controller
+    from .engine import Batch, RunTiming
     from .measurement import Measurement
 
 __all__ = ["gains_from_option", "loop_setup", "register", "run"]
@@ -37,15 +40,33 @@ _ESTIMATORS = ("fd", "observer")
 #: Default camera geometry z'_1, z'_2, h, k: markers at a quarter and three quarters of
 #: the 1 m rod of section 7, the camera 2 m away, the image in metres (k = 1).
 _CAMERA_GEOMETRY = (0.25, 0.75, 2.0, 1.0)
+#: The camera's list options: attribute, option, value names (for the message) and the
+#: default when the option is not given.
+_CAMERA_LISTS: tuple[tuple[str, str, str, tuple[float, ...]], ...] = (
+    ("camera_geometry", "--camera-geometry", "z1,z2,h,k", _CAMERA_GEOMETRY),
+    ("camera_deltas", "--camera-deltas", "d1,d2,d3 (rad)", (0.0, 0.0, 0.0)),
+    ("camera_bias", "--camera-bias", "d_alpha,d_beta (rad)", (0.0, 0.0)),
+    ("camera_scale", "--camera-scale", "dp_alpha,dp_beta", (0.0, 0.0)),
+)
 #: Options that only make sense with the camera.
 _CAMERA_OPTIONS = (
     ("noise", "--noise"),
     ("encoder_noise", "--encoder-noise"),
-    ("camera_geometry", "--camera-geometry"),
-    ("camera_deltas", "--camera-deltas"),
-    ("camera_bias", "--camera-bias"),
-    ("camera_scale", "--camera-scale"),
+    *((attr, option) for attr, option, _, _ in _CAMERA_LISTS),
 )
+#: Options of the library's run checks, by the name the library gives them.
+_RUN_OPTIONS = {
+    "dt": "--dt",
+    "duration": "--duration",
+    "rate": "--rate",
+    "delay": "--delay",
+    "quantization": "--quantization",
+    "save_every": "--save-every",
+}
+#: ``--save-every`` when not given (fewer for runs shorter than this many steps).
+_DEFAULT_SAVE_EVERY = 10
+#: The files ``simulate`` writes, in this order; the PNG last, and only with matplotlib.
+_OUTPUT_NAMES = ("trajectory.csv", "trajectory.npz", "summary.json", "trajectory.png")
 
 
 def register(
@@ -141,9 +162,14 @@ def register(
         help="proportional errors dp_alpha, dp_beta of the angle estimates (each > -1)",
     )
     g.add_argument("--seed", type=int, default=None, help="seed of the noise (default 0)")
-    p.add_argument("--save-every", type=int, default=10, help="record every n-th step")
+    p.add_argument(
+        "--save-every",
+        type=int,
+        default=None,
+        help=f"record every n-th step (default {_DEFAULT_SAVE_EVERY}, at most the number of steps)",
+    )
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
-    p.add_argument("--out", type=Path, default=Path("sim-out"), help="output directory")
+    p.add_argument("--out", default="sim-out", help="output directory (default ./sim-out)")
     p.set_defaults(func=run)
     return p
 
@@ -185,19 +211,23 @@ def _require(option: str, value: object, ok: bool, allowed: str) -> None:
 
 
 def run(args: argparse.Namespace, params: RobotParams) -> int:
-    """Run ``simulate`` and print the outcome and the files written; returns 0."""
+    """Run ``simulate`` and print the outcome and the files written; returns 0.
+
+    Every option is checked, and the output folder created, before the simulation
+    starts; the files are written all or none.
+
+    Raises
+    ------
+    ParameterError
+        For an invalid option, naming it, its value and what is allowed.
+    OutputError
+        If ``--out`` cannot hold the files (nothing is left written).
+    """
     from .engine import Outcome, simulate
-    from .io import write_csv, write_npz, write_summary
 
     gains = gains_from_option(args.controller, params)
     x0 = [args.alpha0, args.beta0, 0.0, args.alpha_dot0, args.beta_dot0, args.phi_dot0]
-    for opt, v in zip(
-        ("--alpha0", "--beta0", "--alpha-dot0", "--beta-dot0", "--phi-dot0"),
-        (args.alpha0, args.beta0, args.alpha_dot0, args.beta_dot0, args.phi_dot0),
-        strict=True,
-    ):
-        _require(opt, v, math.isfinite(v), "finite")
-    _require("--alpha0", args.alpha0, abs(args.alpha0) < math.pi / 2, "in (-pi/2, pi/2) rad")
+    _check_initial_state(args, params)
     _require("--dt", args.dt, math.isfinite(args.dt) and 0 < args.dt <= 0.1, "in (0, 0.1] s")
     _require(
         "--duration",
@@ -205,81 +235,57 @@ def run(args: argparse.Namespace, params: RobotParams) -> int:
         math.isfinite(args.duration) and 0 < args.duration <= 3600,
         "in (0, 3600] s",
     )
-    if args.rate is not None:
-        ok = math.isfinite(args.rate) and args.rate > 0
-        ratio = 1.0 / (args.rate * args.dt) if ok else 0.0
-        ok = ok and round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
-        _require(
-            "--rate",
-            args.rate,
-            ok,
-            f"> 0 Hz with 1/(rate dt) a whole number >= 1 (at --dt {args.dt:g}: "
-            f"{1 / args.dt:g}, {1 / (2 * args.dt):g}, {1 / (3 * args.dt):g}, ... Hz)",
-        )
-    _require("--delay", args.delay, args.delay >= 0, "an integer >= 0 (samples)")
-    _require(
-        "--delay",
-        args.delay,
-        args.delay == 0 or args.rate is not None,
-        "0 without --rate (delay is counted in control samples)",
-    )
     _require(
         "--quantization",
         args.quantization,
         math.isfinite(args.quantization) and 0 <= args.quantization <= params.u0,
         f"in [0, u0 = {params.u0:g}] V",
     )
-    _require("--save-every", args.save_every, args.save_every >= 1, "an integer >= 1")
-    steps = round(args.duration / args.dt)
-    _require(
-        "--duration",
-        args.duration,
-        abs(steps * args.dt - args.duration) <= 1e-9 * args.duration,
-        f"a whole number of --dt {args.dt:g} s steps",
-    )
-
-    if _uses_loop(args):
-        from .loop import simulate_loop
-
+    _require("--out", args.out, str(args.out).strip() != "", "a folder path, not empty")
+    timing = _run_timing(args)
+    duration = timing.n_steps * args.dt
+    save_every = timing.save_every
+    loop = _uses_loop(args)
+    if loop:
         controller, measurement = loop_setup(args, params, gains)
-        batch = simulate_loop(
-            params,
-            x0,
-            controller,
-            measurement=measurement,
-            duration=steps * args.dt,
-            dt=args.dt,
-            rate=args.rate,
-            delay=args.delay,
-            quantization=args.quantization,
-            save_every=args.save_every,
-            seed=args.seed if args.seed is not None else 0,
-        )
-    else:
-        batch = simulate(
-            params,
-            x0,
-            gains=gains,
-            duration=steps * args.dt,
-            dt=args.dt,
-            rate=args.rate,
-            delay=args.delay,
-            quantization=args.quantization,
-            save_every=args.save_every,
-        )
     out = Path(args.out)
-    written = [
-        write_csv(batch, out / "trajectory.csv"),
-        write_npz(batch, out / "trajectory.npz"),
-        write_summary(batch, out / "summary.json"),
-    ]
-    if not args.no_plot:
-        try:
-            from .plot import plot_run
+    names = _OUTPUT_NAMES if not args.no_plot else _OUTPUT_NAMES[:-1]
+    created = _prepare_out(out, names)
+    try:
+        if loop:
+            from .loop import simulate_loop
 
-            written.append(plot_run(batch, out / "trajectory.png"))
-        except ImportError as err:
-            print(f"note: no plot written ({err})")
+            batch = simulate_loop(
+                params,
+                x0,
+                controller,
+                measurement=measurement,
+                duration=duration,
+                dt=args.dt,
+                rate=args.rate,
+                delay=args.delay,
+                quantization=args.quantization,
+                save_every=save_every,
+                seed=args.seed if args.seed is not None else 0,
+            )
+        else:
+            batch = simulate(
+                params,
+                x0,
+                gains=gains,
+                duration=duration,
+                dt=args.dt,
+                rate=args.rate,
+                delay=args.delay,
+                quantization=args.quantization,
+                save_every=save_every,
+            )
+        written = _write_outputs(batch, out, plot=not args.no_plot)
+    except BaseException:
+        for folder in reversed(created):  # only folders this call made, and only if empty
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
     name = Outcome(int(batch.outcome[0])).name.lower()
     print(f"outcome: {name} at t = {batch.t_event[0]:.3f} s")
     for path in written:
@@ -287,12 +293,148 @@ def run(args: argparse.Namespace, params: RobotParams) -> int:
     return 0
 
 
+def _check_initial_state(args: argparse.Namespace, params: RobotParams) -> None:
+    """Refuse a start that has already ended: fallen, board on the floor, rolled off.
+
+    The library reports such a start as an outcome at t = 0 (a failed trajectory is
+    data); on the command line it is a mistake in the options.  The limits are those of
+    the engine's events for the default board, :data:`~.engine.DEFAULT_BOARD_HALF_LENGTH`.
+    """
+    from .contact import board_clearance
+    from .engine import DEFAULT_BOARD_HALF_LENGTH
+
+    for opt, v in zip(
+        ("--alpha0", "--beta0", "--alpha-dot0", "--beta-dot0", "--phi-dot0"),
+        (args.alpha0, args.beta0, args.alpha_dot0, args.beta_dot0, args.phi_dot0),
+        strict=True,
+    ):
+        _require(opt, v, math.isfinite(v), "finite")
+    alpha0, beta0 = args.alpha0, args.beta0
+    R, L = params.R, DEFAULT_BOARD_HALF_LENGTH
+    if R * abs(beta0) >= L:  # the engine's ROLLED_OFF
+        raise ParameterError(
+            f"`--beta0` = {beta0!r} puts the contact point off the board; with board "
+            f"half-length {L:g} m and R = {R:g} m |beta0| must be < {L / R:.4g} rad",
+            field="--beta0",
+            value=beta0,
+        )
+    _require("--alpha0", alpha0, abs(alpha0) < math.pi / 2, "in (-pi/2, pi/2) rad")
+    if board_clearance(params, alpha0, beta0, board_half_length=L) <= 0.0:  # FLOOR
+        # R (1 + cos a) + R b sin a - L |sin a| > 0  <=>  tan(|a|/2) < R / (L -+ R b)
+        upper = 2.0 * math.atan(R / (L - R * beta0))
+        lower = -2.0 * math.atan(R / (L + R * beta0))
+        allowed = (
+            f"|alpha0| must be < {upper:.4g} rad"
+            if beta0 == 0.0
+            else f"at `--beta0` = {beta0:g} alpha0 must be in ({lower:.4g}, {upper:.4g}) rad"
+        )
+        raise ParameterError(
+            f"`--alpha0` = {alpha0!r} puts the board end through the floor; with board "
+            f"half-length {L:g} m {allowed}",
+            field="--alpha0",
+            value=alpha0,
+        )
+
+
+def _run_timing(args: argparse.Namespace) -> RunTiming:
+    """The library's checks of the run's timing, with the command line's option names."""
+    from .engine import DEFAULT_BOARD_HALF_LENGTH, DEFAULT_MU, validated_run_options
+
+    def check(save_every: int | None) -> RunTiming:
+        # placeholders for the options the command does not set: only timing is checked
+        return validated_run_options(
+            dt=args.dt,
+            duration=args.duration,
+            rate=args.rate,
+            delay=args.delay,
+            quantization=args.quantization,
+            board_half_length=DEFAULT_BOARD_HALF_LENGTH,
+            mu_board=DEFAULT_MU,
+            mu_floor=DEFAULT_MU,
+            converge_tol=0.0,
+            converge_tol_phi_dot=0.0,
+            hold_time=0.0,
+            fall_angle=math.pi / 2,
+            diverge_limit=math.inf,
+            save_every=save_every,
+        )
+
+    try:
+        if args.save_every is not None:
+            return check(args.save_every)
+        steps = check(None).n_steps
+        return check(max(1, min(_DEFAULT_SAVE_EVERY, steps)))
+    except ParameterError as err:
+        if err.field not in _RUN_OPTIONS:
+            raise
+        text = re.sub(r"`(\w+)`", lambda m: f"`{_RUN_OPTIONS.get(m[1], m[1])}`", str(err))
+        raise ParameterError(text, field=_RUN_OPTIONS[err.field], value=err.value) from None
+
+
+def _prepare_out(out: Path, names: tuple[str, ...]) -> list[Path]:
+    """Create ``--out`` (and missing parents) to hold the files ``names``.
+
+    Returns the folders made, outermost first, for removal should the run fail.
+
+    Raises
+    ------
+    OutputError
+        If ``out`` is a file, cannot be created, or holds a folder where a file goes.
+    """
+    missing = [folder for folder in (out, *out.parents) if not folder.exists()][::-1]
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"`--out` must be a folder: {str(out)!r} is a file")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        for folder in reversed(missing):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise OutputError(
+            f"`--out` must be a folder that can be created: {str(out)!r} ({err.strerror})"
+        ) from None
+    for name in names:
+        if (out / name).is_dir():
+            for folder in reversed(missing):
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
+            raise OutputError(
+                f"`--out` must be a folder where {name} can be written: "
+                f"{str(out / name)!r} is a folder"
+            )
+    return missing
+
+
+def _write_outputs(batch: Batch, out: Path, *, plot: bool) -> list[Path]:
+    """Write the run's files into ``out``, all or none (see :func:`.io.write_together`)."""
+    from .io import write_csv, write_npz, write_summary, write_together
+
+    jobs = [
+        (out / "trajectory.csv", lambda p: write_csv(batch, p)),
+        (out / "trajectory.npz", lambda p: write_npz(batch, p)),
+        (out / "summary.json", lambda p: write_summary(batch, p)),
+    ]
+    if plot:
+        from .plot import plot_run, require_matplotlib
+
+        try:
+            require_matplotlib()
+        except ImportError as err:
+            print(f"note: no plot written ({err})")
+        else:
+            jobs.append((out / "trajectory.png", lambda p: plot_run(batch, p)))
+    try:
+        return write_together(jobs)
+    except OutputError as err:
+        raise OutputError(f"`--out` {str(out)!r}: {err}") from None
+
+
 def _uses_loop(args: argparse.Namespace) -> bool:
     names = ("measurement", "estimator", "seed", *(a for a, _ in _CAMERA_OPTIONS))
     return any(getattr(args, a, None) is not None for a in names)
 
 
-def _floats(option: str, text: str, count: int, what: str) -> list[float]:
+def _floats(option: str, text: str, count: int, what: str) -> tuple[float, ...]:
     parts = [s for s in text.replace(" ", "").split(",") if s]
     try:
         values = [float(s) for s in parts]
@@ -304,7 +446,17 @@ def _floats(option: str, text: str, count: int, what: str) -> list[float]:
             field=option,
             value=text,
         )
-    return values
+    return tuple(values)
+
+
+def _camera_lists(args: argparse.Namespace) -> dict[str, tuple[float, ...]]:
+    """Values of the camera's list options (:data:`_CAMERA_LISTS`), defaults filled in."""
+    return {
+        attr: default
+        if getattr(args, attr) is None
+        else _floats(option, getattr(args, attr), len(default), what)
+        for attr, option, what, default in _CAMERA_LISTS
+    }
 
 
 def loop_setup(
@@ -332,7 +484,7 @@ def loop_setup(
         args.rate is not None,
         "given (Hz) with the measurement options: the sensors and the estimator are sampled",
     )
-    kind = args.measurement or "ideal"
+    kind = "ideal" if args.measurement is None else args.measurement
     _require("--measurement", kind, kind in _MEASUREMENTS, f"one of {', '.join(_MEASUREMENTS)}")
     estimator = args.estimator
     _require(
@@ -356,26 +508,11 @@ def loop_setup(
     noise_alpha_beta = (0.0, 0.0)
     encoder_noise = args.encoder_noise or 0.0
     if kind == "camera":
-        z1, z2, h, k = (
-            _CAMERA_GEOMETRY
-            if args.camera_geometry is None
-            else _floats("--camera-geometry", args.camera_geometry, 4, "z1,z2,h,k")
-        )
-        d1, d2, d3 = (
-            (0.0, 0.0, 0.0)
-            if args.camera_deltas is None
-            else _floats("--camera-deltas", args.camera_deltas, 3, "d1,d2,d3 (rad)")
-        )
-        da, db = (
-            (0.0, 0.0)
-            if args.camera_bias is None
-            else _floats("--camera-bias", args.camera_bias, 2, "d_alpha,d_beta (rad)")
-        )
-        pa, pb = (
-            (0.0, 0.0)
-            if args.camera_scale is None
-            else _floats("--camera-scale", args.camera_scale, 2, "dp_alpha,dp_beta")
-        )
+        lists = _camera_lists(args)
+        z1, z2, h, k = lists["camera_geometry"]
+        d1, d2, d3 = lists["camera_deltas"]
+        da, db = lists["camera_bias"]
+        pa, pb = lists["camera_scale"]
         option = "--camera-geometry"
         try:
             camera = CameraSetup(z1=z1, z2=z2, h=h, k=k)

@@ -203,6 +203,13 @@ def _is_int(value: object) -> bool:
     return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
 
+#: Most RK4 steps one run may take (a guard against a mistyped ``dt``, not a limit of
+#: the method: 1e9 steps of the compiled kernel take minutes per trajectory).
+MAX_STEPS = 1_000_000_000
+#: Most memory the records (and the delay buffer) of one run may take, bytes.
+MAX_RECORD_BYTES = 4 * 2**30
+
+
 def validated_run_options(
     *,
     dt: float,
@@ -220,8 +227,14 @@ def validated_run_options(
     diverge_limit: float,
     save_every: int | None,
     require_rate: bool = False,
+    n_trajectories: int = 1,
 ) -> RunTiming:
     """Check the options shared by :func:`simulate` and ``simulate_loop``.
+
+    Besides each option on its own, the run must fit together: at most
+    :data:`MAX_STEPS` steps, one control period within the run, the first delayed
+    sample within the run, ``save_every`` at most the number of steps, and the records
+    of ``n_trajectories`` trajectories within :data:`MAX_RECORD_BYTES`.
 
     Raises
     ------
@@ -230,7 +243,15 @@ def validated_run_options(
     """
     _check("dt", dt, math.isfinite(dt) and dt > 0, "> 0 (s)")
     _check("duration", duration, math.isfinite(duration) and duration >= 0, ">= 0 (s)")
-    n_steps = round(duration / dt)
+    steps = duration / dt  # inf for a subnormal dt: checked before rounding
+    _check(
+        "dt",
+        dt,
+        steps <= MAX_STEPS,
+        f">= `duration` / {MAX_STEPS:,} = {duration / MAX_STEPS:g} s (at most "
+        f"{MAX_STEPS:,} steps; `duration` = {duration!r} s)",
+    )
+    n_steps = round(steps)
     _check(
         "duration",
         duration,
@@ -242,6 +263,15 @@ def validated_run_options(
     else:
         ok = isinstance(rate, int | float) and math.isfinite(rate) and rate > 0
         _check("rate", rate, ok, "> 0 (Hz)" if require_rate else "> 0 (Hz) or None")
+        period_steps = max(n_steps, 1)
+        # 1/(rate dt) may overflow (or rate dt underflow to 0): compare before dividing
+        _check(
+            "rate",
+            rate,
+            rate * dt * period_steps >= 1.0 - 1e-9,
+            f">= {1 / (period_steps * dt):g} Hz so that one control period fits in the "
+            f"run (`duration` = {duration!r} s, `dt` = {dt!r} s)",
+        )
         ratio = 1.0 / (rate * dt)
         ctrl_every = round(ratio)
         _check(
@@ -253,6 +283,23 @@ def validated_run_options(
         )
     _check("delay", delay, _is_int(delay) and delay >= 0, "an integer >= 0")
     _check("delay", delay, delay == 0 or ctrl_every > 0, "0 for continuous control (give `rate`)")
+    if delay > 0:
+        _check(
+            "delay",
+            delay,
+            delay * ctrl_every < n_steps,
+            f"<= {max((n_steps - 1) // ctrl_every, 0)} samples so that the first delayed "
+            f"voltage arrives within the run (`duration` = {duration!r} s at `rate` = "
+            f"{rate!r} Hz)",
+        )
+        _check(
+            "delay",
+            delay,
+            n_trajectories * (delay + 1) * 8 <= MAX_RECORD_BYTES,
+            f"<= {MAX_RECORD_BYTES // (8 * n_trajectories) - 1} samples so that the delay "
+            f"buffer, {n_trajectories} x {delay + 1} doubles, fits in "
+            f"{MAX_RECORD_BYTES / 2**30:g} GiB",
+        )
     _check(
         "quantization",
         quantization,
@@ -275,11 +322,30 @@ def validated_run_options(
         _is_int(save_every) and save_every >= 1,
         "an integer >= 1 or None",
     )
+    _check(
+        "save_every",
+        save_every,
+        save_every <= max(n_steps, 1),
+        f"<= the number of steps, {max(n_steps, 1)} (`duration` = {duration!r} s, `dt` = {dt!r} s)",
+    )
+    n_save = n_steps // int(save_every) + 1
+    max_rows = MAX_RECORD_BYTES // (n_trajectories * len(RECORD_COLUMNS) * 8)
+    if n_save > max_rows:
+        # n_steps // s + 1 <= max_rows holds from s = n_steps // max_rows + 1 on
+        least = n_steps // max_rows + 1 if max_rows >= 2 else None
+        _check(
+            "save_every",
+            save_every,
+            False,
+            (f">= {least}" if least is not None else "None (record nothing)")
+            + f" so that the records, {n_trajectories} x {n_save} x {len(RECORD_COLUMNS)} "
+            f"doubles (trajectories x rows x columns), fit in {MAX_RECORD_BYTES / 2**30:g} GiB",
+        )
     return RunTiming(
         n_steps=n_steps,
         ctrl_every=ctrl_every,
         save_every=int(save_every),
-        n_save=n_steps // int(save_every) + 1,
+        n_save=n_save,
     )
 
 
@@ -403,6 +469,7 @@ def simulate(
         fall_angle=fall_angle,
         diverge_limit=diverge_limit,
         save_every=save_every,
+        n_trajectories=n,
     )
     n_steps, ctrl_every = timing.n_steps, timing.ctrl_every
     save_every_i, n_save = timing.save_every, timing.n_save

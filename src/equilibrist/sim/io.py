@@ -1,24 +1,27 @@
 """Simulation outputs: trajectories as NPZ and CSV with named columns, summary JSON.
 
 Every file is written atomically: to a temporary file in the target directory, then
-renamed into place with :func:`os.replace`, so a reader never sees half a file.
+renamed into place with :func:`os.replace`, so a reader never sees half a file;
+:func:`write_together` does the same for a set of files (all or none).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..fileio import atomic_write
+from ..errors import OutputError
+from ..fileio import atomic_path, atomic_write
 from ..params import PARAM_FIELDS
 from .engine import RECORD_COLUMNS, Batch, Outcome
 
@@ -29,6 +32,7 @@ __all__ = [
     "write_csv",
     "write_npz",
     "write_summary",
+    "write_together",
 ]
 
 #: Columns of :func:`trajectory_table` and of the CSV file.
@@ -42,9 +46,60 @@ TABLE_COLUMNS: tuple[str, ...] = (
 )
 
 
+def ensure_parent(path: str | os.PathLike[str]) -> None:
+    """Create the folder of ``path`` (and its parents); OutputError if that fails."""
+    folder = Path(path).parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(
+            f"cannot write {str(path)!r}: cannot create folder {str(folder)!r} ({err.strerror})"
+        ) from None
+
+
 def _atomic_write(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None]) -> Path:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    ensure_parent(path)
     return atomic_write(path, write)
+
+
+def write_together(jobs: Sequence[tuple[Path, Callable[[Path], object]]]) -> list[Path]:
+    """Write a set of files all or none; returns the targets.
+
+    Each ``write(tmp)`` of ``jobs = [(target, write), ...]`` writes a temporary file
+    beside its target; only when every one has succeeded are they renamed into place.
+    If a write or a rename fails, the temporary files and the targets already renamed
+    by this call are removed (targets not yet reached keep what they held).
+
+    Raises
+    ------
+    OutputError
+        Naming the file that could not be written.
+    """
+    renamed: list[Path] = []
+
+    @contextlib.contextmanager
+    def staged(target: Path) -> Iterator[Path]:
+        with atomic_path(target) as tmp:
+            yield tmp
+        renamed.append(target)
+
+    try:
+        with contextlib.ExitStack() as stack:
+            for target, write in jobs:
+                ensure_parent(target)
+                tmp = stack.enter_context(staged(Path(target)))
+                try:
+                    write(tmp)
+                except OutputError:
+                    raise
+                except OSError as err:
+                    raise OutputError(f"cannot write {str(target)!r}: {err.strerror}") from None
+    except OutputError as err:
+        for path in renamed:
+            with contextlib.suppress(OSError):
+                path.unlink()
+        raise OutputError(f"{err}; no file written") from None
+    return [Path(target) for target, _ in jobs]
 
 
 def trajectory_table(batch: Batch, index: int = 0) -> dict[str, NDArray]:

@@ -257,6 +257,7 @@ hold_time, fall_angle, diverge_limit, save_every
         diverge_limit=diverge_limit,
         save_every=save_every,
         require_rate=True,
+        n_trajectories=n,
     )
     n_steps, ctrl_every = timing.n_steps, timing.ctrl_every
     save_every_i, n_save = timing.save_every, timing.n_save

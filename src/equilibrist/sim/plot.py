@@ -6,15 +6,25 @@ matplotlib is imported lazily with the Agg backend, so the simulator never needs
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..fileio import atomic_path
 from .engine import Batch
-from .io import trajectory_table
+from .io import ensure_parent, trajectory_table
 
-__all__ = ["plot_run"]
+__all__ = ["plot_run", "require_matplotlib"]
+
+
+def require_matplotlib() -> None:
+    """Raise ImportError with an install hint unless matplotlib can be imported."""
+    try:
+        import matplotlib.backends.backend_agg  # noqa: F401
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "plotting needs matplotlib: pip install 'equilibrist[plot]' (or matplotlib)"
+        ) from err
 
 
 def plot_run(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> Path:
@@ -25,13 +35,10 @@ def plot_run(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> P
     ImportError
         If matplotlib is not installed (with an install hint).
     """
-    try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError as err:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "plotting needs matplotlib: pip install 'equilibrist[plot]' (or matplotlib)"
-        ) from err
+    require_matplotlib()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     cols = trajectory_table(batch, index)
     t = cols["t"]
     fig = Figure(figsize=(8, 10), layout="constrained")
@@ -56,13 +63,7 @@ def plot_run(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> P
     axes[4].set_xlabel("t, s")
     axes[0].set_title(f"trajectory {index}: {cols['outcome'][0] if t.size else '-'}")
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".png", dir=p.parent)
-    os.close(fd)
-    try:
+    ensure_parent(p)
+    with atomic_path(p) as tmp:
         fig.savefig(tmp, format="png", dpi=100)
-        os.replace(tmp, p)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return p

@@ -1,0 +1,343 @@
+"""``equilibrist simulate``: every user mistake is one error line, exit code 2, no files.
+
+The command runs in-process through :func:`equilibrist.cli.main`, as a user types it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import stat
+
+import numpy as np
+import pytest
+
+from equilibrist import RobotParams
+from equilibrist.cli import main
+from equilibrist.errors import OutputError, ParameterError
+from equilibrist.sim import io as sim_io
+from equilibrist.sim.contact import board_clearance
+from equilibrist.sim.engine import DEFAULT_BOARD_HALF_LENGTH, MAX_STEPS, validated_run_options
+
+PAPER = RobotParams()
+#: Short and cheap runs unless a test says otherwise.
+FAST = ("--duration", "0.05", "--no-plot")
+NAMES = ("trajectory.csv", "trajectory.npz", "summary.json", "trajectory.png")
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _assert_one_line_error(code, out, err, *fragments):
+    assert code == 2, (out, err)
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("equilibrist: error: ")
+    for fragment in fragments:
+        assert fragment in lines[0]
+    assert "wrote" not in out
+
+
+def _files(folder):
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))
+
+
+# -- 1, 5: the run must fit together ------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "option"),
+    [
+        (["--duration", "1", "--dt", "1e-12"], "`--dt`"),  # 1e12 steps: was a MemoryError
+        (["--duration", "1", "--dt", "1e-320"], "`--dt`"),  # duration/dt overflows
+        (["--duration", "1", "--rate", "1e-300"], "`--rate`"),  # was an OverflowError
+        (["--duration", "1", "--rate", "0.5"], "`--rate`"),  # a 2 s period in a 1 s run
+        (["--duration", "1", "--rate", "10", "--delay", "10"], "`--delay`"),
+        (["--duration", "1", "--rate", "10", "--delay", "1000000"], "`--delay`"),
+        (["--duration", "1", "--save-every", "1001"], "`--save-every`"),
+        (["--duration", "3600", "--dt", "4e-6", "--save-every", "1"], "`--save-every`"),
+        (["--delay", "2"], "`--delay`"),  # delay needs sampled control
+        (["--rate", "300"], "`--rate`"),  # 1/(rate dt) is not whole
+    ],
+)
+def test_run_that_cannot_fit_is_one_line_error(tmp_path, capsys, argv, option):
+    out = tmp_path / "run"
+    _assert_one_line_error(
+        *_run(capsys, "simulate", "--no-plot", *argv, "--out", str(out)), option, argv[-1]
+    )
+    assert not out.exists()
+
+
+def test_limits_at_the_edge_are_accepted(tmp_path, capsys):
+    # the last delay whose voltage arrives within the run, save_every = all steps
+    argv = ["--duration", "1", "--rate", "10", "--delay", "9", "--save-every", "1000"]
+    code, out, err = _run(capsys, "simulate", "--no-plot", *argv, "--out", str(tmp_path))
+    assert code == 0, err
+    assert "outcome:" in out
+
+
+def test_default_save_every_follows_a_short_run(tmp_path, capsys):
+    code, _, err = _run(
+        capsys, "simulate", "--duration", "0.005", "--no-plot", "--out", str(tmp_path)
+    )
+    assert code == 0, err
+    with np.load(tmp_path / "trajectory.npz") as z:
+        assert z["records"].shape == (1, 2, 12)  # t = 0 and t = 5 ms
+
+
+def test_library_bounds_name_the_option():
+    opts = dict(
+        quantization=0.0,
+        board_half_length=0.5,
+        mu_board=0.8,
+        mu_floor=0.8,
+        converge_tol=1e-3,
+        converge_tol_phi_dot=1e-2,
+        hold_time=0.5,
+        fall_angle=math.pi / 2,
+        diverge_limit=1e6,
+    )
+    ok = validated_run_options(dt=1e-3, duration=1.0, rate=10.0, delay=9, save_every=1000, **opts)
+    assert (ok.n_steps, ok.ctrl_every, ok.n_save) == (1000, 100, 2)
+    cases = [
+        (dict(dt=1.0 / MAX_STEPS / 2, duration=1.0, rate=None, delay=0, save_every=None), "dt"),
+        (dict(dt=1e-30, duration=0.0, rate=1e-300, delay=0, save_every=None), "rate"),
+        (dict(dt=1e-3, duration=1.0, rate=10.0, delay=10, save_every=None), "delay"),
+        (dict(dt=1e-3, duration=1.0, rate=None, delay=0, save_every=1001), "save_every"),
+    ]
+    for kwargs, name in cases:
+        with pytest.raises(ParameterError, match=f"`{name}` must be") as info:
+            validated_run_options(**kwargs, **opts)
+        assert info.value.field == name
+    # the record memory grows with the number of trajectories
+    many = dict(dt=1e-3, duration=1.0, rate=None, delay=0, save_every=1)
+    validated_run_options(**many, **opts, n_trajectories=1000)
+    with pytest.raises(ParameterError, match="`save_every` must be >= 12 ") as info:
+        validated_run_options(**many, **opts, n_trajectories=500_000)
+    assert "GiB" in str(info.value)
+
+
+# -- 2: --out ------------------------------------------------------------------------
+
+
+def test_out_is_an_existing_file(tmp_path, capsys):
+    target = tmp_path / "taken"
+    target.write_text("keep me")
+    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", str(target)), "`--out`")
+    assert target.read_text() == "keep me"
+    assert _files(tmp_path) == ["taken"]
+
+
+def test_out_below_a_file(tmp_path, capsys):
+    (tmp_path / "taken").write_text("")
+    out = tmp_path / "taken" / "run"
+    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", str(out)), "`--out`")
+    assert _files(tmp_path) == ["taken"]
+
+
+def test_out_cannot_be_created(capsys):
+    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", "/proc/nope/run"), "`--out`")
+    assert not os.path.exists("/proc/nope")
+
+
+@pytest.mark.parametrize("name", ["trajectory.npz", "trajectory.png", "summary.json"])
+def test_out_holds_a_folder_where_a_file_goes(tmp_path, capsys, name):
+    (tmp_path / name).mkdir()
+    argv = ("simulate", "--duration", "0.05", "--out", str(tmp_path))
+    _assert_one_line_error(*_run(capsys, *argv), "`--out`", name)
+    assert _files(tmp_path) == [name]
+
+
+def test_folder_in_the_way_of_the_plot_is_fine_without_plot(tmp_path, capsys):
+    (tmp_path / "trajectory.png").mkdir()
+    code, _, err = _run(capsys, "simulate", *FAST, "--out", str(tmp_path))
+    assert code == 0, err
+    assert (tmp_path / "trajectory.csv").is_file()
+
+
+def test_empty_out_is_an_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # Path('') would be the current folder
+    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", ""), "`--out`")
+    assert _files(tmp_path) == []
+
+
+@pytest.mark.parametrize(
+    ("argv", "option"),
+    [
+        (["--measurement", "", "--rate", "100"], "`--measurement`"),
+        (["--estimator", "", "--rate", "100"], "`--estimator`"),
+        (["--controller", ""], "`--controller`"),
+    ],
+)
+def test_empty_values_are_errors(tmp_path, capsys, argv, option):
+    out = tmp_path / "run"
+    _assert_one_line_error(*_run(capsys, "simulate", *FAST, *argv, "--out", str(out)), option)
+    assert not out.exists()
+
+
+def test_failed_write_leaves_nothing(tmp_path, capsys, monkeypatch):
+    def full_disk(batch, path, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(sim_io, "write_summary", full_disk)
+    out = tmp_path / "a" / "run"
+    _assert_one_line_error(
+        *_run(capsys, "simulate", *FAST, "--out", str(out)), "`--out`", "No space left"
+    )
+    assert _files(tmp_path) == []  # no file, no temporary file, no folder made by the call
+
+
+def test_failed_write_keeps_the_files_it_did_not_reach(tmp_path, capsys, monkeypatch):
+    (tmp_path / "summary.json").write_text("old")
+    monkeypatch.setattr(
+        sim_io, "write_npz", lambda batch, path: (_ for _ in ()).throw(OSError(5, "I/O error"))
+    )
+    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", str(tmp_path)), "`--out`")
+    assert _files(tmp_path) == ["summary.json"]
+    assert (tmp_path / "summary.json").read_text() == "old"
+
+
+def test_write_together_removes_what_it_renamed(tmp_path, monkeypatch):
+    """A rename that fails after another succeeded: the renamed file goes again."""
+    real_replace = os.replace
+    calls = []
+
+    def replace(src, dst):
+        calls.append(dst)
+        if len(calls) == 2 and str(dst).endswith("b.txt"):
+            raise OSError(13, "Permission denied")
+        return real_replace(src, dst)
+
+    jobs = [
+        (tmp_path / "a.txt", lambda p: p.write_text("a")),
+        (tmp_path / "b.txt", lambda p: p.write_text("b")),
+        (tmp_path / "c.txt", lambda p: p.write_text("c")),
+    ]
+    monkeypatch.setattr(os, "replace", replace)
+    with pytest.raises(OutputError, match=r"b\.txt"):
+        sim_io.write_together(jobs)
+    assert _files(tmp_path) == []
+
+
+def test_io_writer_into_uncreatable_folder_is_output_error(tmp_path):
+    from equilibrist.design.paper import paper_slow_gains
+    from equilibrist.sim import simulate
+
+    (tmp_path / "file").write_text("")
+    b = simulate(
+        PAPER, [0.002, 0, 0, 0, 0, 0], gains=paper_slow_gains(PAPER), duration=0.05, save_every=10
+    )
+    with pytest.raises(OutputError, match="cannot create folder"):
+        sim_io.write_csv(b, tmp_path / "file" / "sub" / "x.csv")
+    assert _files(tmp_path) == ["file"]
+
+
+def test_plot_file_mode_follows_the_umask(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    old = os.umask(0o022)
+    try:
+        code, _, err = _run(capsys, "simulate", "--duration", "0.05", "--out", str(tmp_path))
+    finally:
+        os.umask(old)
+    assert code == 0, err
+    for name in NAMES:
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o644, name
+    assert all(not p.name.startswith(".") for p in tmp_path.iterdir())
+
+
+# -- 3: impossible initial states ---------------------------------------------------
+
+
+def test_alpha0_through_the_floor(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, stdout, err = _run(capsys, "simulate", *FAST, "--alpha0", "1.5", "--out", str(out))
+    limit = 2 * math.atan(PAPER.R / DEFAULT_BOARD_HALF_LENGTH)
+    _assert_one_line_error(code, stdout, err, "`--alpha0`", "1.5", "floor", f"{limit:.4g}")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("beta0", [0.0, 2.0, -3.0])
+def test_alpha0_limit_is_the_engines_floor_criterion(tmp_path, capsys, beta0):
+    """Just inside the stated limit the run starts; just outside the CLI refuses."""
+    L = DEFAULT_BOARD_HALF_LENGTH
+    upper = 2 * math.atan(PAPER.R / (L - PAPER.R * beta0))
+    lower = -2 * math.atan(PAPER.R / (L + PAPER.R * beta0))
+    for edge in (upper, lower):
+        inside, outside = edge * (1 - 1e-6), edge * (1 + 1e-6)
+        assert board_clearance(PAPER, inside, beta0, board_half_length=L) > 0
+        assert board_clearance(PAPER, outside, beta0, board_half_length=L) <= 0
+        argv = ("simulate", *FAST, "--beta0", str(beta0), "--out", str(tmp_path / "r"))
+        code, out, err = _run(capsys, *argv, f"--alpha0={outside!r}")
+        _assert_one_line_error(code, out, err, "`--alpha0`")
+        code, out, err = _run(capsys, *argv, f"--alpha0={inside!r}")
+        assert code == 0, err
+        assert "at t = 0.000 s" not in out  # the run did not end at its start
+
+
+@pytest.mark.parametrize("alpha0", ["1.6", "-2", "inf"])
+def test_alpha0_fallen(tmp_path, capsys, alpha0):
+    out = tmp_path / "run"
+    argv = ("simulate", *FAST, f"--alpha0={alpha0}", "--out", str(out))
+    _assert_one_line_error(*_run(capsys, *argv), "`--alpha0`")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("beta0", ["1e6", "-10", "10.0"])
+def test_beta0_off_the_board(tmp_path, capsys, beta0):
+    out = tmp_path / "run"
+    code, stdout, err = _run(capsys, "simulate", *FAST, f"--beta0={beta0}", "--out", str(out))
+    limit = DEFAULT_BOARD_HALF_LENGTH / PAPER.R
+    _assert_one_line_error(code, stdout, err, "`--beta0`", "off the board", f"{limit:.4g}")
+    assert not out.exists()
+
+
+def test_library_still_reports_an_impossible_start_as_data():
+    from equilibrist.design.paper import paper_slow_gains
+    from equilibrist.sim import simulate
+
+    b = simulate(PAPER, [1.5, 0, 0, 0, 0, 0], gains=paper_slow_gains(PAPER), duration=0.1)
+    assert b.outcome_names == ["floor"] and b.t_event[0] == 0.0
+
+
+# -- 4: the camera's list options ---------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("--camera-geometry", "0.25,0.75,2"),
+        ("--camera-deltas", "0,0"),
+        ("--camera-bias", "nan,0"),
+        ("--camera-scale", "a,b"),
+        ("--camera-deltas", ""),
+    ],
+)
+def test_camera_lists_are_checked(tmp_path, capsys, option, value):
+    out = tmp_path / "run"
+    argv = ("simulate", *FAST, "--rate", "100", "--measurement", "camera")
+    _assert_one_line_error(*_run(capsys, *argv, f"{option}={value}", "--out", str(out)), option)
+    assert not out.exists()
+
+
+def test_camera_lists_reach_the_camera(tmp_path, capsys):
+    argv = [
+        "simulate",
+        *FAST,
+        "--rate",
+        "100",
+        "--measurement",
+        "camera",
+        "--camera-geometry=0.2,0.8,2.5,1",
+        "--camera-deltas=-1e-3,0,0",
+        "--camera-bias=1e-4,0",
+        "--camera-scale=0.01,0",
+        "--out",
+        str(tmp_path),
+    ]
+    code, _, err = _run(capsys, *argv)
+    assert code == 0, err
+    assert (tmp_path / "summary.json").is_file()
