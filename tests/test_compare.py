@@ -83,6 +83,7 @@ def test_cli_in_process(tmp_path, capsys):
     args = _parser().parse_args(
         [
             "compare",
+            "--no-progress",
             "--controllers",
             "saturation-aware",
             "--scenarios",
@@ -100,17 +101,124 @@ def test_cli_in_process(tmp_path, capsys):
     assert "| ideal | saturation-aware | 1000, 0 | engine |" in printed
     data = json.loads(out.read_text())
     assert data["rows"][0]["controller"] == "saturation-aware"
+    # the finished row is kept beside the JSON, keyed by its fingerprint
+    (cached,) = (tmp_path / "c-rows").glob("ideal-saturation-aware-*.json")
+    assert json.loads(cached.read_text())["row"]["alpha"] == data["rows"][0]["alpha"]
 
 
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["--controllers", "pid"], "`controllers` must be names from"),
-        (["--scenarios", "moon"], "`scenarios` must be names from"),
-        (["--n-box", "0"], "`--n-box` must be > 0"),
+        (["--controllers", "pid"], "`--controllers` must be names from"),
+        (["--scenarios", "moon"], "`--scenarios` must be names from"),
+        (["--n-box", "0"], r"`--n-box` must be in \[1, 1e\+08\]: 0"),
     ],
 )
 def test_cli_errors(argv, match, tmp_path):
     args = _parser().parse_args(["compare", *argv, "--json", str(tmp_path / "x.json")])
     with pytest.raises(ParameterError, match=match):
         run(args, P)
+
+
+def test_brackets_in_rows(ideal):
+    for r in ideal["rows"]:
+        for d in ("alpha", "beta"):
+            lo, hi = r[f"{d}_bracket"]
+            assert lo == r[d] and lo < hi and hi - lo <= SMALL.tolerance * hi
+
+
+def test_interrupt_and_resume(ideal, tmp_path, capsys):
+    class Stop(Exception):
+        pass
+
+    def stop(row):
+        raise Stop
+
+    kwargs = dict(
+        controllers=("paper-slow", "saturation-aware"),
+        scenarios=("ideal",),
+        engine_budget=SMALL,
+        loop_budget=TINY_LOOP,
+        cache_dir=tmp_path / "rows",
+    )
+    with pytest.raises(Stop):
+        compare(P, on_row=stop, **kwargs)
+    (first,) = (tmp_path / "rows").glob("*.json")
+    assert first.name.startswith("ideal-paper-slow-")
+    assert not list((tmp_path / "rows").glob(".*"))  # nothing half-written
+    seen = []
+    resumed = compare(P, on_row=seen.append, progress=True, **kwargs)
+    assert [r["controller"] for r in seen] == ["saturation-aware"]  # first row not redone
+    assert markdown_table(resumed) == markdown_table(ideal)
+    err = capsys.readouterr().err
+    assert "6/6" in err and "meas/" in err and "ETA" in err  # the rich bar: count, rate, ETA
+    # other inputs (another seed) do not reuse the cached rows
+    seen.clear()
+    compare(P, on_row=seen.append, seed=1, **{**kwargs, "controllers": ("paper-slow",)})
+    assert len(seen) == 1 and len(list((tmp_path / "rows").glob("*.json"))) == 3
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"controllers": ()}, "`controllers` must name at least one"),
+        ({"scenarios": []}, "`scenarios` must name at least one"),
+        ({"rate": 300.0}, "`rate` must be a finite rate > 0 with 1/\\(rate dt\\) a whole"),
+        ({"rate": float("inf")}, "`rate` must be a finite rate"),
+        ({"mpc_rate": 0.0}, "`mpc_rate` must be a finite rate"),
+        ({"seed": -1}, "`seed` must be an integer >= 0: -1"),
+        ({"engine_budget": Budget(tolerance=0.0)}, "`engine_budget.tolerance` must be in"),
+        ({"loop_budget": Budget(duration=0.0005)}, "`loop_budget.duration` must be > 0 s"),
+    ],
+)
+def test_bad_inputs_fail_before_any_work(kwargs, match, monkeypatch):
+    import equilibrist.compare as mod
+
+    def boom(*a, **k):
+        raise AssertionError("simulated before validating")
+
+    monkeypatch.setattr(mod, "_runner", boom)
+    with pytest.raises(ParameterError, match=match):
+        compare(P, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["--seed", "-1"], "`--seed` must be an integer >= 0: -1"),
+        (["--controllers", ","], "`--controllers` must name at least one"),
+        (["--scenarios", ""], "`--scenarios` must name at least one"),
+        (["--rate", "300"], "`--rate` must be a finite rate > 0 with 1/(rate dt) a whole number"),
+        (["--rate", "inf"], "`--rate` must be a finite rate"),
+        (["--mpc-rate", "nan"], "`--mpc-rate` must be a finite rate"),
+        (["--duration", "0.0005"], "`--duration` must be > 0 s, a multiple of 0.001 s"),
+        (["--controllers", "pid"], "`--controllers` must be names from"),
+        (["--json", "/nonexistent-folder/c.json"], "folder '/nonexistent-folder' does not exist"),
+    ],
+)
+def test_cli_mistakes_are_one_line_and_immediate(argv, fragment, tmp_path, capsys, monkeypatch):
+    import time
+
+    import equilibrist.compare as mod
+    from equilibrist.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(mod, "_runner", lambda *a, **k: pytest.fail("simulated"))
+    t0 = time.perf_counter()
+    code = main(["compare", "--no-progress", *argv])
+    _, err = capsys.readouterr()
+    assert code == 2 and time.perf_counter() - t0 < 5
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("equilibrist: error: ") and fragment in lines[0]
+    assert "Traceback" not in err and not (tmp_path / "compare.json").exists()
+    assert not (tmp_path / "compare-rows").exists()  # nothing created for a mistake
+
+
+def test_cli_json_folder_not_writable(tmp_path, capsys, monkeypatch):
+    from equilibrist.cli import main
+
+    target = tmp_path / "file"
+    target.write_text("")
+    code = main(["compare", "--no-progress", "--json", str(target / "c.json")])
+    _, err = capsys.readouterr()
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "`--json`" in err

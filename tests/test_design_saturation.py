@@ -11,13 +11,13 @@ from equilibrist.design.saturation import (
     SATURATION_AWARE_DAMPING,
     SATURATION_AWARE_UNSTABLE_POLE,
     modal_basis,
-    optimize_saturation_aware,
     saturation_aware,
     saturation_aware_gains,
 )
 from equilibrist.errors import DesignError
 from equilibrist.model.linear import voltage_state_space
 from equilibrist.region import RunConfig, largest_recoverable
+from equilibrist.region.tuning import optimize_saturation_aware
 
 P = RobotParams()
 A, B = voltage_state_space(P)
@@ -86,7 +86,7 @@ def test_saturated_unstable_mode_law_recovers_the_whole_slab():
 def test_measured_region_reaches_the_null_controllable_limit():
     # nonlinear model (1.6)+(4.1), saturated law (4.5), 1 kHz, 60 s: the brief's goal is
     # >= 0.9 of the linear limit 0.03244 rad (>= 0.0292) and >= 5x paper-slow (0.00279);
-    # measured 0.03239 (bisection bracket 0.04 * 1e-3 = 4e-5 rad)
+    # measured 0.03239 (bisection bracket 1e-3 of its upper end, 3e-5 rad)
     cfg = RunConfig(params=P, gains=tuple(saturation_aware_gains(P)), duration=60.0)
     dirs = np.zeros((2, 6))
     dirs[0, 0] = dirs[1, 1] = 1.0
@@ -96,6 +96,8 @@ def test_measured_region_reaches_the_null_controllable_limit():
     alpha, beta = res.largest
     lim_a, lim_b = largest_along(P, (1, 0, 0, 0, 0)), largest_along(P, (0, 1, 0, 0, 0))
     assert alpha >= 0.99 * lim_a and alpha <= lim_a + 4e-5
+    hi_a, hi_b = res.first_failure
+    assert hi_a - alpha <= 1e-3 * hi_a and hi_b - beta <= 1e-3 * hi_b
     assert alpha >= 5 * 0.00279
     assert beta >= 0.99 * lim_b and beta <= lim_b + 5e-4
     assert res.failure == ["floor", "floor"]  # just outside the slab it falls
@@ -123,3 +125,25 @@ def test_optimizer_rejects_the_underdamped_design():
 def test_bad_design_requests(kwargs, match):
     with pytest.raises(DesignError, match=match):
         saturation_aware(P, **kwargs)
+
+
+def test_design_layer_imports_no_simulation():
+    # layering: design -> simulation -> region; the simulation-based search is in
+    # region.tuning, and design/saturation.py imports nothing above the design layer
+    import ast
+    from pathlib import Path
+
+    import equilibrist.design.saturation as mod
+
+    tree = ast.parse(Path(mod.__file__).read_text())
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            imported.add("." * node.level + (node.module or ""))
+        elif isinstance(node, ast.Import):
+            imported.update(a.name for a in node.names)
+    higher = ("sim", "region", "viz", "cli", "compare")
+    bad = [m for m in imported if any(m.lstrip(".").split(".")[0] == h for h in higher)]
+    bad += [m for m in imported if m.startswith("equilibrist.") and m.split(".")[1] in higher]
+    assert bad == []
+    assert not hasattr(mod, "optimize_saturation_aware")

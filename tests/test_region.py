@@ -17,10 +17,11 @@ from equilibrist.analysis.null_controllable import (
 )
 from equilibrist.analysis.stabilizability import region_value
 from equilibrist.cli import main
-from equilibrist.design.paper import paper_slow_gains
+from equilibrist.design.paper import paper_fast_gains, paper_slow_gains
 from equilibrist.model import voltage_state_space
 from equilibrist.region import (
     RunConfig,
+    bracket_boundary,
     evaluate,
     largest_recoverable,
     limit_along,
@@ -28,6 +29,7 @@ from equilibrist.region import (
     region_slice,
     slab_coefficients,
 )
+from equilibrist.region.tasks import scan_grid
 from equilibrist.region.theory import reduced, slab_lines
 from equilibrist.sim import Outcome, simulate
 
@@ -170,8 +172,10 @@ def test_interrupt_and_resume_gives_the_same_result(tmp_path):
     out = tmp_path / "chunks"
     with pytest.raises(Stop):
         evaluate(CFG, X, chunk_size=10, out_dir=out, progress=False, on_chunk=stop_after_third)
-    assert len(list(out.glob("chunk-*.npy"))) == 3
-    assert not list(out.glob(".*tmp"))  # nothing half-written
+    (run,) = out.iterdir()  # one sub-folder per run, named by its fingerprint
+    assert len(run.name) == 12 and (run / "manifest.json").is_file()
+    assert len(list(run.glob("chunk-*.npy"))) == 3
+    assert not list(out.rglob(".*tmp*"))  # nothing half-written
     seen = []
     resumed = evaluate(CFG, X, chunk_size=10, out_dir=out, progress=False, on_chunk=seen.append)
     assert seen == list(range(3, 9))  # only the missing chunks ran
@@ -182,11 +186,43 @@ def test_interrupt_and_resume_gives_the_same_result(tmp_path):
     assert seen == [] and np.array_equal(again, full)
 
 
-def test_resume_folder_of_another_run_is_refused(tmp_path):
+def test_runs_with_other_options_share_one_folder(tmp_path):
+    X = _states(20)
+    seen: list[int] = []
+    a = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    b = evaluate(CFG, X * 1.01, chunk_size=10, out_dir=tmp_path, progress=False)
+    assert len(list(tmp_path.iterdir())) == 2  # two runs side by side
+    # each resumes from its own chunks (nothing recomputed)
+    again_a = evaluate(
+        CFG, X, chunk_size=10, out_dir=tmp_path, progress=False, on_chunk=seen.append
+    )
+    again_b = evaluate(
+        CFG, X * 1.01, chunk_size=10, out_dir=tmp_path, progress=False, on_chunk=seen.append
+    )
+    assert seen == [] and np.array_equal(a, again_a) and np.array_equal(b, again_b)
+
+
+def test_chunk_folder_with_a_foreign_manifest_is_refused(tmp_path):
     X = _states(20)
     evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    (run,) = tmp_path.iterdir()
+    (run / "manifest.json").write_text('{"fingerprint": "' + run.name + 'ffff"}')
     with pytest.raises(ParameterError, match="different run"):
-        evaluate(CFG, X * 1.01, chunk_size=10, out_dir=tmp_path, progress=False)
+        evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+
+
+def test_manifest_is_written_atomically_with_the_fingerprint(tmp_path):
+    X = _states(20)
+    evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    (run,) = tmp_path.iterdir()
+    meta = json.loads((run / "manifest.json").read_text())
+    assert meta["fingerprint"].startswith(run.name) and len(meta["fingerprint"]) == 64
+    assert meta["n"] == 20 and meta["chunk_size"] == 10
+    assert sorted(p.name for p in run.iterdir()) == [
+        "chunk-000000.npy",
+        "chunk-000001.npy",
+        "manifest.json",
+    ]
 
 
 def test_chunks_sized_for_about_a_second():
@@ -202,7 +238,7 @@ def test_dask_local_cluster_equals_single_process(tmp_path):
     single = evaluate(CFG, X, chunk_size=8, progress=False)
     dist = evaluate(CFG, X, chunk_size=8, workers=2, progress=False, out_dir=tmp_path / "c")
     np.testing.assert_array_equal(dist, single)
-    assert len(list((tmp_path / "c").glob("chunk-*.npy"))) == 5
+    assert len(list((tmp_path / "c").glob("*/chunk-*.npy"))) == 5
 
 
 # ------------------------------------------------------------------------- tasks
@@ -233,14 +269,19 @@ def test_bisection_brackets_the_boundary():
     )
     for d in range(2):
         lo, hi = res.largest[d], res.first_failure[d]
-        assert 0 < lo < hi <= lo + 1e-3 * [0.01, 0.2][d] * 1.0001
+        assert 0 < lo < hi and hi - lo <= 1e-3 * hi  # relative to the bracket
+        np.testing.assert_array_equal(res.bracket[d], [lo, hi])
         ok = simulate(P, lo * dirs[d], **cfg.simulate_kwargs()).outcome[0]
         bad = simulate(P, hi * dirs[d], **cfg.simulate_kwargs()).outcome[0]
         assert ok == Outcome.CONVERGED and bad != Outcome.CONVERGED
         # the nonlinear controller stays inside the linear null-controllable limit
         assert lo < res.limits["null_controllable"][d]
     assert res.largest[0] == pytest.approx(0.0028, abs=2e-4)
-    assert res.table(["alpha", "beta"])[0]["direction"] == "alpha"
+    assert res.resolved.all() and 0 < res.iterations <= 60
+    row = res.table(["alpha", "beta"])[0]
+    assert row["direction"] == "alpha"
+    assert row["bracket"] == [row["largest_recoverable"], row["first_failure"]]
+    assert row["largest_recoverable"] == res.largest[0]
 
 
 def test_montecarlo_deterministic_with_exact_ci():
@@ -310,3 +351,196 @@ def test_cli_bisect_writes_json(tmp_path, capsys):
     rows = json.loads((out / "bisect.json").read_text())["rows"]
     assert rows[0]["direction"] == "alpha=1"
     assert rows[0]["limit_null_controllable"] == pytest.approx(0.032442, abs=1e-6)
+
+
+# ------------------------------------------------------------ bisection: termination
+def _step_labels(boundary: float, axis: int = 0):
+    """A fake outcome map: converged below ``boundary`` along ``axis``, fallen above."""
+
+    def labels_of(states):
+        s = np.asarray(states)[:, axis]
+        return np.where(np.abs(s) < boundary, int(Outcome.CONVERGED), int(Outcome.FALLEN))
+
+    return labels_of
+
+
+def test_bracket_is_relative_to_the_boundary_not_to_s_max():
+    # a boundary 88 times below s_max (paper-fast beta: 0.00978 of 0.857) is resolved to
+    # 1e-3 of itself, not to 1e-3 * s_max = 8.6e-4 (which gave 0.009208)
+    lo, hi, code, steps = bracket_boundary(
+        _step_labels(0.00978), np.eye(6)[:1], s_max=0.857, n_scan=64, tolerance=1e-3
+    )
+    assert lo[0] < 0.00978 <= hi[0] and hi[0] - lo[0] <= 1e-3 * hi[0]
+    assert code[0] == Outcome.FALLEN and steps <= 12
+    # the geometric scan alone brackets it to a few per cent before any bisection
+    grid = scan_grid(64)
+    assert grid[0] == pytest.approx(1e-3) and np.all(np.diff(grid) > 0) and grid[-1] == 1.0
+    ratios = grid[1:65] / grid[:64]
+    assert ratios.max() < 1.045
+
+
+def test_tiny_tolerance_stops_at_adjacent_floats():
+    lo, hi, _, steps = bracket_boundary(
+        _step_labels(0.3), np.eye(6)[:1], s_max=1.0, n_scan=4, tolerance=1e-300
+    )
+    assert steps <= 60 and lo[0] < 0.3 <= hi[0]
+    assert hi[0] - lo[0] <= 2 * np.spacing(0.3)  # nothing left between the two
+
+
+def test_bisection_is_capped():
+    lo, hi, _, steps = bracket_boundary(
+        _step_labels(0.3), np.eye(6)[:1], s_max=1.0, n_scan=4, tolerance=1e-12, max_iterations=5
+    )
+    assert steps == 5 and hi[0] - lo[0] == pytest.approx(0.25 / 2**5)
+
+
+def test_nothing_recoverable_stops_near_zero():
+    lo, hi, _, steps = bracket_boundary(
+        _step_labels(0.0), np.eye(6)[:1], s_max=1.0, n_scan=4, tolerance=1e-3
+    )
+    assert lo[0] == 0.0 and 0 < hi[0] <= 1e-9 and steps <= 60
+
+
+@pytest.mark.parametrize("tolerance", [0.0, -1e-3, 1.0, 2.0, float("nan")])
+def test_tolerance_outside_zero_one_is_refused(tolerance):
+    with pytest.raises(ParameterError, match=r"`tolerance` must be in \(0, 1\)"):
+        largest_recoverable(CFG, np.eye(6)[:1], s_max=0.01, tolerance=tolerance, progress=False)
+
+
+def test_zero_direction_is_refused():
+    with pytest.raises(ParameterError, match="direction 1 is all zeros"):
+        largest_recoverable(CFG, [np.eye(6)[0], np.zeros(6)], s_max=0.01, progress=False)
+
+
+def test_paper_fast_beta_limit_at_60s():
+    # the reviewer's boundary 0.00977-0.0098 (the old rule reported 0.009208)
+    cfg = RunConfig(params=P, gains=tuple(paper_fast_gains()), duration=60.0)
+    res = largest_recoverable(
+        cfg, np.eye(6)[[1]], s_max=2 * largest_along(P, [0, 1, 0, 0, 0]), progress=False
+    )
+    lo, hi = res.bracket[0]
+    assert 0.00977 <= lo < hi <= 0.0098 and hi - lo <= 1e-3 * hi
+    assert res.failure == ["floor"]
+
+
+def test_state_count_is_bounded():
+    with pytest.raises(ParameterError, match="at most 1e\\+08"):
+        region_slice(CFG, x=("alpha", 0, 1e-3, 100_000), y=("beta", 0, 1, 100_000), progress=False)
+    box = np.zeros(6), np.full(6, 1e-3)
+    with pytest.raises(ParameterError, match="`n` asks for"):
+        recoverable_fraction(CFG, lows=box[0], highs=box[1], n=10**11, seed=0, progress=False)
+    with pytest.raises(ParameterError, match="`seed` must be an integer >= 0: -1"):
+        recoverable_fraction(CFG, lows=box[0], highs=box[1], n=10, seed=-1, progress=False)
+
+
+# ------------------------------------------------------------------- CLI mistakes
+def _one_line_error(capsys, argv) -> str:
+    code = main(argv)
+    out, err = capsys.readouterr()
+    assert code == 2, (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("equilibrist")
+    return lines[0]
+
+
+_FAST = ["--duration", "4", "--dt", "0.002", "--rate", "250", "--no-progress"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["region", "bisect", "--tolerance", "0"], "`--tolerance` must be in (0, 1)"),
+        (["region", "bisect", "--tolerance", "1"], "`--tolerance` must be in (0, 1)"),
+        (["region", "bisect", "--direction", "alpha=0"], "needs a non-zero coordinate"),
+        (["region", "bisect", "--direction", "alpha=0,beta=0"], "needs a non-zero coordinate"),
+        (["region", "montecarlo", "--seed", "-1"], "`--seed` must be >= 0: -1"),
+        (["region", "montecarlo", "--n", "100000000000"], "`--n` must be between 1 and 1e+08"),
+        (["region", "montecarlo", "--n", "1e11"], "--n"),
+        (["region", "montecarlo", "--box", "alpha=-2:2"], "`alpha` must stay within (-pi/2"),
+        (["region", "montecarlo", "--box", "beta=0:1,beta=0:2"], "`beta` is given twice"),
+        (
+            ["region", "slice", "--x", "alpha:-0.01:0.01:100000", "--y", "beta:0:1:100000"],
+            "`--x` x `--y` is a grid of 100000 x 100000 = 1e+10 points; at most 1e+08",
+        ),
+        (["region", "slice", "--x", "alpha:-1.6:0:5"], "argument --x: `alpha` must stay within"),
+        (["region", "slice", "--y", "alpha:0:2:5", "--x", "beta:0:1:5"], "argument --y:"),
+        (["region", "slice", "--base", "alpha=0.001"], "`--base` sets alpha, which is the `--x`"),
+        (["region", "slice", "--base", "beta=0"], "`--base` sets beta, which is the `--y`"),
+        (["region", "slice", "--base", "phi_dot=1,phi_dot=2"], "`phi_dot` is given twice"),
+        (["region", "slice", "--x", "beta:0:1:3"], "`--x` and `--y` must be different"),
+        (["region", "table", "--controllers", ""], "`--controllers` must name at least one"),
+        (["region", "table", "--controllers", ";;"], "`--controllers` must name at least one"),
+    ],
+)
+def test_cli_mistakes_are_one_line(tmp_path, capsys, argv, fragment):
+    line = _one_line_error(capsys, [*argv, "--out", str(tmp_path / "o"), *_FAST])
+    assert fragment in line
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").rglob("*.json"))
+
+
+def test_cli_unreachable_scheduler_is_one_line(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("distributed")
+    from equilibrist.region import runner
+
+    monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT", 0.5)
+    line = _one_line_error(
+        capsys,
+        ["region", "montecarlo", "--n", "4", "--scheduler", "tcp://127.0.0.1:1", *_FAST],
+    )
+    assert "`--scheduler` 'tcp://127.0.0.1:1': cannot reach a Dask scheduler" in line
+
+
+def test_cli_help_texts(capsys):
+    for sub, phrases in (
+        ("slice", ("grid axis: coordinate NAME", "values of the coordinates", "lqr")),
+        ("slice", ("saturation-aware", "|alpha| < pi/2")),
+        ("montecarlo", ("sampling box", "number of samples, 1 to 1e+08", "integer >= 0")),
+    ):
+        with pytest.raises(SystemExit):
+            main(["region", sub, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        for phrase in phrases:
+            assert phrase in text
+
+
+def test_cli_default_out_holds_several_runs_and_resumes(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    small = ["region", "slice", "--y", "beta:-0.1:0.1:3", *_FAST]
+    assert main([*small, "--x", "alpha:-0.006:0.006:4"]) == 0
+    assert main([*small, "--x", "alpha:-0.004:0.004:5"]) == 0  # used to fail: other run
+    runs = sorted((tmp_path / "equilibrist-region" / "chunks").iterdir())
+    assert len(runs) == 2
+    before = {p: p.stat().st_mtime_ns for r in runs for p in r.glob("chunk-*.npy")}
+    assert main([*small, "--x", "alpha:-0.006:0.006:4"]) == 0  # the same run: resumed
+    after = {p: p.stat().st_mtime_ns for r in runs for p in r.glob("chunk-*.npy")}
+    assert before == after
+    out = capsys.readouterr().out
+    assert out.count("wrote equilibrist-region/slice.csv") == 3
+
+
+def test_cli_bisect_prints_and_stores_the_bracket(tmp_path, capsys):
+    out = tmp_path / "b"
+    code = main(
+        ["region", "bisect", "--direction", "alpha=1", "--s-max", "0.01", "--out", str(out),
+         *_FAST]
+    )  # fmt: skip
+    text, _ = capsys.readouterr()
+    assert code == 0
+    (row,) = json.loads((out / "bisect.json").read_text())["rows"]
+    lo, hi = row["bracket"]
+    assert lo == row["largest_recoverable"] and hi == row["first_failure"]
+    assert 0 < lo < hi and hi - lo <= 1e-3 * hi
+    assert f"largest recoverable {lo:.4g} [{lo:.5g}, {hi:.5g}]" in text
+
+
+def test_cli_table_prints_brackets(tmp_path, capsys):
+    code = main(
+        ["region", "table", "--controllers", "paper-fast", "--out", str(tmp_path), *_FAST]
+    )  # fmt: skip
+    text, _ = capsys.readouterr()
+    assert code == 0
+    rows = json.loads((tmp_path / "table.json").read_text())["rows"]
+    lo, hi = rows[0]["brackets"]["paper-fast"]
+    assert rows[0]["paper-fast"] == lo and hi - lo <= 1e-3 * hi
+    assert f"| \\|alpha0\\| (rad) | {lo:.4g} [{lo:.5g}, {hi:.5g}] |" in text

@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -92,13 +93,17 @@ class Budget:
     duration
         Horizon of each run, s.
     n_scan
-        Scan points per direction before bisection.
+        Uniform scan points per direction before bisection.
     bisect_steps
-        Bisection steps after the scan (None: down to ``tolerance``).
+        Bisection steps after the scan (None: down to ``tolerance``, at most
+        :data:`~equilibrist.region.tasks.MAX_BISECTION_STEPS`).
     tolerance
-        Bisection bracket relative to the scan range.
+        Final bisection bracket relative to its upper end, in (0, 1).
     n_box
         Monte-Carlo samples.
+    n_scan_log
+        Geometric scan points below the first uniform one
+        (:func:`~equilibrist.region.tasks.scan_grid`; None: as many as ``n_scan``).
     """
 
     duration: float = 60.0
@@ -106,11 +111,16 @@ class Budget:
     bisect_steps: int | None = None
     tolerance: float = 2e-3
     n_box: int = 1000
+    n_scan_log: int | None = None
 
 
 #: Default budgets: the compiled engine (linear laws) and Python loops (MPC, observers).
 ENGINE_BUDGET = Budget()
-LOOP_BUDGET = Budget(duration=30.0, n_scan=8, bisect_steps=5, n_box=40)
+LOOP_BUDGET = Budget(duration=30.0, n_scan=8, bisect_steps=5, n_box=40, n_scan_log=0)
+#: Integration step of every run, s.
+DT = 1e-3
+#: Bumped when a row's content changes meaning, so old cached rows are not reused.
+_CACHE_VERSION = 2
 
 
 def default_camera(params: RobotParams):
@@ -182,7 +192,7 @@ class _Runner:
             params=self.params,
             gains=tuple(float(g) for g in self.gains),
             duration=self.budget.duration,
-            dt=1e-3,
+            dt=DT,
             rate=self.rate,
             delay=self.delay,
             sim_options=opts,
@@ -198,7 +208,7 @@ class _Runner:
             controller,
             measurement=measurement,
             duration=self.budget.duration,
-            dt=1e-3,
+            dt=DT,
             rate=self.rate,
             delay=self.delay,
             save_every=save_every,
@@ -226,54 +236,34 @@ class _Runner:
         return self._loop(state[None, :], save_every=10)
 
 
-def _largest(runner: _Runner, limits: Sequence[float]) -> tuple[NDArray, list[str]]:
-    """Largest recoverable scale along alpha and beta (scan then bisection)."""
+def _largest(runner: _Runner, limits: Sequence[float]) -> tuple[NDArray, NDArray, list[str]]:
+    """Largest recoverable scale along alpha and beta: (lo, hi, failure outcomes).
+
+    Scan and bisection (:func:`~equilibrist.region.tasks.bracket_boundary`), on the
+    compiled engine for linear laws, in the Python loop otherwise; [lo, hi] brackets
+    the boundary (hi = inf: no failure up to the scan range).
+    """
+    from .region.tasks import MAX_BISECTION_STEPS, bracket_boundary
     from .sim import Outcome
 
     dirs = np.zeros((2, 6))
     dirs[0, 0] = dirs[1, 1] = 1.0
     smax = 1.25 * np.asarray(limits, dtype=float)
     b = runner.budget
-    if runner.engine and b.bisect_steps is None:
-        from .region import largest_recoverable
-
-        res = largest_recoverable(
-            runner.config(),
-            dirs,
-            s_max=smax,
-            n_scan=b.n_scan,
-            tolerance=b.tolerance,
-            progress=False,
-        )
-        return res.largest, res.failure
-    grid = np.linspace(0.0, 1.0, b.n_scan + 1)[1:]
-    scales = smax[:, None] * grid[None, :]
-    lab = runner.labels((scales[..., None] * dirs[:, None, :]).reshape(-1, 6)).reshape(2, -1)
-    lo, hi = np.zeros(2), np.full(2, np.inf)
-    fail = ["none up to s_max", "none up to s_max"]
-    for d in range(2):
-        bad = np.flatnonzero(lab[d] != _CONVERGED)
-        if bad.size:
-            j = bad[0]
-            hi[d] = scales[d, j]
-            lo[d] = scales[d, j - 1] if j else 0.0
-            fail[d] = Outcome(int(lab[d, j])).name.lower()
-        else:
-            lo[d] = smax[d]
-    steps = 0
-    while True:
-        idx = np.flatnonzero(np.isfinite(hi) & (hi - lo > b.tolerance * smax))
-        if not idx.size or (b.bisect_steps is not None and steps >= b.bisect_steps):
-            break
-        mid = 0.5 * (lo[idx] + hi[idx])
-        out = runner.labels(mid[:, None] * dirs[idx])
-        ok = out == _CONVERGED
-        lo[idx[ok]] = mid[ok]
-        hi[idx[~ok]] = mid[~ok]
-        for d, o in zip(idx[~ok], out[~ok], strict=True):
-            fail[d] = Outcome(int(o)).name.lower()
-        steps += 1
-    return lo, fail
+    lo, hi, code, _ = bracket_boundary(
+        runner.labels,
+        dirs,
+        s_max=smax,
+        n_scan=b.n_scan,
+        n_scan_log=b.n_scan_log,
+        tolerance=b.tolerance,
+        max_iterations=MAX_BISECTION_STEPS if b.bisect_steps is None else b.bisect_steps,
+    )
+    fail = [
+        "none up to s_max" if not np.isfinite(h) else Outcome(int(c)).name.lower()
+        for h, c in zip(hi, code, strict=True)
+    ]
+    return lo, hi, fail
 
 
 def _fraction(runner: _Runner, seed: int) -> dict[str, Any]:
@@ -402,6 +392,124 @@ def _runner(
     return _Runner(params, name, r, delay, loop_budget, dict(LOOSE_BALL), make_loop=make)
 
 
+def check_rate(name: str, rate: object, dt: float = DT) -> float:
+    """``rate`` as a finite rate > 0 (Hz) with 1/(rate dt) a whole number."""
+    ok = isinstance(rate, int | float) and not isinstance(rate, bool) and math.isfinite(rate)
+    ok = ok and rate > 0
+    if ok:
+        ratio = 1.0 / (rate * dt)
+        ok = round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
+    if not ok:
+        raise ParameterError(
+            f"`{name}` must be a finite rate > 0 with 1/(rate dt) a whole number (dt = "
+            f"{dt:g} s, so rate in {{{1 / dt:g}, {1 / (2 * dt):g}, {1 / (4 * dt):g}, "
+            f"{1 / (5 * dt):g}, ...}} Hz): {rate!r}",
+            field=name,
+            value=rate,
+        )
+    return float(rate)
+
+
+def _whole_steps(duration: float) -> bool:
+    """Whether ``duration`` > 0 is finite and a whole number of steps :data:`DT`."""
+    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
+        return False
+    steps = duration / DT
+    return round(steps) >= 1 and abs(steps - round(steps)) <= 1e-9 * steps
+
+
+def _check_budget(name: str, b: Budget) -> None:
+    from .region import MAX_STATES
+
+    for field_, value, ok, allowed in (
+        ("duration", b.duration, _whole_steps(b.duration), f"> 0 s, a whole number of {DT:g} s"),
+        ("n_scan", b.n_scan, b.n_scan >= 1, ">= 1"),
+        ("n_scan_log", b.n_scan_log, b.n_scan_log is None or b.n_scan_log >= 0, ">= 0 or None"),
+        ("bisect_steps", b.bisect_steps, b.bisect_steps is None or b.bisect_steps >= 0, ">= 0"),
+        ("tolerance", b.tolerance, 0 < b.tolerance < 1, "in (0, 1)"),
+        ("n_box", b.n_box, 1 <= b.n_box <= MAX_STATES, f"in [1, {MAX_STATES:.0e}]"),
+    ):
+        if not ok:
+            raise ParameterError(
+                f"`{name}.{field_}` must be {allowed}: {value!r}", field=name, value=value
+            )
+
+
+def _names(kind: str, names: Sequence[str], allowed: Sequence[str]) -> list[str]:
+    names = list(names)
+    if not names:
+        raise ParameterError(
+            f"`{kind}` must name at least one of {', '.join(allowed)}", field=kind, value=names
+        )
+    for name in names:
+        if name not in allowed:
+            raise ParameterError(
+                f"`{kind}` must be names from {', '.join(allowed)}: {name!r}", field=kind
+            )
+    return names
+
+
+def _writable_folder(folder: Path, what: str) -> None:
+    """Create ``folder`` if needed and make sure it takes files (before any work)."""
+    import tempfile
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise OutputError(
+            f"{what} {str(folder)!r} is not a writable folder: {err.strerror}"
+        ) from None
+
+
+def _row_fingerprint(params: RobotParams, scenario: str, name: str, **inputs: Any) -> str:
+    """sha256 of everything that decides one row (the cache key of a finished row)."""
+    import hashlib
+
+    from . import __version__
+
+    data = {
+        "cache_version": _CACHE_VERSION,
+        "equilibrist": __version__,
+        "params": params.to_dict(),
+        "scenario": scenario,
+        "controller": name,
+        "dt": DT,
+        "loose_ball": LOOSE_BALL,
+        "box": [list(BOX_LOW), list(BOX_HIGH)],
+        "push_alpha": PUSH_ALPHA,
+        **inputs,
+    }
+    text = json.dumps(data, sort_keys=True, default=_json_default)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _row_path(cache_dir: Path, scenario: str, name: str, fingerprint: str) -> Path:
+    return cache_dir / f"{scenario}-{name}-{fingerprint[:12]}.json"
+
+
+def _load_row(path: Path, fingerprint: str) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None  # absent or unreadable: measure again
+    if not isinstance(data, dict) or data.get("fingerprint") != fingerprint:
+        return None
+    return data.get("row")
+
+
+def _store_row(path: Path, fingerprint: str, row: dict[str, Any]) -> None:
+    from .fileio import atomic_write_bytes
+
+    text = json.dumps({"fingerprint": fingerprint, "row": row}, indent=2, default=_json_default)
+    atomic_write_bytes(path, (text + "\n").encode())
+
+
+#: Measurements per row (region, box fraction, push): the ticks of the progress bar.
+_STEPS_PER_ROW = 3
+
+
 def compare(
     params: RobotParams,
     *,
@@ -412,7 +520,9 @@ def compare(
     engine_budget: Budget = ENGINE_BUDGET,
     loop_budget: Budget = LOOP_BUDGET,
     seed: int = 0,
-    progress: Callable[[str], None] | None = None,
+    cache_dir: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """Measure every controller in every scenario (see the module docstring).
 
@@ -421,46 +531,76 @@ def compare(
     params
         The robot.
     controllers, scenarios
-        Names from :data:`CONTROLLERS` and :data:`SCENARIOS`.
+        Names from :data:`CONTROLLERS` and :data:`SCENARIOS`, at least one each.
     rate
         Control rate of the linear laws in the ``ideal`` scenario, Hz (the others run
-        at 100 Hz with one sample of delay).
+        at 100 Hz with one sample of delay); 1/(rate dt) must be a whole number.
     mpc_rate
-        Control rate of MPC in the ``ideal`` scenario, Hz.
+        Control rate of MPC in the ``ideal`` scenario, Hz (same rule).
     engine_budget, loop_budget
         Simulation budgets on the compiled engine and in Python loops.
     seed
-        Seed of the Monte-Carlo box samples and the camera noise.
+        Seed of the Monte-Carlo box samples and the camera noise, integer >= 0.
+    cache_dir
+        Folder keeping each finished (scenario, controller) row as JSON, named and
+        keyed by a fingerprint of everything that decides it (robot, budgets, rates,
+        seed, package version); a rerun skips the rows already there, so an
+        interrupted comparison resumes.  None: keep nothing.
     progress
-        Called with a line of text before each measurement.
+        Show a progress bar (rich, stderr) with rate and ETA: one tick per
+        measurement (region, box fraction, push) of each row.
+    on_row
+        Called with each row after it is measured and stored (not for rows taken from
+        ``cache_dir``).
 
     Returns
     -------
     dict
         ``{"rows": [...], "limits": {...}, "budgets": {...}, "camera": {...}}``; each row
-        has controller, scenario, rate, delay, path ("engine"/"loop"), alpha, beta,
-        failure outcomes, fraction (with CI), push, mpc_timing (MPC only) and seconds.
+        has controller, scenario, rate, delay, path ("engine"/"loop"), alpha, beta with
+        their brackets, failure outcomes, fraction (with CI), push, mpc_timing (MPC
+        only) and seconds.
+
+    Raises
+    ------
+    ParameterError
+        For any bad input, before anything is simulated.
+    OutputError
+        If ``cache_dir`` cannot be created or written.
     """
     from .analysis.null_controllable import largest_along
+    from .region.runner import ProgressBar
+    from .region.tasks import check_seed
 
-    for name in controllers:
-        if name not in CONTROLLERS:
-            raise ParameterError(
-                f"`controllers` must be names from {', '.join(CONTROLLERS)}: {name!r}",
-                field="controllers",
-            )
-    for s in scenarios:
-        if s not in SCENARIOS:
-            raise ParameterError(
-                f"`scenarios` must be names from {', '.join(SCENARIOS)}: {s!r}",
-                field="scenarios",
-            )
+    controllers = _names("controllers", controllers, CONTROLLERS)
+    scenarios = _names("scenarios", scenarios, SCENARIOS)
+    rate = check_rate("rate", rate)
+    mpc_rate = check_rate("mpc_rate", mpc_rate)
+    _check_budget("engine_budget", engine_budget)
+    _check_budget("loop_budget", loop_budget)
+    seed = check_seed(seed)
+    folder = Path(cache_dir) if cache_dir is not None else None
+    if folder is not None:
+        _writable_folder(folder, "`cache_dir`")
     limits = (largest_along(params, (1, 0, 0, 0, 0)), largest_along(params, (0, 1, 0, 0, 0)))
-    rows = []
-    for scenario in scenarios:
-        for name in controllers:
-            if progress:
-                progress(f"{scenario}: {name}")
+    inputs = {
+        "rate": rate,
+        "mpc_rate": mpc_rate,
+        "engine_budget": asdict(engine_budget),
+        "loop_budget": asdict(loop_budget),
+        "seed": seed,
+    }
+    cells = [(sc, name) for sc in scenarios for name in controllers]
+    rows: list[dict[str, Any]] = []
+    with ProgressBar(progress, "compare", total=_STEPS_PER_ROW * len(cells), unit="meas") as bar:
+        for scenario, name in cells:
+            fp = _row_fingerprint(params, scenario, name, **inputs)
+            path = _row_path(folder, scenario, name, fp) if folder is not None else None
+            cached = _load_row(path, fp) if path is not None else None
+            if cached is not None:
+                rows.append(cached)
+                bar.advance(_STEPS_PER_ROW)
+                continue
             t0 = time.perf_counter()
             rn = _runner(
                 name,
@@ -472,26 +612,37 @@ def compare(
                 loop_budget=loop_budget,
                 seed=seed,
             )
-            largest, failure = _largest(rn, limits)
+            bar.describe(f"{scenario}: {name} (region)")
+            lo, hi, failure = _largest(rn, limits)
+            bar.advance(1)
+            bar.describe(f"{scenario}: {name} (box)")
             frac = _fraction(rn, seed)
+            bar.advance(1)
+            bar.describe(f"{scenario}: {name} (push)")
             push = _push(rn)
-            rows.append(
-                {
-                    "controller": name,
-                    "scenario": scenario,
-                    "rate": rn.rate,
-                    "delay": rn.delay,
-                    "path": "engine" if rn.engine else "loop",
-                    "budget": asdict(rn.budget),
-                    "alpha": float(largest[0]),
-                    "beta": float(largest[1]),
-                    "failure": failure,
-                    "fraction": frac,
-                    "push": push,
-                    "mpc_timing": rn.mpc_timing,
-                    "seconds": time.perf_counter() - t0,
-                }
-            )
+            bar.advance(1)
+            row = {
+                "controller": name,
+                "scenario": scenario,
+                "rate": rn.rate,
+                "delay": rn.delay,
+                "path": "engine" if rn.engine else "loop",
+                "budget": asdict(rn.budget),
+                "alpha": float(lo[0]),
+                "beta": float(lo[1]),
+                "alpha_bracket": [float(lo[0]), _finite_or_none(hi[0])],
+                "beta_bracket": [float(lo[1]), _finite_or_none(hi[1])],
+                "failure": failure,
+                "fraction": frac,
+                "push": push,
+                "mpc_timing": rn.mpc_timing,
+                "seconds": time.perf_counter() - t0,
+            }
+            if path is not None:
+                _store_row(path, fp, row)
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
     cam, errors, noise = default_camera(params)
     return {
         "rows": rows,
@@ -502,6 +653,10 @@ def compare(
         "loose_ball": LOOSE_BALL,
         "camera": {"setup": asdict(cam), "errors": asdict(errors), **noise},
     }
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
 
 
 def _fmt(v: float, spec: str = ".4g") -> str:
@@ -534,8 +689,10 @@ def markdown_table(result: dict[str, Any]) -> str:
         f"|beta0| < {lim['beta']:.5g} rad; {nc:.3f} of the box (first seed) lies in the slab.",
         f"Box: {result['box']['low']} .. {result['box']['high']} (alpha, beta, phi, alpha', "
         f"beta', phi'); push: alpha0 = {result['push_alpha']:g} rad from rest.",
-        f"Budget, engine: {eb['duration']:g} s horizon, {eb['n_scan']} scan points + "
-        f"bisection to {eb['tolerance']:g} of the range, {eb['n_box']} box samples.",
+        f"Budget, engine: {eb['duration']:g} s horizon, {eb['n_scan']} uniform + "
+        f"{eb['n_scan'] if eb.get('n_scan_log') is None else eb['n_scan_log']} geometric "
+        f"scan points + bisection to {eb['tolerance']:g} of the bracket, "
+        f"{eb['n_box']} box samples.",
         f"Budget, loop (MPC, observers; Python, slow): {lb['duration']:g} s horizon, "
         f"{lb['n_scan']} scan points + {lb['bisect_steps']} bisection steps, "
         f"{lb['n_box']} box samples - coarser: alpha/beta resolved only to "
@@ -583,40 +740,93 @@ def register(
     p.add_argument("--n-box-loop", type=int, default=LOOP_BUDGET.n_box, help="box samples (loop)")
     p.add_argument("--duration", type=float, default=ENGINE_BUDGET.duration, help="engine s")
     p.add_argument("--loop-duration", type=float, default=LOOP_BUDGET.duration, help="loop s")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the box samples and the camera noise, integer >= 0 (default 0)",
+    )
     p.add_argument("--json", metavar="FILE", default="compare.json", help="JSON output file")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="folder keeping each finished row, so an interrupted run resumes "
+        "(default: FILE-rows beside --json, e.g. compare-rows/)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
+def _split(text: str) -> list[str]:
+    return [c.strip() for c in text.split(",") if c.strip()]
+
+
+def default_cache_dir(json_path: Path) -> Path:
+    """The row cache beside ``--json``: ``compare.json`` -> ``compare-rows/``."""
+    return json_path.with_name(f"{json_path.stem}-rows")
+
+
 def run(args: argparse.Namespace, params: RobotParams) -> int:
-    """Run ``equilibrist compare``: print the markdown table, write the JSON."""
-    import sys
+    """Run ``equilibrist compare``: print the markdown table, write the JSON.
 
+    Every option and both output locations are checked before anything is simulated.
+    """
     from .fileio import atomic_write_bytes
+    from .region import MAX_STATES
 
-    for opt, v, ok in (
-        ("--rate", args.rate, args.rate > 0),
-        ("--mpc-rate", args.mpc_rate, args.mpc_rate > 0),
-        ("--n-box", args.n_box, args.n_box >= 1),
-        ("--n-box-loop", args.n_box_loop, args.n_box_loop >= 1),
-        ("--duration", args.duration, args.duration > 0),
-        ("--loop-duration", args.loop_duration, args.loop_duration > 0),
+    for opt, v, ok, allowed in (
+        ("--n-box", args.n_box, 1 <= args.n_box <= MAX_STATES, f"in [1, {MAX_STATES:.0e}]"),
+        (
+            "--n-box-loop",
+            args.n_box_loop,
+            1 <= args.n_box_loop <= MAX_STATES,
+            f"in [1, {MAX_STATES:.0e}]",
+        ),
+        (
+            "--duration",
+            args.duration,
+            _whole_steps(args.duration),
+            f"> 0 s, a multiple of {DT:g} s",
+        ),
+        (
+            "--loop-duration",
+            args.loop_duration,
+            _whole_steps(args.loop_duration),
+            f"> 0 s, a multiple of {DT:g} s",
+        ),
+        ("--seed", args.seed, args.seed >= 0, "an integer >= 0"),
     ):
         if not ok:
-            raise ParameterError(f"`{opt}` must be > 0 (>= 1 for counts): {v!r}", field=opt)
+            raise ParameterError(f"`{opt}` must be {allowed}: {v!r}", field=opt, value=v)
+    check_rate("--rate", args.rate)
+    check_rate("--mpc-rate", args.mpc_rate)
+    controllers = _names("--controllers", _split(args.controllers), CONTROLLERS)
+    scenarios = _names("--scenarios", _split(args.scenarios), SCENARIOS)
+    path = Path(args.json)
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise OutputError(f"cannot write `--json` {str(path)!r}: it is a folder")
+    if not folder.is_dir():
+        raise OutputError(
+            f"cannot write `--json` {str(path)!r}: folder {str(folder)!r} does not exist"
+        )
+    _writable_folder(folder, "cannot write `--json`: folder")
+    cache = Path(args.out) if args.out else default_cache_dir(path)
+    _writable_folder(cache, "`--out`")
     res = compare(
         params,
-        controllers=[c for c in args.controllers.split(",") if c],
-        scenarios=[s for s in args.scenarios.split(",") if s],
+        controllers=controllers,
+        scenarios=scenarios,
         rate=args.rate,
         mpc_rate=args.mpc_rate,
         engine_budget=replace(ENGINE_BUDGET, n_box=args.n_box, duration=args.duration),
         loop_budget=replace(LOOP_BUDGET, n_box=args.n_box_loop, duration=args.loop_duration),
         seed=args.seed,
-        progress=lambda s: print(f"measuring {s} ...", file=sys.stderr, flush=True),
+        cache_dir=cache,
+        progress=not args.no_progress,
     )
     print(markdown_table(res))
-    path = Path(args.json)
     try:
         atomic_write_bytes(path, (json.dumps(res, indent=2, default=_json_default) + "\n").encode())
     except OutputError as err:

@@ -36,8 +36,10 @@ span{Re w_mu, Im w_mu}, u = sat(-kappa z + k_s . x); near the slab edge |z| ~ u0
 the law still commands -u0 sign(z) provided kappa u0 / lam - |k_s . x| >= u0, i.e.
 kappa >= lam (1 + |k_s . x| / u0) (S4): the damping term must stay a fraction of the
 voltage the unstable mode needs.  A small sigma keeps k_s small but takes long to
-settle; a large sigma eats into (S4).  :func:`optimize_saturation_aware` picks
-(p_u, sigma) by measuring the recoverable region on the nonlinear model.
+settle; a large sigma eats into (S4).
+:func:`equilibrist.region.tuning.optimize_saturation_aware` picks (p_u, sigma) by
+measuring the recoverable region on the nonlinear model (simulation lives above the
+design layer, so the search is in :mod:`equilibrist.region`).
 
 Notes
 -----
@@ -52,11 +54,8 @@ T. Hu, Z. Lin, *Control Systems with Actuator Saturation*, Birkhauser 2001, ch. 
 
 from __future__ import annotations
 
-import itertools
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -71,16 +70,15 @@ __all__ = [
     "SATURATION_AWARE_DAMPING",
     "SATURATION_AWARE_UNSTABLE_POLE",
     "ModalBasis",
-    "OptimizationResult",
     "SaturationAwareDesign",
     "modal_basis",
-    "optimize_saturation_aware",
     "saturation_aware",
     "saturation_aware_gains",
 ]
 
 #: Closed-loop exponent p_u of the unstable mode, 1/s (optimised for the section 7
-#: robot, see :func:`optimize_saturation_aware` and docs/controllers.md).
+#: robot, see :func:`equilibrist.region.tuning.optimize_saturation_aware` and
+#: docs/controllers.md).
 SATURATION_AWARE_UNSTABLE_POLE: float = -3.0
 #: Decay rate sigma of the damped swing -sigma +- i omega, 1/s (optimised likewise).
 SATURATION_AWARE_DAMPING: float = 1.0
@@ -252,139 +250,3 @@ def saturation_aware_gains(
     return saturation_aware(
         params or RobotParams(), unstable_pole=unstable_pole, damping=damping
     ).gains
-
-
-@dataclass(frozen=True)
-class OptimizationResult:
-    """Grid search of :func:`optimize_saturation_aware`.
-
-    Attributes
-    ----------
-    best
-        The chosen design.
-    largest
-        Measured largest recoverable (|alpha0|, |beta0|) of the chosen design, rad.
-    limits
-        Null-controllable limits along alpha and beta, rad.
-    rows
-        One dict per grid point: unstable_pole, damping, alpha, beta, score, gain_norm
-        and settling_time (s, from 0.9 times the alpha limit; inf if not converged).
-    """
-
-    best: SaturationAwareDesign
-    largest: tuple[float, float]
-    limits: tuple[float, float]
-    rows: list[dict[str, float]] = field(default_factory=list)
-
-
-def optimize_saturation_aware(
-    params: RobotParams,
-    *,
-    unstable_poles: Sequence[float] = (-1.0, -3.0, -10.0, -30.0),
-    dampings: Sequence[float] = (0.2, 0.3, 0.5, 1.0, 1.5),
-    duration: float = 60.0,
-    rate: float | None = 1000.0,
-    dt: float = 1e-3,
-    delay: int = 0,
-    n_scan: int = 32,
-    tolerance: float = 2e-3,
-    tie_tolerance: float = 5e-3,
-    sim_options: dict[str, Any] | None = None,
-) -> OptimizationResult:
-    """Choose (p_u, sigma) by the measured region on the nonlinear saturated model.
-
-    For every grid point the largest recoverable |alpha0| and |beta0| from rest are
-    measured with :func:`~equilibrist.region.largest_recoverable` (scan and bisection;
-    1.6 + 4.1 + 4.5, sampled).  The score is the mean of the two as fractions of their
-    null-controllable limits.  Designs within ``tie_tolerance`` of the best score count
-    as equal (the bisection resolves the region only to ``tolerance`` of the scan
-    range); among them the one that settles fastest from 0.9 times the alpha limit is
-    chosen (ties again: the smallest gain norm |k|, which amplifies sensor noise and
-    camera biases least - the flywheel speed of a bias is proportional to k, erratum E4).
-
-    Parameters
-    ----------
-    params
-        Robot parameters.
-    unstable_poles, dampings
-        The grid of p_u and sigma, 1/s.
-    duration, rate, dt, delay, sim_options
-        Simulation options (:class:`~equilibrist.region.RunConfig`).
-    n_scan, tolerance
-        Bisection options (:func:`~equilibrist.region.largest_recoverable`); the scan
-        range is 1.25 times the null-controllable limit.
-    tie_tolerance
-        Score difference below which two designs are taken as equal.
-
-    Returns
-    -------
-    OptimizationResult
-    """
-    from ..analysis.null_controllable import largest_along
-    from ..region import RunConfig, largest_recoverable
-
-    limits = (
-        largest_along(params, (1, 0, 0, 0, 0)),
-        largest_along(params, (0, 1, 0, 0, 0)),
-    )
-    dirs = np.zeros((2, 6))
-    dirs[0, 0] = dirs[1, 1] = 1.0
-    rows: list[dict[str, float]] = []
-    designs = []
-    for pu, sigma in itertools.product(unstable_poles, dampings):
-        d = saturation_aware(params, unstable_pole=pu, damping=sigma)
-        cfg = RunConfig(
-            params=params,
-            gains=tuple(float(g) for g in d.gains),
-            duration=duration,
-            dt=dt,
-            rate=rate,
-            delay=delay,
-            sim_options=dict(sim_options or {}),
-        )
-        res = largest_recoverable(
-            cfg,
-            dirs,
-            s_max=[1.25 * limits[0], 1.25 * limits[1]],
-            n_scan=n_scan,
-            tolerance=tolerance,
-            progress=False,
-        )
-        a, b = (float(v) for v in res.largest)
-        rows.append(
-            {
-                "unstable_pole": float(pu),
-                "damping": float(sigma),
-                "alpha": a,
-                "beta": b,
-                "score": 0.5 * (a / limits[0] + b / limits[1]),
-                "gain_norm": float(np.linalg.norm(d.gains)),
-            }
-        )
-        designs.append(d)
-    # settling time from 0.9 of the alpha limit: all designs in one batch of the engine
-    from ..sim import Outcome, simulate
-
-    x0 = np.zeros((len(designs), 6))
-    x0[:, 0] = 0.9 * limits[0]
-    push = simulate(
-        params,
-        x0,
-        gains=np.array([d.gains for d in designs]),
-        duration=duration,
-        dt=dt,
-        rate=rate,
-        delay=delay,
-        **dict(sim_options or {}),
-    )
-    for r, code, t in zip(rows, push.outcome, push.t_event, strict=True):
-        r["settling_time"] = float(t) if code == Outcome.CONVERGED else math.inf
-    top = max(r["score"] for r in rows)
-    tied = [i for i, r in enumerate(rows) if r["score"] >= top - tie_tolerance]
-    i = min(tied, key=lambda j: (rows[j]["settling_time"], rows[j]["gain_norm"]))
-    return OptimizationResult(
-        best=designs[i],
-        largest=(rows[i]["alpha"], rows[i]["beta"]),
-        limits=limits,
-        rows=rows,
-    )

@@ -20,13 +20,23 @@ import numpy as np
 from ..errors import OutputError, ParameterError
 from ..fileio import atomic_write_bytes
 from ..params import RobotParams
-from .runner import RunConfig
+from .runner import MAX_STATES, RunConfig
 from .tasks import largest_recoverable, recoverable_fraction, region_slice
 from .theory import COORDINATES, LIMITS, coordinate_index
 
 __all__ = ["register"]
 
 _UNITS = {"alpha": "rad", "beta": "rad", "phi": "rad"}
+#: |alpha| must stay below this: at pi/2 the robot lies on the floor beside the board.
+_ALPHA_LIMIT = math.pi / 2
+
+
+def _check_alpha(name: str, *values: float) -> None:
+    if name == "alpha" and any(abs(v) >= _ALPHA_LIMIT for v in values):
+        raise argparse.ArgumentTypeError(
+            f"`alpha` must stay within (-pi/2, pi/2) = (-1.5708, 1.5708) rad: "
+            f"{', '.join(f'{v:g}' for v in values)}"
+        )
 
 
 def _axis(text: str) -> tuple[str, float, float, int]:
@@ -44,11 +54,12 @@ def _axis(text: str) -> tuple[str, float, float, int]:
         ) from None
     except ParameterError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
+    _check_alpha(name, lo, hi)
     return name, lo, hi, n
 
 
 def _assignments(text: str) -> dict[str, str]:
-    out = {}
+    out: dict[str, str] = {}
     for item in filter(None, text.replace(" ", "").split(",")):
         if "=" not in item:
             raise argparse.ArgumentTypeError(f"expected NAME=VALUE items, got {item!r}")
@@ -57,20 +68,45 @@ def _assignments(text: str) -> dict[str, str]:
             raise argparse.ArgumentTypeError(
                 f"unknown coordinate {k!r}; allowed: {', '.join(COORDINATES)}"
             )
+        if k in out:
+            raise argparse.ArgumentTypeError(f"`{k}` is given twice in {text!r}")
         out[k] = v
+    return out
+
+
+def _values(text: str) -> dict[str, float]:
+    """``NAME=V,...`` -> {name: value} (finite values, each name once)."""
+    out = {}
+    for k, v in _assignments(text).items():
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"`{k}` must be a number, got {v!r}") from None
+        if not math.isfinite(out[k]):
+            raise argparse.ArgumentTypeError(f"`{k}` must be finite, got {v!r}")
     return out
 
 
 def _state(text: str) -> np.ndarray:
     x = np.zeros(6)
-    for k, v in _assignments(text).items():
-        try:
-            x[COORDINATES.index(k)] = float(v)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"`{k}` must be a number, got {v!r}") from None
-    if not np.all(np.isfinite(x)):
-        raise argparse.ArgumentTypeError(f"state values must be finite: {text!r}")
+    for k, v in _values(text).items():
+        x[COORDINATES.index(k)] = v
     return x
+
+
+def _direction(text: str) -> np.ndarray:
+    d = _state(text)
+    if not np.any(d != 0):
+        raise argparse.ArgumentTypeError(
+            f"a direction needs a non-zero coordinate, e.g. alpha=1; got {text!r}"
+        )
+    return d
+
+
+def _base_values(text: str) -> dict[str, float]:
+    values = _values(text)
+    _check_alpha("alpha", values.get("alpha", 0.0))
+    return values
 
 
 def _box(text: str) -> tuple[np.ndarray, np.ndarray]:
@@ -82,9 +118,15 @@ def _box(text: str) -> tuple[np.ndarray, np.ndarray]:
             raise argparse.ArgumentTypeError(f"`{k}` must be LO:HI, got {v!r}") from None
         if not (math.isfinite(a) and math.isfinite(b) and a <= b):
             raise argparse.ArgumentTypeError(f"`{k}` needs finite LO <= HI, got {v!r}")
+        _check_alpha(k, a, b)
         i = COORDINATES.index(k)
         lo[i], hi[i] = a, b
     return lo, hi
+
+
+_DEFAULT_BOX = (
+    "alpha=-0.002:0.002,beta=-0.05:0.05,alpha_dot=-0.01:0.01,beta_dot=-0.05:0.05,phi_dot=-1:1"
+)
 
 
 def register(
@@ -95,7 +137,8 @@ def register(
     sim.add_argument(
         "--controller",
         default="paper-slow",
-        help="paper-slow, paper-fast or k1,k2,k3,k4,k5 (V per SI unit)",
+        help="paper-slow (default), paper-fast, lqr (continuous LQR), saturation-aware "
+        "(the modal design of docs/controllers.md) or five gains k1,k2,k3,k4,k5 (V per SI unit)",
     )
     sim.add_argument("--duration", type=float, default=10.0, help="horizon, s (default 10)")
     sim.add_argument("--dt", type=float, default=1e-3, help="RK4 step, s (default 1e-3)")
@@ -119,34 +162,72 @@ def register(
     sub = region.add_subparsers(dest="region_command", required=True, parser_class=type(region))
 
     p = sub.add_parser("slice", parents=[common_parent, sim], help="2-D grid of outcomes")
-    p.add_argument("--x", type=_axis, default=("alpha", -0.01, 0.01, 200), metavar="NAME:LO:HI:N")
-    p.add_argument("--y", type=_axis, default=("beta", -0.2, 0.2, 200), metavar="NAME:LO:HI:N")
-    p.add_argument("--base", type=_state, default=np.zeros(6), metavar="NAME=V,...")
+    axis_help = (
+        "grid axis: coordinate NAME (" + ", ".join(COORDINATES) + ") from LO to HI in N "
+        "points (rad, rad/s; |alpha| < pi/2)"
+    )
+    p.add_argument(
+        "--x",
+        type=_axis,
+        default=("alpha", -0.01, 0.01, 200),
+        metavar="NAME:LO:HI:N",
+        help=axis_help + " (default alpha:-0.01:0.01:200)",
+    )
+    p.add_argument(
+        "--y",
+        type=_axis,
+        default=("beta", -0.2, 0.2, 200),
+        metavar="NAME:LO:HI:N",
+        help=axis_help + " (default beta:-0.2:0.2:200)",
+    )
+    p.add_argument(
+        "--base",
+        type=_base_values,
+        default={},
+        metavar="NAME=V,...",
+        help="values of the coordinates that are not slice axes, e.g. phi_dot=1 (default all zero)",
+    )
     p.set_defaults(region_func=_cmd_slice)
 
     p = sub.add_parser("bisect", parents=[common_parent, sim], help="largest recoverable scale")
     p.add_argument(
         "--direction",
-        type=_state,
+        type=_direction,
         action="append",
         metavar="NAME=V,...",
-        help="direction, e.g. alpha=1 (repeatable; default alpha=1 and beta=1)",
+        help="non-zero direction, e.g. alpha=1 (repeatable; default alpha=1 and beta=1)",
     )
-    p.add_argument("--s-max", type=float, default=None, help="largest scale tried")
-    p.add_argument("--tolerance", type=float, default=1e-3, help="bracket, relative to s-max")
+    p.add_argument(
+        "--s-max",
+        type=float,
+        default=None,
+        help="largest scale tried (default twice the null-controllable limit)",
+    )
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=1e-3,
+        help="final bracket width relative to its upper end, in (0, 1) (default 1e-3)",
+    )
     p.set_defaults(region_func=_cmd_bisect)
 
     p = sub.add_parser("montecarlo", parents=[common_parent, sim], help="recoverable fraction")
     p.add_argument(
         "--box",
         type=_box,
-        default=_box(
-            "alpha=-0.002:0.002,beta=-0.05:0.05,alpha_dot=-0.01:0.01,beta_dot=-0.05:0.05,phi_dot=-1:1"
-        ),
+        default=_box(_DEFAULT_BOX),
         metavar="NAME=LO:HI,...",
+        help=f"sampling box; coordinates not named are fixed at 0 (default {_DEFAULT_BOX})",
     )
-    p.add_argument("--n", type=int, default=10000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--n",
+        type=int,
+        default=10000,
+        help=f"number of samples, 1 to {MAX_STATES:.0e} (default 10000)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the samples, integer >= 0 (default 0)"
+    )
     p.set_defaults(region_func=_cmd_montecarlo)
 
     p = sub.add_parser(
@@ -207,6 +288,18 @@ def _mkdir(folder: Path) -> None:
         raise OutputError(f"cannot create output folder {str(folder)!r}: {err.strerror}") from None
 
 
+def _prepare_out(folder: Path) -> None:
+    """Create ``folder`` and make sure it takes files, before any simulation runs."""
+    import tempfile
+
+    _mkdir(folder)
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise OutputError(f"`--out` {str(folder)!r} is not writable: {err.strerror}") from None
+
+
 def _write_json(path: Path, data: Any) -> None:
     _mkdir(path.parent)
     atomic_write_bytes(path, (json.dumps(data, indent=2, default=float) + "\n").encode())
@@ -221,14 +314,43 @@ def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
     atomic_write_bytes(path, buf.getvalue().encode())
 
 
+def _slice_base(args: argparse.Namespace) -> np.ndarray:
+    """``--base`` as a full state; naming a slice axis in it is a mistake."""
+    axes = {args.x[0]: "--x", args.y[0]: "--y"}
+    for name in args.base:
+        if name in axes:
+            raise ParameterError(
+                f"`--base` sets {name}, which is the `{axes[name]}` axis of the slice; "
+                "drop it from `--base`",
+                field="--base",
+                value=name,
+            )
+    base = np.zeros(6)
+    for name, v in args.base.items():
+        base[COORDINATES.index(name)] = v
+    return base
+
+
 def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
     from ..sim import Outcome
     from .plot import plot_slice
     from .theory import slab_lines
 
+    if args.x[0] == args.y[0]:
+        raise ParameterError(f"`--x` and `--y` must be different coordinates, both are {args.x[0]}")
+    n = args.x[3] * args.y[3]
+    if n > MAX_STATES:
+        raise ParameterError(
+            f"`--x` x `--y` is a grid of {args.x[3]} x {args.y[3]} = {n:.3g} points; "
+            f"at most {MAX_STATES:.0e}",
+            field="--x",
+            value=n,
+        )
+    base = _slice_base(args)
     out = Path(args.out or "equilibrist-region")
     cfg = _config(args, params)
-    res = region_slice(cfg, x=args.x, y=args.y, base=args.base, **_run_options(args, out))
+    _prepare_out(out)
+    res = region_slice(cfg, x=args.x, y=args.y, base=base, **_run_options(args, out))
     names = {int(o): o.name.lower() for o in Outcome}
     X, Y = np.meshgrid(res.x_values, res.y_values, indexing="ij")
     _write_csv(
@@ -275,6 +397,16 @@ def _label(d: np.ndarray) -> str:
     return ",".join(f"{COORDINATES[i]}={v:g}" for i, v in enumerate(d) if v != 0) or "0"
 
 
+def _check_tolerance(tolerance: float) -> None:
+    if not (math.isfinite(tolerance) and 0 < tolerance < 1):
+        raise ParameterError(
+            f"`--tolerance` must be in (0, 1) (bracket width relative to its upper end): "
+            f"{tolerance!r}",
+            field="--tolerance",
+            value=tolerance,
+        )
+
+
 def _bisect(cfg: RunConfig, dirs: list[np.ndarray], s_max, args) -> Any:
     if s_max is None:
         from .theory import limit_along
@@ -285,17 +417,26 @@ def _bisect(cfg: RunConfig, dirs: list[np.ndarray], s_max, args) -> Any:
         cfg,
         np.array(dirs),
         s_max=s_max,
-        tolerance=args.tolerance if hasattr(args, "tolerance") else 1e-3,
+        tolerance=getattr(args, "tolerance", 1e-3),
         workers=args.workers,
         scheduler=args.scheduler,
         progress=not args.no_progress,
     )
 
 
+def _bracket_text(lo: float, hi: float | None) -> str:
+    """``0.00122 [0.00122, 0.001225]``: the value and the bracket holding the boundary."""
+    upper = "none up to s_max" if hi is None or not math.isfinite(hi) else f"{hi:.5g}"
+    return f"{lo:.4g} [{lo:.5g}, {upper}]"
+
+
 def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
     if args.s_max is not None and not (math.isfinite(args.s_max) and args.s_max > 0):
         raise ParameterError(f"`--s-max` must be > 0: {args.s_max!r}", field="--s-max")
+    _check_tolerance(args.tolerance)
     cfg = _config(args, params)
+    if args.out:
+        _prepare_out(Path(args.out))
     dirs, labels = (
         (args.direction, [_label(d) for d in args.direction])
         if args.direction
@@ -305,23 +446,33 @@ def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
     rows = res.table(labels)
     for r in rows:
         print(
-            f"{r['direction']:>20}: largest recoverable {r['largest_recoverable']:.5g} "
-            f"(fails at {r['first_failure']:.5g}: {r['failure_outcome']}); "
+            f"{r['direction']:>20}: largest recoverable "
+            f"{_bracket_text(r['largest_recoverable'], r['first_failure'])} "
+            f"(fails with: {r['failure_outcome']}); "
             f"null-controllable {r['limit_null_controllable']:.5g}, "
             f"(5.18) {r['limit_paper']:.5g}"
         )
     if args.out:
         out = Path(args.out)
-        _write_json(out / "bisect.json", {"rows": rows, "config": cfg.to_json()})
+        _write_json(
+            out / "bisect.json",
+            {"rows": rows, "tolerance": args.tolerance, "config": cfg.to_json()},
+        )
         print(f"wrote {out / 'bisect.json'}")
     return 0
 
 
 def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
-    if args.n < 1:
-        raise ParameterError(f"`--n` must be >= 1: {args.n}", field="--n")
+    if not 1 <= args.n <= MAX_STATES:
+        raise ParameterError(
+            f"`--n` must be between 1 and {MAX_STATES:.0e}: {args.n}", field="--n", value=args.n
+        )
+    if args.seed < 0:
+        raise ParameterError(f"`--seed` must be >= 0: {args.seed}", field="--seed", value=args.seed)
     out = Path(args.out) if args.out else None
     cfg = _config(args, params)
+    if out is not None:
+        _prepare_out(out)
     lo, hi = args.box
     res = recoverable_fraction(
         cfg, lows=lo, highs=hi, n=args.n, seed=args.seed, **_run_options(args, out)
@@ -352,11 +503,19 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
 
 def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
     dirs, labels = _default_directions()
-    controllers = [c for c in args.controllers.split(";") if c]
-    results = {}
-    for ctl in controllers:
-        results[ctl] = _bisect(_config(args, params, ctl), dirs, None, args)
-    first = next(iter(results.values()))
+    controllers = [c.strip() for c in args.controllers.split(";") if c.strip()]
+    if not controllers:
+        raise ParameterError(
+            f"`--controllers` must name at least one controller, e.g. paper-slow;lqr: "
+            f"{args.controllers!r}",
+            field="--controllers",
+            value=args.controllers,
+        )
+    configs = {ctl: _config(args, params, ctl) for ctl in controllers}  # all checked first
+    if args.out:
+        _prepare_out(Path(args.out))
+    results = {ctl: _bisect(cfg, dirs, None, args) for ctl, cfg in configs.items()}
+    first = results[controllers[0]]
     header = (
         "| direction | "
         + " | ".join(controllers)
@@ -366,11 +525,12 @@ def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
     print("|" + "---|" * (len(controllers) + 4))
     table = []
     for d, lab in enumerate(labels):
-        vals = [results[c].largest[d] for c in controllers]
-        lim = [first.limits[k][d] for k in ("paper", "paper_exact", "null_controllable")]
+        vals = [float(results[c].largest[d]) for c in controllers]
+        highs = [float(results[c].first_failure[d]) for c in controllers]
+        lim = [float(first.limits[k][d]) for k in ("paper", "paper_exact", "null_controllable")]
         print(
             f"| \\|{lab}0\\| (rad) | "
-            + " | ".join(f"{v:.4g}" for v in vals)
+            + " | ".join(_bracket_text(v, h) for v, h in zip(vals, highs, strict=True))
             + " | "
             + " | ".join(f"{v:.4g}" for v in lim)
             + " |"
@@ -379,6 +539,10 @@ def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
             {
                 "direction": lab,
                 **dict(zip(controllers, vals, strict=True)),
+                "brackets": {
+                    c: [v, h if math.isfinite(h) else None]
+                    for c, v, h in zip(controllers, vals, highs, strict=True)
+                },
                 **dict(zip(LIMITS, lim, strict=True)),
             }
         )

@@ -3,10 +3,12 @@
 A region computation is a long list of initial states, each simulated to an outcome
 class by the compiled engine (:func:`equilibrist.sim.simulate`).  The list is cut into
 chunks of about a second of work.  Each finished chunk is written to the output folder at
-once (atomically), next to a manifest that fingerprints the whole run, so an interrupted
-run resumes where it stopped and gives bit-for-bit the same result as an uninterrupted
-one.  Chunks run in this process (numba threads) or on a Dask cluster, which sends back
-only the outcome labels (int8).
+once (atomically) into a sub-folder named after a fingerprint of the whole run (config,
+states, chunk size), beside a manifest holding the full fingerprint.  An interrupted run
+resumes where it stopped and gives bit-for-bit the same result as an uninterrupted one;
+runs with other options use other sub-folders, so one output folder can hold many.  Chunks
+run in this process (numba threads) or on a Dask cluster, which sends back only the
+outcome labels (int8).
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -25,10 +26,25 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import OutputError, ParameterError
-from ..fileio import atomic_write
+from ..fileio import atomic_write, atomic_write_bytes
 from ..params import RobotParams
 
-__all__ = ["RunConfig", "evaluate", "steps_per_second_estimate"]
+__all__ = [
+    "MAX_STATES",
+    "ProgressBar",
+    "RunConfig",
+    "evaluate",
+    "run_folder",
+    "steps_per_second_estimate",
+]
+
+#: Most initial states one computation may ask for (the states alone take 48 bytes
+#: each; 1e8 is 4.8 GB and, at 1e4 steps each, days of work on a workstation).
+MAX_STATES = 10**8
+#: Seconds to wait for a Dask scheduler before giving up.
+SCHEDULER_TIMEOUT = 10.0
+#: Length of the fingerprint prefix naming a run's chunk sub-folder.
+_RUN_ID_LENGTH = 12
 
 #: Throughput assumed for sizing chunks before anything was measured: trajectory-steps
 #: per second per core of the compiled engine (measured ~1e7 on this project's 2-core
@@ -128,14 +144,17 @@ def _prepare_folder(folder: Path, fingerprint: str, meta: dict[str, Any]) -> Non
             old = {}
         if old.get("fingerprint") != fingerprint:
             raise ParameterError(
-                f"`--out` {str(folder)!r} holds chunks of a different run (other "
-                "controller, states or options); choose an empty folder or delete it"
+                f"`--out` chunk folder {str(folder)!r} holds chunks of a different run "
+                "with the same fingerprint prefix; delete that folder"
             )
         return
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".manifest.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump({"fingerprint": fingerprint, **meta}, f, indent=2, default=repr)
-    os.replace(tmp, manifest)
+    text = json.dumps({"fingerprint": fingerprint, **meta}, indent=2, default=repr) + "\n"
+    atomic_write_bytes(manifest, text.encode())
+
+
+def run_folder(out_dir: str | os.PathLike[str], fingerprint: str) -> Path:
+    """The sub-folder of ``out_dir`` that holds the chunks of the run ``fingerprint``."""
+    return Path(out_dir) / fingerprint[:_RUN_ID_LENGTH]
 
 
 def evaluate(
@@ -160,8 +179,10 @@ def evaluate(
     states
         Initial states, shape (N, 6).
     out_dir
-        Folder for the chunk files and the manifest; with it, finished chunks are kept
-        and a rerun of the same computation skips them.  None: keep nothing.
+        Folder for the chunks; each run keeps its chunk files and manifest in the
+        sub-folder :func:`run_folder` (``out_dir/<first 12 hex digits of the run's
+        fingerprint>``), so a rerun of the same computation skips the finished chunks
+        and runs with other options coexist.  None: keep nothing.
     chunk_seconds
         Target work per chunk, s (sizes chunks from the engine's throughput).
     chunk_size
@@ -185,6 +206,8 @@ def evaluate(
     if states.ndim != 2 or states.shape[1] != 6:
         raise ParameterError(f"`states` must have shape (N, 6), got {states.shape}")
     n = states.shape[0]
+    if n > MAX_STATES:
+        raise ParameterError(f"`states` holds {n} initial states; at most {MAX_STATES:.0e}")
     distributed = scheduler is not None or workers is not None
     if chunk_size is None:
         cores = 1 if distributed else (os.cpu_count() or 1)
@@ -195,10 +218,11 @@ def evaluate(
     bounds = [(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
     labels = np.full(n, -1, dtype=np.int8)
 
-    folder = Path(out_dir) if out_dir is not None else None
+    folder = None
     todo: list[int] = []
-    if folder is not None:
+    if out_dir is not None:
         fp = _fingerprint(config, states, chunk_size)
+        folder = run_folder(out_dir, fp)
         _prepare_folder(folder, fp, {"n": n, "chunk_size": chunk_size, "config": config.to_json()})
         for ci, (a, b) in enumerate(bounds):
             f = folder / f"chunk-{ci:06d}.npy"
@@ -217,7 +241,7 @@ def evaluate(
         if on_chunk is not None:
             on_chunk(ci)
 
-    with _Progress(
+    with ProgressBar(
         progress, description, total=n, done=n - sum(_len(bounds, c) for c in todo)
     ) as bar:
         if not todo:
@@ -246,7 +270,14 @@ def _run_dask(config, states, bounds, todo, scheduler, workers, store, bar) -> N
         ) from None
     cluster = None
     if scheduler is not None:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as err:
+            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise OutputError(
+                f"`--scheduler` {scheduler!r}: cannot reach a Dask scheduler within "
+                f"{SCHEDULER_TIMEOUT:g} s ({reason})"
+            ) from None
     else:
         cluster = LocalCluster(
             n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None
@@ -268,17 +299,34 @@ def _run_dask(config, states, bounds, todo, scheduler, workers, store, bar) -> N
             cluster.close()
 
 
-class _Progress:
-    """A rich progress bar with rate and ETA, or nothing."""
+class ProgressBar:
+    """A rich progress bar on stderr with count, rate and ETA, or nothing.
 
-    def __init__(self, enabled: bool, description: str, *, total: int, done: int):
+    Parameters
+    ----------
+    enabled
+        False: every method does nothing.
+    description
+        Text left of the bar (:meth:`describe` changes it).
+    total, done
+        Units of work in all and already done (a resumed run starts part-way).
+    unit
+        Name of a unit in the rate column, e.g. "traj" (trajectories per second).
+    """
+
+    def __init__(
+        self, enabled: bool, description: str, *, total: int, done: int = 0, unit: str = "traj"
+    ):
         self.enabled = enabled
         self.description = description
         self.total = total
         self.done = done
+        self.unit = unit
 
-    def __enter__(self) -> _Progress:
+    def __enter__(self) -> ProgressBar:
         if self.enabled:
+            import time
+
             from rich.console import Console
             from rich.progress import (
                 BarColumn,
@@ -304,11 +352,14 @@ class _Progress:
             self._task = self._p.add_task(
                 self.description, total=self.total, completed=self.done, rate=""
             )
-            import time
-
             self._t0 = time.perf_counter()
             self._n0 = self.done
         return self
+
+    def describe(self, text: str) -> None:
+        """Change the text left of the bar."""
+        if self.enabled:
+            self._p.update(self._task, description=text)
 
     def advance(self, k: int) -> None:
         if self.enabled:
@@ -317,8 +368,18 @@ class _Progress:
             self.done += k
             el = time.perf_counter() - self._t0
             rate = (self.done - self._n0) / el if el > 0 else 0.0
-            self._p.update(self._task, advance=k, rate=f"{rate:,.0f} traj/s")
+            self._p.update(self._task, advance=k, rate=_rate_text(rate, self.unit))
 
     def __exit__(self, *exc) -> None:
         if self.enabled:
             self._p.__exit__(*exc)
+
+
+def _rate_text(rate: float, unit: str) -> str:
+    """Per second when there are several a second, else per minute."""
+    if rate >= 1.0:
+        return f"{rate:,.0f} {unit}/s"
+    return f"{60.0 * rate:.2g} {unit}/min"
+
+
+_Progress = ProgressBar

@@ -4,13 +4,15 @@ Three ways to look at the region, all returning plain result objects whose point
 their outcome class (:class:`equilibrist.sim.Outcome`):
 
 * :func:`region_slice` - a 2-D grid over any two state coordinates, others fixed;
-* :func:`largest_recoverable` - scan then bisection along directions in state space;
+* :func:`largest_recoverable` - scan then bisection along directions in state space
+  (the algorithm itself, for any labelling function, is :func:`bracket_boundary`);
 * :func:`recoverable_fraction` - Monte-Carlo over a box, with a confidence interval.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,19 +21,33 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError
 from ..sim import Outcome
-from .runner import RunConfig, evaluate
+from .runner import MAX_STATES, RunConfig, evaluate
 from .theory import COORDINATES, LIMITS, coordinate_index, limit_along
 
 __all__ = [
+    "MAX_BISECTION_STEPS",
     "BisectionResult",
     "FractionResult",
     "SliceResult",
+    "bracket_boundary",
+    "check_seed",
     "largest_recoverable",
     "recoverable_fraction",
     "region_slice",
+    "scan_grid",
 ]
 
 _CONVERGED = int(Outcome.CONVERGED)
+
+#: Default cap on bisection steps: 60 halvings take any bracket below the spacing of
+#: adjacent floats, so the cap only guards against a tolerance below float precision.
+MAX_BISECTION_STEPS = 60
+#: The geometric part of the scan starts at this fraction of s_max (finds limits a
+#: thousand times smaller than the scan range with a bracket of a few per cent).
+_SCAN_LOG_LOW = 1e-3
+#: Below this fraction of s_max a direction counts as not recoverable at all (the
+#: bisection stops instead of halving towards zero for ever).
+_SCALE_FLOOR = 1e-9
 
 
 @dataclass(frozen=True)
@@ -68,6 +84,15 @@ def _base(base: ArrayLike | None) -> NDArray[np.float64]:
     return b
 
 
+def _check_count(name: str, n: int) -> None:
+    if n > MAX_STATES:
+        raise ParameterError(
+            f"{name} asks for {n:.3g} initial states; at most {MAX_STATES:.0e} fit in one run",
+            field=name,
+            value=n,
+        )
+
+
 def region_slice(
     config: RunConfig,
     *,
@@ -78,8 +103,15 @@ def region_slice(
 ) -> SliceResult:
     """Outcome of every point of a 2-D grid (``x``/``y`` = (name, lo, hi, n)).
 
+    The coordinates ``x[0]`` and ``y[0]`` of ``base`` are replaced by the grid values.
     ``run_options`` go to :func:`~equilibrist.region.runner.evaluate` (``out_dir`` for
     resumable chunks, ``workers``/``scheduler`` for Dask, ``progress``).
+
+    Raises
+    ------
+    ParameterError
+        For equal or unknown axes, fewer than 2 points per axis, or more than
+        :data:`~equilibrist.region.runner.MAX_STATES` grid points.
     """
     (xn, x0, x1, nx), (yn, y0, y1, ny) = x, y
     ix, iy = coordinate_index(xn), coordinate_index(yn)
@@ -88,6 +120,7 @@ def region_slice(
     for name, n in ((xn, nx), (yn, ny)):
         if int(n) < 2:
             raise ParameterError(f"grid size for {name!r} must be >= 2: {n}")
+    _check_count("the grid `x` x `y`", int(nx) * int(ny))
     b = _base(base)
     xs, ys = np.linspace(x0, x1, int(nx)), np.linspace(y0, y1, int(ny))
     labels = evaluate(config, _grid_states(b, ix, iy, xs, ys), **run_options)
@@ -106,8 +139,11 @@ class BisectionResult:
     """Largest recoverable multiple of each direction.
 
     ``largest[d]`` is the last converged scale before the first failure along
-    direction d (bracketed within ``tolerance``); ``failure[d]`` the outcome at the
-    first failing scale; ``limits[kind][d]`` the theoretical limits along d.
+    direction d and ``first_failure[d]`` the smallest failing scale found (inf if none
+    up to s_max): the boundary lies in the bracket ``[largest[d], first_failure[d]]``,
+    whose width is at most ``tolerance * first_failure[d]`` (unless the bisection cap
+    or float precision stopped it first: see :attr:`resolved`).  ``failure[d]`` is the
+    outcome at the first failing scale; ``limits[kind][d]`` the theoretical limits.
     """
 
     directions: NDArray[np.float64]
@@ -116,14 +152,31 @@ class BisectionResult:
     failure: list[str]
     limits: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     config: RunConfig | None = None
+    tolerance: float = 1e-3
+    iterations: int = 0
+
+    @property
+    def bracket(self) -> NDArray[np.float64]:
+        """``[largest, first_failure]`` per direction, shape (D, 2)."""
+        return np.column_stack([self.largest, self.first_failure])
+
+    @property
+    def resolved(self) -> NDArray[np.bool_]:
+        """Whether each bracket is within ``tolerance`` (relative to its upper end)."""
+        hi = self.first_failure
+        return ~np.isfinite(hi) | (hi - self.largest <= self.tolerance * hi)
 
     def table(self, labels: Sequence[str] | None = None) -> list[dict[str, Any]]:
+        """One JSON-ready dict per direction (``None`` for "no failure up to s_max")."""
         rows = []
         for d in range(len(self.largest)):
+            hi = float(self.first_failure[d])
+            hi_json = hi if math.isfinite(hi) else None
             row = {
                 "direction": labels[d] if labels else self.directions[d].tolist(),
                 "largest_recoverable": float(self.largest[d]),
-                "first_failure": float(self.first_failure[d]),
+                "first_failure": hi_json,
+                "bracket": [float(self.largest[d]), hi_json],
                 "failure_outcome": self.failure[d],
             }
             for k, v in self.limits.items():
@@ -132,69 +185,194 @@ class BisectionResult:
         return rows
 
 
-def largest_recoverable(
-    config: RunConfig,
+def scan_grid(n_scan: int, n_scan_log: int | None = None) -> NDArray[np.float64]:
+    """Scan points as fractions of s_max, increasing, in (0, 1].
+
+    ``n_scan`` uniform points k / n_scan plus ``n_scan_log`` (default ``n_scan``)
+    geometric points from 1e-3 up to the first uniform point, so that a boundary far
+    below s_max is bracketed by the scan to a few per cent, not to s_max / n_scan.
+    """
+    uniform = np.arange(1, int(n_scan) + 1) / int(n_scan)
+    k = int(n_scan) if n_scan_log is None else int(n_scan_log)
+    if k <= 0 or uniform[0] <= _SCAN_LOG_LOW:
+        return uniform
+    return np.concatenate([np.geomspace(_SCAN_LOG_LOW, uniform[0], k + 1)[:-1], uniform])
+
+
+def _bisection_inputs(directions, s_max, n_scan, n_scan_log, tolerance, max_iterations):
+    dirs = np.atleast_2d(np.asarray(directions, dtype=float))
+    if dirs.ndim != 2 or dirs.shape[1] != 6:
+        raise ParameterError(f"`directions` must have shape (D, 6), got {dirs.shape}")
+    if not np.all(np.isfinite(dirs)):
+        raise ParameterError(f"`directions` must be finite: {dirs.tolist()}")
+    zero = np.flatnonzero(~np.any(dirs != 0, axis=1))
+    if zero.size:
+        raise ParameterError(
+            f"`directions` must be non-zero; direction {int(zero[0])} is all zeros",
+            field="directions",
+        )
+    D = dirs.shape[0]
+    try:
+        smax = np.broadcast_to(np.asarray(s_max, dtype=float), (D,)).copy()
+    except ValueError:
+        raise ParameterError(
+            f"`s_max` must be a scalar or one value per direction: {s_max!r}"
+        ) from None
+    if not np.all(np.isfinite(smax) & (smax > 0)):
+        raise ParameterError(f"`s_max` must be finite and > 0: {smax.tolist()}")
+    if not (isinstance(tolerance, (int, float)) and 0 < tolerance < 1):
+        raise ParameterError(
+            f"`tolerance` must be in (0, 1) (relative width of the bracket): {tolerance!r}",
+            field="tolerance",
+            value=tolerance,
+        )
+    if int(n_scan) < 1 or (n_scan_log is not None and int(n_scan_log) < 0):
+        raise ParameterError(f"`n_scan` must be >= 1 and `n_scan_log` >= 0: {n_scan}, {n_scan_log}")
+    if int(max_iterations) < 0:
+        raise ParameterError(f"`max_iterations` must be >= 0: {max_iterations}")
+    return dirs, smax
+
+
+def bracket_boundary(
+    labels_of: Callable[[NDArray[np.float64]], NDArray],
     directions: ArrayLike,
     *,
     s_max: ArrayLike,
     n_scan: int = 64,
+    n_scan_log: int | None = None,
     tolerance: float = 1e-3,
-    **run_options: Any,
-) -> BisectionResult:
-    """Largest s such that every scale in [0, s] along each direction converges.
-
-    A uniform scan of ``n_scan`` points in (0, s_max] finds the first failing scale
-    (regions need not be star-shaped: islands beyond the first failure are ignored),
-    then bisection between the last converged and the first failing scale narrows the
-    bracket to ``tolerance`` (relative to s_max).  All directions run together in
-    each batch.
+    max_iterations: int = MAX_BISECTION_STEPS,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int8], int]:
+    """Scan then bisect the first failure along each direction.
 
     Parameters
     ----------
+    labels_of
+        Outcome codes of initial states (M, 6) -> (M,) (e.g. :func:`evaluate`).
     directions
-        Full-state directions, shape (D, 6) (normalisation is up to the caller).
+        Full-state directions, shape (D, 6), none all zero.
     s_max
-        Largest scale to try per direction, shape (D,) or scalar.
+        Largest scale per direction, shape (D,) or scalar.
+    n_scan, n_scan_log
+        Uniform and geometric scan points (:func:`scan_grid`).
+    tolerance
+        Stop when ``hi - lo <= tolerance * hi``, 0 < tolerance < 1: relative to the
+        bracket, so a boundary far below s_max is resolved as finely as one near it.
+    max_iterations
+        Cap on bisection steps (each step evaluates all open directions at once).
+
+    Returns
+    -------
+    lo, hi, failure_code, iterations
+        The bracket [lo, hi] (hi = inf: no failure up to s_max), the outcome code at
+        ``hi`` and the number of bisection steps taken.  A direction also stops when
+        the midpoint equals an end (adjacent floats) or hi < 1e-9 s_max.
     """
-    dirs = np.atleast_2d(np.asarray(directions, dtype=float))
-    if dirs.shape[1] != 6:
-        raise ParameterError(f"`directions` must have shape (D, 6), got {dirs.shape}")
+    dirs, smax = _bisection_inputs(directions, s_max, n_scan, n_scan_log, tolerance, max_iterations)
     D = dirs.shape[0]
-    smax = np.broadcast_to(np.asarray(s_max, dtype=float), (D,)).copy()
-    if not np.all(smax > 0):
-        raise ParameterError(f"`s_max` must be > 0: {smax.tolist()}")
-    run_options = {**run_options, "out_dir": None}  # bisection is adaptive: no chunks
-    grid = np.linspace(0.0, 1.0, n_scan + 1)[1:]
+    grid = scan_grid(n_scan, n_scan_log)
     scales = smax[:, None] * grid[None, :]
-    labels = evaluate(config, (scales[..., None] * dirs[:, None, :]).reshape(-1, 6), **run_options)
-    labels = labels.reshape(D, n_scan)
+    labels = np.asarray(labels_of((scales[..., None] * dirs[:, None, :]).reshape(-1, 6)))
+    labels = labels.reshape(D, grid.size)
     lo = np.zeros(D)
     hi = np.full(D, np.inf)
-    fail_label = np.full(D, _CONVERGED, dtype=np.int8)
+    fail = np.full(D, _CONVERGED, dtype=np.int8)
     for d in range(D):
         bad = np.flatnonzero(labels[d] != _CONVERGED)
         if bad.size:
             j = bad[0]
             hi[d] = scales[d, j]
             lo[d] = scales[d, j - 1] if j > 0 else 0.0
-            fail_label[d] = labels[d, j]
+            fail[d] = labels[d, j]
         else:
             lo[d] = smax[d]
-    active = np.isfinite(hi)
-    while np.any(active & (hi - lo > tolerance * smax)):
-        idx = np.flatnonzero(active & (hi - lo > tolerance * smax))
+    done = ~np.isfinite(hi)
+    steps = 0
+    while steps < max_iterations:
+        open_ = ~done & (hi - lo > tolerance * hi) & (hi > _SCALE_FLOOR * smax)
+        if not open_.any():
+            break
+        idx = np.flatnonzero(open_)
         mid = 0.5 * (lo[idx] + hi[idx])
-        out = evaluate(config, mid[:, None] * dirs[idx], **run_options)
+        stuck = (mid <= lo[idx]) | (mid >= hi[idx])  # adjacent floats: nothing between
+        done[idx[stuck]] = True
+        idx, mid = idx[~stuck], mid[~stuck]
+        if not idx.size:
+            continue
+        out = np.asarray(labels_of(mid[:, None] * dirs[idx]))
         ok = out == _CONVERGED
         lo[idx[ok]] = mid[ok]
         hi[idx[~ok]] = mid[~ok]
-        fail_label[idx[~ok]] = out[~ok]
+        fail[idx[~ok]] = out[~ok]
+        steps += 1
+    return lo, hi, fail, steps
+
+
+def largest_recoverable(
+    config: RunConfig,
+    directions: ArrayLike,
+    *,
+    s_max: ArrayLike,
+    n_scan: int = 64,
+    n_scan_log: int | None = None,
+    tolerance: float = 1e-3,
+    max_iterations: int = MAX_BISECTION_STEPS,
+    **run_options: Any,
+) -> BisectionResult:
+    """Largest s such that every scale in [0, s] along each direction converges.
+
+    A scan (:func:`scan_grid`: ``n_scan`` uniform points in (0, s_max] and
+    ``n_scan_log`` geometric ones from 1e-3 s_max) finds the first failing scale
+    (regions need not be star-shaped: islands beyond the first failure are ignored),
+    then bisection between the last converged and the first failing scale narrows the
+    bracket until ``hi - lo <= tolerance * hi`` (:func:`bracket_boundary`).  All
+    directions run together in each batch.
+
+    Parameters
+    ----------
+    directions
+        Full-state directions, shape (D, 6), none all zero (normalisation is up to
+        the caller).
+    s_max
+        Largest scale to try per direction, shape (D,) or scalar.
+    tolerance
+        Relative width of the final bracket, 0 < tolerance < 1.
+    max_iterations
+        Cap on bisection steps.
+
+    Raises
+    ------
+    ParameterError
+        For a zero direction, ``s_max`` <= 0 or ``tolerance`` outside (0, 1).
+    """
+    run_options = {**run_options, "out_dir": None}  # bisection is adaptive: no chunks
+    calls = 0
+
+    def labels_of(states):
+        # the scan is the long part and gets the progress bar; each bisection step is
+        # one state per open direction, too short for a bar of its own
+        nonlocal calls
+        calls += 1
+        if calls == 1:
+            return evaluate(config, states, **{"description": "scanning", **run_options})
+        return evaluate(config, states, **{**run_options, "progress": False})
+
+    dirs = np.atleast_2d(np.asarray(directions, dtype=float))
+    lo, hi, code, steps = bracket_boundary(
+        labels_of,
+        dirs,
+        s_max=s_max,
+        n_scan=n_scan,
+        n_scan_log=n_scan_log,
+        tolerance=tolerance,
+        max_iterations=max_iterations,
+    )
     limits = {
         kind: np.array([limit_along(config.params, kind, d) for d in dirs]) for kind in LIMITS
     }
     failure = [
-        "none up to s_max" if not np.isfinite(hi[d]) else Outcome(int(fail_label[d])).name.lower()
-        for d in range(D)
+        "none up to s_max" if not np.isfinite(hi[d]) else Outcome(int(code[d])).name.lower()
+        for d in range(dirs.shape[0])
     ]
     return BisectionResult(
         directions=dirs,
@@ -203,6 +381,8 @@ def largest_recoverable(
         failure=failure,
         limits=limits,
         config=config,
+        tolerance=float(tolerance),
+        iterations=steps,
     )
 
 
@@ -224,6 +404,13 @@ class FractionResult:
     outcome: NDArray[np.int8]
 
 
+def check_seed(seed: object, name: str = "seed") -> int:
+    """``seed`` as an int >= 0 (what :func:`numpy.random.default_rng` accepts)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError(f"`{name}` must be an integer >= 0: {seed!r}", field=name, value=seed)
+    return int(seed)
+
+
 def recoverable_fraction(
     config: RunConfig,
     *,
@@ -239,6 +426,11 @@ def recoverable_fraction(
     The interval is the exact (Clopper-Pearson) binomial interval from
     :func:`scipy.stats.binomtest`.  ``lows``/``highs`` are full states (6,); give equal
     bounds to fix a coordinate (phi is irrelevant and usually fixed at 0).
+
+    Raises
+    ------
+    ParameterError
+        For bad bounds, ``n`` outside [1, MAX_STATES] or a negative ``seed``.
     """
     from scipy.stats import binomtest
 
@@ -249,6 +441,8 @@ def recoverable_fraction(
         )
     if int(n) < 1:
         raise ParameterError(f"`n` must be >= 1: {n}")
+    _check_count("`n`", int(n))
+    seed = check_seed(seed)
     rng = np.random.default_rng(seed)
     samples = lo + (hi - lo) * rng.random((int(n), 6))
     labels = evaluate(config, samples, **run_options)
@@ -259,7 +453,7 @@ def recoverable_fraction(
         lows=lo,
         highs=hi,
         n=int(n),
-        seed=int(seed),
+        seed=seed,
         converged=k,
         fraction=k / int(n),
         ci_low=float(ci.low),
