@@ -569,8 +569,8 @@ def compare(
         If ``cache_dir`` cannot be created or written.
     """
     from .analysis.null_controllable import largest_along
+    from .errors import check_seed
     from .region.runner import ProgressBar
-    from .region.tasks import check_seed
 
     controllers = _names("controllers", controllers, CONTROLLERS)
     scenarios = _names("scenarios", scenarios, SCENARIOS)

@@ -7,7 +7,16 @@ field, the offending value and what is allowed; the CLI prints them as one line.
 
 from __future__ import annotations
 
-__all__ = ["DesignError", "EquilibristError", "OutputError", "ParameterError"]
+import numpy as np
+
+__all__ = [
+    "DesignError",
+    "EquilibristError",
+    "OutputError",
+    "ParameterError",
+    "check_seed",
+    "require",
+]
 
 
 class EquilibristError(Exception):
@@ -46,3 +55,24 @@ class OutputError(EquilibristError, OSError):
 
 def _rebuild(cls, message, field, value):
     return cls(message, field=field, value=value)
+
+
+def require(name: str, value: object, ok: bool, allowed: str) -> None:
+    """Raise ``ParameterError("`name` must be ALLOWED: VALUE")`` unless ``ok``."""
+    if not ok:
+        raise ParameterError(f"`{name}` must be {allowed}: {value!r}", field=name, value=value)
+
+
+def check_seed(seed: object, name: str = "seed", *, allow_none: bool = False) -> int | None:
+    """``seed`` as an int >= 0 (what :func:`numpy.random.default_rng` accepts).
+
+    With ``allow_none``, None passes through (meaning: no seed given).
+    """
+    if seed is None and allow_none:
+        return None
+    # bool is an int subclass, but True is no seed anyone meant
+    is_int = isinstance(seed, int) and not isinstance(seed, bool)
+    if not (is_int or isinstance(seed, np.integer)) or seed < 0:
+        allowed = "an integer >= 0 or None" if allow_none else "an integer >= 0"
+        raise ParameterError(f"`{name}` must be {allowed}: {seed!r}", field=name, value=seed)
+    return int(seed)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import ParameterError
+from ..errors import ParameterError, check_seed
 from ..sim import Outcome
 from .runner import MAX_STATES, RunConfig, evaluate
 from .theory import COORDINATES, LIMITS, coordinate_index, limit_along
@@ -402,13 +402,6 @@ class FractionResult:
     counts: dict[str, int]
     samples: NDArray[np.float64]
     outcome: NDArray[np.int8]
-
-
-def check_seed(seed: object, name: str = "seed") -> int:
-    """``seed`` as an int >= 0 (what :func:`numpy.random.default_rng` accepts)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ParameterError(f"`{name}` must be an integer >= 0: {seed!r}", field=name, value=seed)
-    return int(seed)
 
 
 def recoverable_fraction(

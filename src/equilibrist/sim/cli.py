@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import OutputError, ParameterError
+from ..errors import require as _require
 from ..params import RobotParams
 
 if TYPE_CHECKING:
@@ -203,11 +204,6 @@ def gains_from_option(text: str, params: RobotParams) -> NDArray[np.float64]:
             value=text,
         )
     return k
-
-
-def _require(option: str, value: object, ok: bool, allowed: str) -> None:
-    if not ok:
-        raise ParameterError(f"`{option}` must be {allowed}: {value!r}", field=option, value=value)
 
 
 def run(args: argparse.Namespace, params: RobotParams) -> int:

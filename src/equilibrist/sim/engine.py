@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError
+from ..errors import require as _check
 from ..params import PARAM_FIELDS, RobotParams
 from . import _kernel as kn
 
@@ -107,11 +108,6 @@ def params_matrix(
             field="params",
         )
     return np.ascontiguousarray(P)
-
-
-def _check(name: str, value: float, ok: bool, allowed: str) -> None:
-    if not ok:
-        raise ParameterError(f"`{name}` must be {allowed}: {value!r}", field=name, value=value)
 
 
 @dataclass(frozen=True, eq=False)

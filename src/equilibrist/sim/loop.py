@@ -35,7 +35,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import ParameterError
+from ..errors import ParameterError, check_seed
 from ..model.dynamics import rhs as model_rhs
 from ..params import RobotParams
 from .contact import board_clearance, contact_forces
@@ -261,12 +261,7 @@ hold_time, fall_angle, diverge_limit, save_every
     )
     n_steps, ctrl_every = timing.n_steps, timing.ctrl_every
     save_every_i, n_save = timing.save_every, timing.n_save
-    if seed is not None and (
-        isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
-    ):
-        raise ParameterError(
-            f"`seed` must be an integer >= 0 or None: {seed!r}", field="seed", value=seed
-        )
+    check_seed(seed, allow_none=True)
     delay = int(delay)
     _check_consistent(controller, measurement, rate, delay)
 

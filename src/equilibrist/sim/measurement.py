@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..analysis.camera import CameraSetup, MeasurementErrors, estimate_angles, image_points
-from ..errors import ParameterError
+from ..errors import ParameterError, check_seed
 from ..model.linear import REDUCED_STATE_NAMES
 from ..params import RobotParams
 
@@ -68,16 +68,6 @@ class Measurement(Protocol):
     def __call__(self, t: float, state: NDArray[np.float64]) -> NDArray[np.float64]:
         """Measurement at time ``t`` of the true states ``(n, 6)``: shape ``(n, m)``."""
         ...
-
-
-def _check_seed(seed: object) -> int | None:
-    if seed is None:
-        return None
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ParameterError(
-            f"`seed` must be an integer >= 0 or None: {seed!r}", field="seed", value=seed
-        )
-    return int(seed)
 
 
 def _check_std(name: str, value: object) -> float:
@@ -253,7 +243,7 @@ class CameraMeasurement:
         self.errors = errors
         self.noise_std = _check_std("noise_std", noise_std)
         self.encoder_noise_std = _check_std("encoder_noise_std", encoder_noise_std)
-        self.seed = _check_seed(seed)
+        self.seed = check_seed(seed, allow_none=True)
         self._rng = np.random.default_rng(self.seed)
 
     def reset(self, n: int) -> None:

@@ -29,6 +29,7 @@ from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError
+from ..errors import require as _check
 from ..params import PARAM_FIELDS, RobotParams
 from . import _kernel as kn
 from .engine import DEFAULT_BOARD_HALF_LENGTH, DEFAULT_MU, Outcome, params_matrix
@@ -350,8 +351,3 @@ class Stepper:
         kernel = advance_parallel if n >= PARALLEL_THRESHOLD else advance_serial
         kernel(P, X, U, self._fopt, self.substeps, X_out, code, t_ev, F)
         return StepResult(states=X_out, outcome=code, t_event=t_ev, contact_forces=F)
-
-
-def _check(name: str, value: object, ok: bool, allowed: str) -> None:
-    if not ok:
-        raise ParameterError(f"`{name}` must be {allowed}: {value!r}", field=name, value=value)
