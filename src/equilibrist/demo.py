@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .design.paper import PAPER_FAST_BASE_POLES, k4_zero_design, paper_slow_gains
-from .errors import OutputError
+from .fileio import make_folder
 from .params import RobotParams
 from .reproduce import format_table, reproduce
 
@@ -71,11 +71,7 @@ def run_demo(
     from .viz import write_animation, write_report, write_trajectory_plot
 
     params = params or RobotParams()
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(f"cannot create output folder {str(out)!r}: {err.strerror}") from None
+    out = make_folder(out_dir)
     rows = reproduce(params)
     slow_k = paper_slow_gains(params)
     fast_k = k4_zero_design(params, PAPER_FAST_BASE_POLES).gains

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import OutputError, ParameterError
-from ..fileio import atomic_write_bytes
+from ..fileio import atomic_write_bytes, make_folder
 from ..params import RobotParams
 from .runner import MAX_STATES, RunConfig
 from .tasks import largest_recoverable, recoverable_fraction, region_slice
@@ -281,18 +281,11 @@ def _run_options(args: argparse.Namespace, out: Path | None) -> dict[str, Any]:
     }
 
 
-def _mkdir(folder: Path) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(f"cannot create output folder {str(folder)!r}: {err.strerror}") from None
-
-
 def _prepare_out(folder: Path) -> None:
     """Create ``folder`` and make sure it takes files, before any simulation runs."""
     import tempfile
 
-    _mkdir(folder)
+    make_folder(folder)
     try:
         with tempfile.TemporaryFile(dir=folder):
             pass
@@ -301,12 +294,12 @@ def _prepare_out(folder: Path) -> None:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    _mkdir(path.parent)
+    make_folder(path.parent)
     atomic_write_bytes(path, (json.dumps(data, indent=2, default=float) + "\n").encode())
 
 
 def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
-    _mkdir(path.parent)
+    make_folder(path.parent)
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(header)

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import OutputError, ParameterError
-from ..fileio import atomic_write, atomic_write_bytes
+from ..fileio import atomic_write, atomic_write_bytes, make_folder
 from ..params import RobotParams
 
 __all__ = [
@@ -132,10 +132,7 @@ def _atomic_save(path: Path, array: NDArray) -> None:
 
 
 def _prepare_folder(folder: Path, fingerprint: str, meta: dict[str, Any]) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(f"cannot create output folder {str(folder)!r}: {err.strerror}") from None
+    make_folder(folder)
     manifest = folder / _MANIFEST
     if manifest.exists():
         try:
