@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .design.paper import PAPER_FAST_BASE_POLES, k4_zero_design, paper_slow_gains
-from .fileio import make_folder
+from .fileio import output_folder, write_files
 from .params import RobotParams
 from .reproduce import format_table, reproduce
 
@@ -31,12 +31,16 @@ class DemoResult:
     table: str = ""
 
 
+#: The files the demo writes, in this order.
+DEMO_FILES: tuple[str, ...] = ("slow.png", "fast.png", "slow.mp4", "fast.gif", "report.html")
+
+
 def _run(params: RobotParams, gains, alpha0: float, duration: float):
-    from .sim import simulate
+    from .sim import Sampling, simulate
 
     x0 = np.array([alpha0, 0.0, 0.0, 0.0, 0.0, 0.0])
     batch = simulate(
-        params, x0, gains=gains, duration=duration, dt=1e-3, rate=1000.0, save_every=10
+        params, x0, gains=gains, duration=duration, sampling=Sampling(rate=1000.0), save_every=10
     )
     tr = batch.trajectory(0)
     states = np.column_stack(
@@ -68,28 +72,27 @@ def run_demo(
     animations
         Also write ``slow.mp4`` and ``fast.gif``.
     """
-    from .viz import write_animation, write_report, write_trajectory_plot
+    from .viz import animation_bytes, report_html, trajectory_png
 
     params = params or RobotParams()
-    out = make_folder(out_dir)
     rows = reproduce(params)
     slow_k = paper_slow_gains(params)
-    fast_k = k4_zero_design(params, PAPER_FAST_BASE_POLES).gains
+    fast = k4_zero_design(params, PAPER_FAST_BASE_POLES)
     b_slow, t_s, x_s, u_s = _run(params, slow_k, alpha0_slow, 40.0)
-    b_fast, t_f, x_f, u_f = _run(params, fast_k, alpha0_fast, 3.0)
-    files: dict[str, Path] = {}
-    files["slow_plot"] = write_trajectory_plot(
-        out / "slow.png", params, t_s, x_s, u_s, title=f"paper-slow from alpha0 = {alpha0_slow} rad"
+    b_fast, t_f, x_f, u_f = _run(params, fast.gains, alpha0_fast, 3.0)
+    content: dict[str, bytes] = {}
+    content["slow.png"] = trajectory_png(
+        params, t_s, x_s, u_s, title=f"paper-slow from alpha0 = {alpha0_slow} rad"
     )
-    files["fast_plot"] = write_trajectory_plot(
-        out / "fast.png", params, t_f, x_f, u_f, title=f"paper-fast from alpha0 = {alpha0_fast} rad"
+    content["fast.png"] = trajectory_png(
+        params, t_f, x_f, u_f, title=f"paper-fast from alpha0 = {alpha0_fast} rad"
     )
     if animations:
-        files["slow_animation"] = write_animation(
-            out / "slow.mp4", params, t_s, x_s, u_s, fps=20, speed=2.0, title="paper-slow, 2x"
+        content["slow.mp4"] = animation_bytes(
+            ".mp4", params, t_s, x_s, u_s, fps=20, speed=2.0, title="paper-slow, 2x"
         )
-        files["fast_animation"] = write_animation(
-            out / "fast.gif",
+        content["fast.gif"] = animation_bytes(
+            ".gif",
             params,
             t_f,
             x_f,
@@ -103,16 +106,19 @@ def run_demo(
     desc = (
         f"Section 7 robot. paper-slow (poles -1 ... -1.04) from alpha0 = {alpha0_slow} rad: "
         f"{outcomes['paper-slow']} at t = {b_slow.t_event[0]:.2f} s; paper-fast (k4 = 0, "
-        f"chi = {k4_zero_design(params, PAPER_FAST_BASE_POLES).chi:.4f}) from alpha0 = "
+        f"chi = {fast.chi:.4f}) from alpha0 = "
         f"{alpha0_fast} rad: {outcomes['paper-fast']} at t = {b_fast.t_event[0]:.2f} s. "
         "Nonlinear model (1.6), drive (4.1), saturated law (4.5), 1 kHz sampled control."
     )
-    files["report"] = write_report(
-        out / "report.html",
+    content["report.html"] = report_html(
         params,
         repro_rows=rows,
         trajectories={"paper-slow": (t_s, x_s, u_s), "paper-fast": (t_f, x_f, u_f)},
-        plots={"paper-slow": files["slow_plot"], "paper-fast": files["fast_plot"]},
+        plots={"paper-slow": content["slow.png"], "paper-fast": content["fast.png"]},
         description=desc,
-    )
+    ).encode("utf-8")
+    out = Path(out_dir)
+    with output_folder(out):
+        written = write_files({out / name: data for name, data in content.items()})
+    files = dict(zip(content, written, strict=True))
     return DemoResult(out_dir=out, files=files, outcomes=outcomes, table=format_table(rows))

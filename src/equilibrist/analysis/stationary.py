@@ -81,16 +81,7 @@ ATOL = 1e-13
 
 def _coeffs(params: RobotParams, alpha: ArrayLike, beta: ArrayLike) -> tuple[NDArray, ...]:
     """a'_aa, a'_ab, a'_bb and I of (1.4), (1.6) at (alpha, beta)."""
-    p = params
-    alpha = np.asarray(alpha, dtype=float)
-    beta = np.asarray(beta, dtype=float)
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    a_aa = 2.0 * p.b * (1.0 + ca) + p.c * (beta**2 + 2.0 * beta * sa) + p.d
-    a_ab = p.k * (1.0 + ca) + p.c * beta * sa + p.e
-    # + 0 * beta: broadcast a'_bb (alpha only) to the common shape of the others
-    a_bb = 2.0 * p.c * (1.0 + ca) + p.e + 0.0 * beta
-    I = p.b * sa - p.c * beta * ca
-    return a_aa, a_ab, a_bb, I
+    return dynamics.configuration_coefficients(params, alpha, beta)
 
 
 def _voltage(params: RobotParams, Q: ArrayLike, phi_dot: ArrayLike) -> NDArray:

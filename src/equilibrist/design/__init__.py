@@ -1,8 +1,9 @@
-"""Controller design: the paper's closed-form gains (sects. 3-4), LQR, a
-saturation-aware law on the unstable mode, and MPC with the voltage bound."""
+"""Controller design: the paper's closed-form gains (sects. 3-4), LQR and a
+saturation-aware law on the unstable mode.  Each design returns plain gains; the
+registry (:mod:`equilibrist.registry`) maps names to them, and MPC, a controller with
+its own state, lives with the other runtime controllers in :mod:`equilibrist.sim`."""
 
 from .lqr import LQRDesign, dlqr, lqr
-from .mpc import MPCController
 from .paper import (
     PAPER_FAST_BASE_POLES,
     PAPER_SLOW_POLES,
@@ -13,7 +14,6 @@ from .paper import (
     paper_fast_gains,
     paper_gains,
     paper_slow_gains,
-    saturated_voltage,
     z_c_bar,
 )
 from .saturation import SaturationAwareDesign, saturation_aware, saturation_aware_gains
@@ -23,7 +23,6 @@ __all__ = [
     "PAPER_SLOW_POLES",
     "K4ZeroDesign",
     "LQRDesign",
-    "MPCController",
     "SaturationAwareDesign",
     "char_poly_coeffs",
     "criterion_46",
@@ -33,7 +32,6 @@ __all__ = [
     "paper_fast_gains",
     "paper_gains",
     "paper_slow_gains",
-    "saturated_voltage",
     "saturation_aware",
     "saturation_aware_gains",
     "z_c_bar",

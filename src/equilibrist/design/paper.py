@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import DesignError
-from ..model.linear import drive_relation
+from ..model.linear import closed_loop_matrix, drive_relation
 from ..params import RobotParams
 
 __all__ = [
@@ -22,6 +22,7 @@ __all__ = [
     "K4ZeroDesign",
     "c_coefficients",
     "char_poly_coeffs",
+    "check_placement",
     "criterion_46",
     "d_coefficients",
     "gains_from_kappa",
@@ -30,7 +31,6 @@ __all__ = [
     "paper_fast_gains",
     "paper_gains",
     "paper_slow_gains",
-    "saturated_voltage",
     "z_c_bar",
 ]
 
@@ -175,7 +175,42 @@ def paper_gains(params: RobotParams, poles: ArrayLike) -> NDArray[np.float64]:
             f"`poles` {s.tolist()} overflow the closed form (3.7), (4.4): the gains are not "
             "representable; choose poles of moderate size"
         )
+    check_placement(params, k, s)
     return k
+
+
+#: Largest relative error of a closed-loop eigenvalue against its requested pole that
+#: :func:`check_placement` accepts.  The closed form is exact; in floating point the
+#: eigenvalues of A_u + B_u k of the section 7 designs agree to < 1e-9, so 1e-3 only
+#: refuses designs whose gains are too large to be evaluated.
+PLACEMENT_RTOL = 1e-3
+
+
+def check_placement(params: RobotParams, gains: ArrayLike, poles: ArrayLike) -> None:
+    """Check that eig(A_u + B_u k) (3.1), (4.2) equals the requested ``poles``.
+
+    The closed form (3.7), (4.4) is exact, but a closed loop with gains of 1e300 cannot
+    be evaluated in floating point: refuse what the eigenvalues do not confirm.
+
+    Raises
+    ------
+    DesignError
+        With the requested and achieved eigenvalues.
+    """
+    want = np.sort(np.asarray(poles, dtype=float))
+    with np.errstate(all="ignore"):
+        ev = np.linalg.eigvals(closed_loop_matrix(params, gains))
+    ok = bool(np.all(np.isfinite(ev)))
+    achieved = np.sort(ev.real) if ok else ev
+    if ok:
+        mismatch = np.max(np.abs(ev[np.argsort(ev.real)] - want) / np.abs(want))
+        ok = bool(mismatch <= PLACEMENT_RTOL and np.all(ev.real < 0))
+    if not ok:
+        raise DesignError(
+            f"`poles` {want.tolist()} cannot be realised in floating point: the closed "
+            f"loop's eigenvalues are {np.asarray(achieved).tolist()} (gains up to "
+            f"{np.max(np.abs(gains)):.3g} V per unit); choose poles of moderate size"
+        )
 
 
 def z_c_bar(params: RobotParams) -> float:
@@ -244,9 +279,3 @@ def paper_slow_gains(params: RobotParams | None = None) -> NDArray[np.float64]:
 def paper_fast_gains(params: RobotParams | None = None) -> NDArray[np.float64]:
     """Gains of the section 7 k4 = 0 design with lambda-bar = -15 ... -19."""
     return k4_zero_design(params or RobotParams(), PAPER_FAST_BASE_POLES).gains
-
-
-def saturated_voltage(params: RobotParams, gains: ArrayLike, x: ArrayLike) -> NDArray:
-    """Voltage law (4.5): u = clip(k . x, -u0, u0) for reduced states ``x`` (..., 5)."""
-    V = np.asarray(x, dtype=float) @ np.asarray(gains, dtype=float)
-    return np.clip(V, -params.u0, params.u0)

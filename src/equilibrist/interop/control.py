@@ -42,6 +42,7 @@ from ..errors import ParameterError
 from ..model.dynamics import STATE_NAMES, rhs
 from ..model.linear import REDUCED_STATE_NAMES, voltage_state_space
 from ..params import RobotParams
+from ..sim.core import limit_voltage
 
 try:
     import control as ct
@@ -184,7 +185,7 @@ def saturated_feedback(
     u0 = params.u0
 
     def output(t: float, x: NDArray, y: NDArray, _params: Any = None) -> NDArray:
-        return np.clip(np.atleast_1d(np.dot(k, y)), -u0, u0)
+        return limit_voltage(np.atleast_1d(np.dot(k, y)), u0)
 
     return ct.nlsys(
         None,

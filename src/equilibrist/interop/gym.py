@@ -16,7 +16,7 @@ reward             ``1 - alpha_weight (alpha / alpha_ref)^2 - voltage_weight (u 
                    stabilizability.alpha_range` (0.2153 rad for section 7: beyond it no
                    admissible voltage saves the robot, errata E1); it is at most 1, and
                    1 - voltage_weight is earned by an upright robot at full voltage
-termination        an outcome of :data:`~equilibrist.sim.stepper.TERMINAL_OUTCOMES`:
+termination        an outcome of :data:`~equilibrist.sim.results.TERMINAL_OUTCOMES`:
                    fallen, board on the floor, rolled off, a contact lifts or slips,
                    diverged; ``info["outcome"]`` names it ("timeout" while running)
 truncation         after ``duration`` seconds (``max_episode_steps`` = duration x rate)
@@ -52,8 +52,10 @@ from numpy.typing import ArrayLike, NDArray
 from ..analysis.stabilizability import alpha_range
 from ..errors import ParameterError
 from ..params import RobotParams
-from ..sim.engine import DEFAULT_BOARD_HALF_LENGTH, DEFAULT_MU, Outcome
-from ..sim.stepper import RUNNING, Stepper
+from ..sim.core import limit_voltage
+from ..sim.options import Limits
+from ..sim.results import RUNNING, Outcome
+from ..sim.stepper import Stepper
 
 try:
     import gymnasium as gym
@@ -94,10 +96,7 @@ class _Task:
         observation_noise: float | ArrayLike,
         alpha_weight: float,
         voltage_weight: float,
-        board_half_length: float,
-        mu_board: float,
-        mu_floor: float,
-        fall_angle: float,
+        limits: Limits | None,
     ) -> None:
         self.params = RobotParams() if params is None else params
         if not isinstance(self.params, RobotParams):
@@ -108,14 +107,9 @@ class _Task:
         _check("control_rate", control_rate, math.isfinite(control_rate) and control_rate > 0)
         _check("duration", duration, math.isfinite(duration) and duration > 0)
         self.period = 1.0 / control_rate
+        self.limits = Limits() if limits is None else limits
         self.stepper = Stepper(
-            self.params,
-            period=self.period,
-            substeps=substeps,
-            board_half_length=board_half_length,
-            mu_board=mu_board,
-            mu_floor=mu_floor,
-            fall_angle=fall_angle,
+            self.params, period=self.period, substeps=substeps, limits=self.limits
         )
         self.max_steps = max(1, round(duration * control_rate))
         self.initial_scale = _vector5("initial_scale", initial_scale)
@@ -128,7 +122,7 @@ class _Task:
         self.alpha_weight = float(alpha_weight)
         self.voltage_weight = float(voltage_weight)
         self.alpha_ref = alpha_range(self.params)
-        self.board_half_length = board_half_length
+        self.board_half_length = self.limits.board_half_length
         u0 = self.params.u0
         self.action_space = spaces.Box(low=-u0, high=u0, shape=(1,), dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(5,), dtype=np.float64)
@@ -161,8 +155,7 @@ class _Task:
         a = np.asarray(action, dtype=float)
         if not np.all(np.isfinite(a)):
             raise ParameterError(f"`action` must be finite voltages, got {a.tolist()!r}")
-        u0 = self.params.u0
-        return np.clip(a.reshape(-1), -u0, u0)
+        return limit_voltage(a.reshape(-1), self.params.u0)
 
     def reward(self, states: NDArray, voltages: NDArray) -> NDArray:
         """Per-step reward of the module docstring, shape ``(N,)``."""
@@ -215,8 +208,8 @@ class EquilibristEnv(gym.Env[NDArray[np.float64], NDArray[np.float64]]):
         one number or 5 (default 0: ideal measurement).
     alpha_weight, voltage_weight
         Weights of the tilt and voltage penalties in the reward.
-    board_half_length, mu_board, mu_floor, fall_angle
-        Outcome checks, as in :func:`equilibrist.sim.engine.simulate`.
+    limits
+        Outcome checks (:class:`equilibrist.sim.Limits`: board, friction, fall angle).
     render_mode
         None or ``"rgb_array"`` (a matplotlib drawing of the robot, 480 x 480 pixels).
 
@@ -242,10 +235,7 @@ class EquilibristEnv(gym.Env[NDArray[np.float64], NDArray[np.float64]]):
         observation_noise: float | ArrayLike = 0.0,
         alpha_weight: float = 1.0,
         voltage_weight: float = 0.1,
-        board_half_length: float = DEFAULT_BOARD_HALF_LENGTH,
-        mu_board: float = DEFAULT_MU,
-        mu_floor: float = DEFAULT_MU,
-        fall_angle: float = math.pi / 2,
+        limits: Limits | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ParameterError(
@@ -262,10 +252,7 @@ class EquilibristEnv(gym.Env[NDArray[np.float64], NDArray[np.float64]]):
             observation_noise=observation_noise,
             alpha_weight=alpha_weight,
             voltage_weight=voltage_weight,
-            board_half_length=board_half_length,
-            mu_board=mu_board,
-            mu_floor=mu_floor,
-            fall_angle=fall_angle,
+            limits=limits,
         )
         self.params = self._task.params
         self.action_space = self._task.action_space
@@ -361,8 +348,8 @@ class EquilibristVectorEnv(VectorEnv):
         one number or 5 (default 0: ideal measurement).
     alpha_weight, voltage_weight
         Weights of the tilt and voltage penalties in the reward.
-    board_half_length, mu_board, mu_floor, fall_angle
-        Outcome checks, as in :func:`equilibrist.sim.engine.simulate`.
+    limits
+        Outcome checks (:class:`equilibrist.sim.Limits`: board, friction, fall angle).
     render_mode
         Must be None (render a single :class:`EquilibristEnv`).
     """
@@ -384,10 +371,7 @@ class EquilibristVectorEnv(VectorEnv):
         observation_noise: float | ArrayLike = 0.0,
         alpha_weight: float = 1.0,
         voltage_weight: float = 0.1,
-        board_half_length: float = DEFAULT_BOARD_HALF_LENGTH,
-        mu_board: float = DEFAULT_MU,
-        mu_floor: float = DEFAULT_MU,
-        fall_angle: float = math.pi / 2,
+        limits: Limits | None = None,
         render_mode: str | None = None,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
@@ -409,10 +393,7 @@ class EquilibristVectorEnv(VectorEnv):
             observation_noise=observation_noise,
             alpha_weight=alpha_weight,
             voltage_weight=voltage_weight,
-            board_half_length=board_half_length,
-            mu_board=mu_board,
-            mu_floor=mu_floor,
-            fall_angle=fall_angle,
+            limits=limits,
         )
         n = int(num_envs)
         self.num_envs = n

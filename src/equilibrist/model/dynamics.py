@@ -17,6 +17,7 @@ from ..params import RobotParams
 __all__ = [
     "STATE_NAMES",
     "accelerations",
+    "configuration_coefficients",
     "force_function",
     "force_vector",
     "generalized_force",
@@ -36,6 +37,25 @@ def _state(state: ArrayLike) -> NDArray[np.float64]:
     return x
 
 
+def configuration_coefficients(
+    params: RobotParams, alpha: ArrayLike, beta: ArrayLike
+) -> tuple[NDArray[np.float64], ...]:
+    """a'_alphaalpha, a'_alphabeta, a'_betabeta of (1.4) and I of (1.6) at (alpha, beta).
+
+    The only place the configuration-dependent coefficients of (1.3)-(1.6) are written
+    in numpy; the mass matrix, the force vector and the stationary motions of section 1
+    all use it.  Broadcast to the common shape of ``alpha`` and ``beta``.
+    """
+    p = params
+    alpha, beta = np.broadcast_arrays(np.asarray(alpha, dtype=float), np.asarray(beta, dtype=float))
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    a_aa = 2.0 * p.b * (1.0 + ca) + p.c * (beta**2 + 2.0 * beta * sa) + p.d
+    a_ab = p.k * (1.0 + ca) + p.c * beta * sa + p.e
+    a_bb = 2.0 * p.c * (1.0 + ca) + p.e
+    I = p.b * sa - p.c * beta * ca
+    return a_aa, a_ab, a_bb, I
+
+
 def mass_matrix(params: RobotParams, state: ArrayLike) -> NDArray[np.float64]:
     """Mass (kinetic-energy) matrix of (1.3)/(1.6) in the coordinates (alpha, beta, phi).
 
@@ -49,11 +69,7 @@ def mass_matrix(params: RobotParams, state: ArrayLike) -> NDArray[np.float64]:
     """
     x = _state(state)
     p = params
-    alpha, beta = x[..., 0], x[..., 1]
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    a_aa = 2.0 * p.b * (1.0 + ca) + p.c * (beta**2 + 2.0 * beta * sa) + p.d
-    a_bb = 2.0 * p.c * (1.0 + ca) + p.e
-    a_ab = p.k * (1.0 + ca) + p.c * beta * sa + p.e
+    a_aa, a_ab, a_bb, _ = configuration_coefficients(p, x[..., 0], x[..., 1])
     out = np.zeros((*x.shape[:-1], 3, 3))
     out[..., 0, 0] = a_aa
     out[..., 0, 1] = out[..., 1, 0] = -a_ab
@@ -83,8 +99,8 @@ def force_vector(params: RobotParams, state: ArrayLike, Q: ArrayLike) -> NDArray
     x = _state(state)
     p = params
     alpha, beta, da, db = x[..., 0], x[..., 1], x[..., 3], x[..., 4]
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    I = p.b * sa - p.c * beta * ca
+    sa = np.sin(alpha)
+    _, _, _, I = configuration_coefficients(p, alpha, beta)
     out = np.empty((*x.shape[:-1], 3))
     out[..., 0] = I * (da**2 + p.g / p.R) - 2.0 * p.c * (beta + sa) * da * db
     out[..., 1] = (p.c * beta - I) * da**2 + 2.0 * p.c * da * db * sa - p.g * p.c / p.R * sa

@@ -25,9 +25,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..analysis.camera import MeasurementErrors
 from ..errors import OutputError, ParameterError
-from ..fileio import atomic_write, atomic_write_bytes, make_folder
+from ..fileio import atomic_write_bytes, make_folder, render
 from ..params import RobotParams
+from ..sim.options import Convergence, Limits, Sampling
 
 __all__ = [
     "MAX_STATES",
@@ -69,42 +71,39 @@ class RunConfig:
         The robot.
     gains
         Voltage gains k1..k5 of (4.3) (the saturated law (4.5)).
-    duration, dt, rate, delay, quantization
-        Simulation horizon and control timing, passed to :func:`equilibrist.sim.simulate`.
-    sim_options
-        Further keyword options of :func:`~equilibrist.sim.simulate` (board length,
-        friction, convergence ball, ...).
+    duration
+        Simulation horizon, s.
+    sampling, limits, convergence, errors
+        The option groups of :func:`equilibrist.sim.simulate`.
     """
 
     params: RobotParams
     gains: tuple[float, ...]
     duration: float = 10.0
-    dt: float = 1e-3
-    rate: float | None = 1000.0
-    delay: int = 0
-    quantization: float = 0.0
-    sim_options: dict[str, Any] = field(default_factory=dict)
+    sampling: Sampling = field(default_factory=lambda: Sampling(rate=1000.0))
+    limits: Limits = field(default_factory=Limits)
+    convergence: Convergence = field(default_factory=Convergence)
+    errors: MeasurementErrors | None = None
 
     def simulate_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`equilibrist.sim.simulate` (all but the states)."""
         return dict(
             gains=np.asarray(self.gains, dtype=float),
             duration=self.duration,
-            dt=self.dt,
-            rate=self.rate,
-            delay=self.delay,
-            quantization=self.quantization,
-            **self.sim_options,
+            sampling=self.sampling,
+            limits=self.limits,
+            convergence=self.convergence,
+            errors=self.errors,
         )
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
-        d["params"] = self.params.to_dict()
         d["gains"] = [float(g) for g in self.gains]
         return d
 
     @property
     def steps(self) -> int:
-        return max(1, round(self.duration / self.dt))
+        return max(1, round(self.duration / self.sampling.dt))
 
 
 def _fingerprint(config: RunConfig, states: NDArray[np.float64], chunk_size: int) -> str:
@@ -128,7 +127,7 @@ def _run_chunk(config: RunConfig, states: NDArray[np.float64], threads: int | No
 
 
 def _atomic_save(path: Path, array: NDArray) -> None:
-    atomic_write(path, lambda fh: np.save(fh, array))
+    atomic_write_bytes(path, render(lambda fh: np.save(fh, array)))
 
 
 def _prepare_folder(folder: Path, fingerprint: str, meta: dict[str, Any]) -> None:

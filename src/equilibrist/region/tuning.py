@@ -12,14 +12,13 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from ..analysis.null_controllable import largest_along
 from ..design.saturation import SaturationAwareDesign, saturation_aware
 from ..params import RobotParams
-from ..sim import Outcome, simulate
+from ..sim import Limits, Outcome, Sampling, simulate
 from .runner import RunConfig
 from .tasks import largest_recoverable
 
@@ -55,13 +54,11 @@ def optimize_saturation_aware(
     unstable_poles: Sequence[float] = (-1.0, -3.0, -10.0, -30.0),
     dampings: Sequence[float] = (0.2, 0.3, 0.5, 1.0, 1.5),
     duration: float = 60.0,
-    rate: float | None = 1000.0,
-    dt: float = 1e-3,
-    delay: int = 0,
+    sampling: Sampling | None = None,
+    limits: Limits | None = None,
     n_scan: int = 32,
     tolerance: float = 2e-3,
     tie_tolerance: float = 5e-3,
-    sim_options: dict[str, Any] | None = None,
 ) -> OptimizationResult:
     """Choose (p_u, sigma) by the measured region on the nonlinear saturated model.
 
@@ -82,8 +79,9 @@ def optimize_saturation_aware(
         Robot parameters.
     unstable_poles, dampings
         The grid of p_u and sigma, 1/s.
-    duration, rate, dt, delay, sim_options
-        Simulation options (:class:`~equilibrist.region.RunConfig`).
+    duration, sampling, limits
+        Simulation options (:class:`~equilibrist.region.RunConfig`; default 1 kHz
+        sampled control).
     n_scan, tolerance
         Bisection options (:func:`~equilibrist.region.largest_recoverable`; the final
         bracket is within ``tolerance`` of its upper end); the scan range is 1.25 times
@@ -95,7 +93,9 @@ def optimize_saturation_aware(
     -------
     OptimizationResult
     """
-    limits = (
+    sampling = Sampling(rate=1000.0) if sampling is None else sampling
+    checks = Limits() if limits is None else limits
+    limits_nc = (
         largest_along(params, (1, 0, 0, 0, 0)),
         largest_along(params, (0, 1, 0, 0, 0)),
     )
@@ -109,15 +109,13 @@ def optimize_saturation_aware(
             params=params,
             gains=tuple(float(g) for g in d.gains),
             duration=duration,
-            dt=dt,
-            rate=rate,
-            delay=delay,
-            sim_options=dict(sim_options or {}),
+            sampling=sampling,
+            limits=checks,
         )
         res = largest_recoverable(
             cfg,
             dirs,
-            s_max=[1.25 * limits[0], 1.25 * limits[1]],
+            s_max=[1.25 * limits_nc[0], 1.25 * limits_nc[1]],
             n_scan=n_scan,
             tolerance=tolerance,
             progress=False,
@@ -129,23 +127,21 @@ def optimize_saturation_aware(
                 "damping": float(sigma),
                 "alpha": a,
                 "beta": b,
-                "score": 0.5 * (a / limits[0] + b / limits[1]),
+                "score": 0.5 * (a / limits_nc[0] + b / limits_nc[1]),
                 "gain_norm": float(np.linalg.norm(d.gains)),
             }
         )
         designs.append(d)
     # settling time from 0.9 of the alpha limit: all designs in one batch of the engine
     x0 = np.zeros((len(designs), 6))
-    x0[:, 0] = 0.9 * limits[0]
+    x0[:, 0] = 0.9 * limits_nc[0]
     push = simulate(
         params,
         x0,
         gains=np.array([d.gains for d in designs]),
         duration=duration,
-        dt=dt,
-        rate=rate,
-        delay=delay,
-        **dict(sim_options or {}),
+        sampling=sampling,
+        limits=checks,
     )
     for r, code, t in zip(rows, push.outcome, push.t_event, strict=True):
         r["settling_time"] = float(t) if code == Outcome.CONVERGED else math.inf
@@ -155,6 +151,6 @@ def optimize_saturation_aware(
     return OptimizationResult(
         best=designs[i],
         largest=(rows[i]["alpha"], rows[i]["beta"]),
-        limits=limits,
+        limits=limits_nc,
         rows=rows,
     )

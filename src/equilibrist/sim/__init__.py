@@ -1,38 +1,50 @@
-"""Closed-loop simulation: batched compiled engine, reference solver, outputs.
+"""Closed-loop simulation: one compiled stepping core and its three callers.
 
-:func:`simulate` (numba RK4, N trajectories) returns a :class:`Batch`;
-:func:`simulate_reference` (scipy ``solve_ivp``) is the single-run check.
+* :func:`simulate` - the batched engine: N trajectories under the law (4.5), one call
+  into compiled code;
+* :class:`~.stepper.Stepper` - one control period of N robots under given voltages
+  (Gymnasium, hardware in the loop);
+* :func:`simulate_loop` - a Python controller and measurement at the control rate.
+
+Options come in three groups (:class:`Sampling`, :class:`Limits`,
+:class:`Convergence`); results are :class:`Batch` and :class:`StepResult` with
+:class:`Outcome` codes.  :func:`simulate_reference` (scipy ``solve_ivp``) is the
+independent single-run check.
 """
 
-from .contact import ContactForces, board_clearance, contact_forces
 from .controllers import (
     Controller,
     FiniteDifferenceFeedback,
     ObserverFeedback,
     StateFeedback,
-    limit_voltage,
 )
-from .engine import RECORD_COLUMNS, Batch, Outcome, params_matrix, simulate
+from .core import limit_voltage, params_matrix
+from .engine import simulate
 from .loop import simulate_loop
 from .measurement import CAMERA_OUTPUTS, CameraMeasurement, IdealMeasurement, Measurement
+from .options import Convergence, Limits, Sampling
 from .reference import ReferenceRun, simulate_reference
+from .results import RECORD_COLUMNS, Batch, Outcome, StepResult
+from .stepper import Stepper
 
 __all__ = [
     "CAMERA_OUTPUTS",
     "RECORD_COLUMNS",
     "Batch",
     "CameraMeasurement",
-    "ContactForces",
     "Controller",
+    "Convergence",
     "FiniteDifferenceFeedback",
     "IdealMeasurement",
+    "Limits",
     "Measurement",
     "ObserverFeedback",
     "Outcome",
     "ReferenceRun",
+    "Sampling",
     "StateFeedback",
-    "board_clearance",
-    "contact_forces",
+    "StepResult",
+    "Stepper",
     "limit_voltage",
     "params_matrix",
     "simulate",

@@ -1,12 +1,28 @@
-"""Compiled (numba) kernels of the batched engine: a transcription of (1.4)-(1.6), (4.1),
-(4.5) and of the contact forces of :mod:`equilibrist.sim.contact`.
+"""The stepping core: compiled (numba) (1.4)-(1.6) with the drive (4.1), the voltage rule
+(4.5), the outcome checks, the contact forces and the RK4 step, each written once.
 
-This module is private.  Its right-hand side is *not* an independent physics definition:
-it is a scalar transcription of :func:`equilibrist.model.dynamics.rhs` and of
-:func:`equilibrist.sim.contact.contact_forces`, verified against them to 1e-12 by
-``tests/test_sim_engine.py``.  Everything a trajectory needs is hoisted out of the time
-loop (derived coefficients, gains), the loop allocates nothing, and the 3x3 solve of
-(1.6) is done in closed form using the zero pattern of the mass matrix.
+This module is private; :mod:`equilibrist.sim.core` is its Python face.  Its physics is
+*not* an independent definition: it is a scalar transcription of
+:func:`equilibrist.model.dynamics.rhs` and :func:`equilibrist.model.contact.contact_forces`
+(the numpy oracle), verified against them to 1e-12 by ``tests/test_sim_core.py``.
+Everything lives in this one file on purpose: numba's on-disk cache of a function is
+invalidated only by changes to the file that defines it, so compiled code split over
+several files could run stale after an edit of one of them.
+
+One time loop, three callers.  :func:`run` advances a set of trajectories from a carried
+state (state, held voltage, step count, convergence bookkeeping) and serves
+
+* the batched engine (:func:`equilibrist.sim.simulate`): the law (4.5) evaluated by the
+  kernel itself, at every RK4 stage (continuous control) or at the control samples
+  (zero-order hold, delay, quantization), for the whole run in one call;
+* the Gymnasium :class:`~equilibrist.sim.stepper.Stepper`: a voltage given from outside,
+  held for one control period;
+* :func:`equilibrist.sim.loop.simulate_loop`: a voltage given by a Python controller at
+  each sample, held until the next sample, where the trajectory pauses and hands back
+  its carried state.
+
+Every step checks the outcome at the step's start (:func:`event_code`), and the last
+step of the run also at its end, so the three callers see the same sequence of checks.
 
 Speed.  One trajectory is a chain of dependent RK4 stages, each waiting on sin/cos and
 two divisions, so a scalar loop over one trajectory is latency-bound.  :func:`run`
@@ -17,10 +33,9 @@ branch-free :func:`sincos` (fdlibm's kernels and Cody-Waite reduction, < 1 ulp i
 tests) that vectorizes where libm's scalar calls cannot; the rare argument beyond
 ``SINCOS_FAST_MAX`` falls back to libm.  Lane arithmetic does not depend on the lane or
 on the other lanes, so results are the same for any thread count, batch composition or
-lane placement.  A lane whose trajectory stops (any event) is refilled with the worker's
-next trajectory at the next step, and trajectories are dealt to workers round-robin,
-so clustered early stops (a region sweep) neither idle a lane nor a thread.  Events and
-contact forces are still checked at every step.
+lane placement.  A lane whose trajectory stops (any event) or pauses is refilled with
+the worker's next trajectory at the next step, and trajectories are dealt to workers
+round-robin, so clustered early stops (a region sweep) neither idle a lane nor a thread.
 """
 
 from __future__ import annotations
@@ -31,11 +46,25 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from .results import Outcome
+
 # Column order of the per-trajectory parameter matrix: equilibrist.params.PARAM_FIELDS.
 P_L, P_A, P_JU, P_JM, P_R, P_M, P_C1, P_J, P_M0, P_U0, P_C2, P_J0, P_GAMMA, P_MF, P_G = range(15)
 
-# Outcome codes (mirrored by equilibrist.sim.engine.Outcome).
-TIMEOUT, CONVERGED, FALLEN, FLOOR, ROLLED_OFF, LIFT, SLIP, DIVERGED = range(8)
+# Outcome codes, from the one public definition (compile-time constants here).
+TIMEOUT = int(Outcome.TIMEOUT)
+CONVERGED = int(Outcome.CONVERGED)
+FALLEN = int(Outcome.FALLEN)
+FLOOR = int(Outcome.FLOOR)
+ROLLED_OFF = int(Outcome.ROLLED_OFF)
+LIFT = int(Outcome.LIFT)
+SLIP = int(Outcome.SLIP)
+DIVERGED = int(Outcome.DIVERGED)
+#: Outcome array value of a trajectory that has not ended (paused or never advanced).
+RUNNING = -1
+
+# How the voltage is made.
+MODE_CONTINUOUS, MODE_SAMPLED, MODE_HELD = range(3)
 
 # Float options vector.
 (
@@ -48,14 +77,15 @@ TIMEOUT, CONVERGED, FALLEN, FLOOR, ROLLED_OFF, LIFT, SLIP, DIVERGED = range(8)
     F_MU_FLOOR,
     F_DIVERGE,
     F_QUANT,
-) = range(9)
-N_FOPT = 9
+    F_HOLD,
+) = range(10)
+N_FOPT = 10
 
 # Integer options vector.
-I_N_STEPS, I_CTRL_EVERY, I_DELAY, I_HOLD_STEPS, I_SAVE_EVERY, I_N_SAVE = range(6)
-N_IOPT = 6
+I_MODE, I_N_END, I_PAUSE_AT, I_CTRL_EVERY, I_DELAY, I_SAVE_EVERY, I_N_SAVE = range(7)
+N_IOPT = 7
 
-# Columns of the recorded trajectories.
+# Columns of the recorded trajectories (equilibrist.sim.results.RECORD_COLUMNS).
 N_REC = 12
 
 #: Trajectories advanced together by one worker (see the module docstring).
@@ -244,7 +274,12 @@ def sincos_batch(X, OUT):
 
 @njit(**_JIT)
 def coefficients(P, i):
-    """Derived coefficients of (1.4) for row ``i`` of the parameter matrix."""
+    """Derived coefficients of (1.4) for row ``i`` of the parameter matrix.
+
+    Returns b, c, d, e, k, g/R, c1, c2 and, hoisted for :func:`accelerations_sc`,
+    a_alphaphi/a_phiphi, a_alphaphi^2/a_phiphi, 1/a_phiphi, a_alphaphi; then z'_c and
+    M + m for :func:`forces`.  The only compiled place where (1.4) is written.
+    """
     R = P[i, P_R]
     M = P[i, P_M]
     m = P[i, P_MF]
@@ -259,11 +294,10 @@ def coefficients(P, i):
     a_pp = P[i, P_JM] + gam * gam * P[i, P_JU]
     a_ap = P[i, P_JM] + gam * P[i, P_JU]
     gR = P[i, P_G] / R
-    # hoisted for the closed-form solve in accelerations()
     s1 = a_ap / a_pp
     s2 = a_ap * s1
     i_pp = 1.0 / a_pp
-    return b, c, d, e, k, gR, P[i, P_C1], P[i, P_C2], s1, s2, i_pp, a_ap
+    return b, c, d, e, k, gR, P[i, P_C1], P[i, P_C2], s1, s2, i_pp, a_ap, z_c, mm
 
 
 @njit(**_JIT)
@@ -309,7 +343,7 @@ def accelerations(al, be, da, db, dp, u, b, c, d, e, k, gR, c1, c2, s1, s2, i_pp
 def forces(be, da, db, dda, ddb, sa, ca, R, z_c, mm, m0, g):
     """Contact forces (N_board, T_board, N_floor, T_floor) from Newton's second law.
 
-    Transcription of :func:`equilibrist.sim.contact.contact_forces`.
+    Transcription of :func:`equilibrist.model.contact.contact_forces`.
     """
     one_ca = 1.0 + ca
     Rz = R + z_c
@@ -335,7 +369,7 @@ def forces(be, da, db, dda, ddb, sa, ca, R, z_c, mm, m0, g):
 @njit(**_JIT)
 def rhs_single(P, i, x, u, out):
     """x' for one state ``x`` (6,) and voltage ``u`` with the parameters of row ``i``."""
-    b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap = coefficients(P, i)
+    b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap, _, _ = coefficients(P, i)
     dda, ddb, ddp, _, _ = accelerations(
         x[0], x[1], x[3], x[4], x[5], u, b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap
     )
@@ -349,25 +383,22 @@ def rhs_single(P, i, x, u, out):
 
 @njit(parallel=True, **_JIT)
 def rhs_batch(P, X, U, OUT):
-    """:func:`rhs_single` over a batch (test entry point)."""
+    """:func:`rhs_single` over a batch (entry point of :func:`~.core.compiled_rhs`)."""
     for i in prange(X.shape[0]):
         rhs_single(P, i, X[i], U[i], OUT[i])
 
 
 @njit(parallel=True, **_JIT)
 def forces_batch(P, X, U, OUT):
-    """Contact forces over a batch of states and voltages (test entry point)."""
+    """Contact forces over a batch (entry point of :func:`~.core.compiled_contact_forces`)."""
     for i in prange(X.shape[0]):
-        b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap = coefficients(P, i)
+        b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap, z_c, mm = coefficients(P, i)
         x = X[i]
         dda, ddb, _, sa, ca = accelerations(
             x[0], x[1], x[3], x[4], x[5], U[i], b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap
         )
-        R = P[i, P_R]
-        mm = P[i, P_M] + P[i, P_MF]
-        z_c = (P[i, P_A] * P[i, P_M] + P[i, P_L] * P[i, P_MF]) / mm
         nb, tb, nf, tf = forces(
-            x[1], x[3], x[4], dda, ddb, sa, ca, R, z_c, mm, P[i, P_M0], P[i, P_G]
+            x[1], x[3], x[4], dda, ddb, sa, ca, P[i, P_R], z_c, mm, P[i, P_M0], P[i, P_G]
         )
         OUT[i, 0] = nb
         OUT[i, 1] = tb
@@ -375,14 +406,16 @@ def forces_batch(P, X, U, OUT):
         OUT[i, 3] = tf
 
 
+# ---------------------------------------------------------------- the voltage rule (4.5)
 @njit(**_JIT)
-def _voltage(al, be, da, db, dp, v0, k1, k2, k3, k4, k5, u0, quant):
-    """Saturated law (4.5), then quantization (written without branches: it vectorizes).
+def limit(v, u0, quant):
+    """The drive's voltage rule: saturation (4.5) to [-u0, u0], then rounding to
+    multiples of ``quant`` (ties up), moved one step inwards if that left [-u0, u0].
 
-    The measurement errors of section 6 are folded into the gains by the caller:
-    k . (bias + scale x) = v0 + (k scale) . x.
+    Written without branches, so it vectorizes; ``quant`` = 0 means no rounding.  The
+    only place the rule is written: the engine's law, the Python loop, the observer,
+    MPC, the Gymnasium environment and the python-control adapter all use it.
     """
-    v = v0 + k1 * al + k2 * be + k3 * da + k4 * db + k5 * dp
     v = u0 if v > u0 else v
     v = -u0 if v < -u0 else v
     vq = quant * np.floor(v / quant + 0.5)
@@ -390,9 +423,97 @@ def _voltage(al, be, da, db, dp, v0, k1, k2, k3, k4, k5, u0, quant):
     return vq if quant > 0.0 else v
 
 
+@njit(**_JIT)
+def limit_array(V, u0, quant, OUT):
+    """:func:`limit` over an array; ``u0`` has one value per element."""
+    for j in range(V.shape[0]):
+        OUT[j] = limit(V[j], u0[j], quant)
+
+
+@njit(**_JIT)
+def _law(al, be, da, db, dp, v0, k1, k2, k3, k4, k5, u0, quant):
+    """The paper's law V = k . x (4.3) on the measured state, through :func:`limit`.
+
+    The measurement errors of section 6 are folded into the gains by the caller:
+    k . (bias + (1 + scale) x) = v0 + (k (1 + scale)) . x.
+    """
+    return limit(v0 + k1 * al + k2 * be + k3 * da + k4 * db + k5 * dp, u0, quant)
+
+
+# ---------------------------------------------------------------- the outcome checks
+@njit(**_JIT)
+def event_code(
+    x0, x1, x3, x4, x5, s, sa, ca, nb, tb, nf, tf, R, check_floor, half_len, fall, mu_b, mu_f, big
+):
+    """Outcome code of one state, as a float: :data:`TIMEOUT` (no event) or the most
+    severe event (a float so that the lane loop stays in one type and vectorizes).
+
+    Checked in order of severity, the most severe assigned last so that it wins, as
+    listed in :class:`~equilibrist.sim.results.Outcome`: slip, lift, rolled off, floor,
+    fallen, diverged.  ``s`` is any sum of the state and its derivative (non-finite if
+    any term is).  Written without branches (it vectorizes across lanes).
+    """
+    code = float(TIMEOUT)
+    if (abs(tb) > mu_b * nb) | (abs(tf) > mu_f * nf):
+        code = float(SLIP)
+    if (nb <= 0.0) | (nf <= 0.0):
+        code = float(LIFT)
+    if check_floor & (R * abs(x1) >= half_len):
+        code = float(ROLLED_OFF)
+    if check_floor & (R * (1.0 + ca + x1 * sa) - half_len * abs(sa) <= 0.0):
+        code = float(FLOOR)
+    if abs(x0) >= fall:
+        code = float(FALLEN)
+    big_rate = (abs(x3) > big) | (abs(x4) > big) | (abs(x5) > big)
+    if (not (abs(s) < math.inf)) | big_rate:
+        code = float(DIVERGED)
+    return code
+
+
+@njit(parallel=True, **_JIT)
+def events_batch(P, X, U, fopt, OUT):
+    """:func:`event_code` of a batch of states under voltages ``U`` (test entry point)."""
+    fall = fopt[F_FALL_ANGLE]
+    half_len = fopt[F_HALF_LENGTH]
+    check_floor = math.isfinite(half_len)
+    for i in prange(X.shape[0]):
+        b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap, z_c, mm = coefficients(P, i)
+        x = X[i]
+        dda, ddb, ddp, sa, ca = accelerations(
+            x[0], x[1], x[3], x[4], x[5], U[i], b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap
+        )
+        R = P[i, P_R]
+        nb, tb, nf, tf = forces(
+            x[1], x[3], x[4], dda, ddb, sa, ca, R, z_c, mm, P[i, P_M0], P[i, P_G]
+        )
+        s = x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + dda + ddb + ddp
+        OUT[i] = event_code(
+            x[0],
+            x[1],
+            x[3],
+            x[4],
+            x[5],
+            s,
+            sa,
+            ca,
+            nb,
+            tb,
+            nf,
+            tf,
+            R,
+            check_floor,
+            half_len,
+            fall,
+            fopt[F_MU_BOARD],
+            fopt[F_MU_FLOOR],
+            fopt[F_DIVERGE],
+        )
+
+
+# ---------------------------------------------------------------- lanes
 @njit(inline="always", **_JIT)
 def _lane_voltage(L, l, al, be, da, db, dp, quant):
-    return _voltage(
+    return _law(
         al,
         be,
         da,
@@ -452,9 +573,9 @@ def _lane_sincos(L, off, nl):
 
 
 @njit(**_JIT)
-def _load_lane(L, J, l, i, X0, P, K, bias, scale):
-    """Start trajectory ``i`` in lane ``l``."""
-    b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap = coefficients(P, i)
+def _load_lane(L, J, l, i, X, P, K, bias, scale, U, step, inside, t_enter, dt, iopt):
+    """Start (or resume) trajectory ``i`` in lane ``l`` from its carried state."""
+    b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap, z_c, mm = coefficients(P, i)
     L[O_B + l] = b
     L[O_C + l] = c
     L[O_D + l] = d
@@ -467,37 +588,42 @@ def _load_lane(L, J, l, i, X0, P, K, bias, scale):
     L[O_S2 + l] = s2
     L[O_IPP + l] = i_pp
     L[O_AAP + l] = a_ap
-    mm = P[i, P_M] + P[i, P_MF]
     L[O_R + l] = P[i, P_R]
     L[O_U0 + l] = P[i, P_U0]
     L[O_G + l] = P[i, P_G]
     L[O_M0 + l] = P[i, P_M0]
     L[O_MM + l] = mm
-    L[O_ZC + l] = (P[i, P_A] * P[i, P_M] + P[i, P_L] * P[i, P_MF]) / mm
-    L[O_K1 + l] = K[i, 0] * scale[0]
-    L[O_K2 + l] = K[i, 1] * scale[1]
-    L[O_K3 + l] = K[i, 2] * scale[2]
-    L[O_K4 + l] = K[i, 3] * scale[3]
-    L[O_K5 + l] = K[i, 4] * scale[4]
-    L[O_V0 + l] = (
-        K[i, 0] * bias[0]
-        + K[i, 1] * bias[1]
-        + K[i, 2] * bias[2]
-        + K[i, 3] * bias[3]
-        + K[i, 4] * bias[4]
-    )
+    L[O_ZC + l] = z_c
+    if iopt[I_MODE] != MODE_HELD:
+        L[O_K1 + l] = K[i, 0] * scale[i, 0]
+        L[O_K2 + l] = K[i, 1] * scale[i, 1]
+        L[O_K3 + l] = K[i, 2] * scale[i, 2]
+        L[O_K4 + l] = K[i, 3] * scale[i, 3]
+        L[O_K5 + l] = K[i, 4] * scale[i, 4]
+        L[O_V0 + l] = (
+            K[i, 0] * bias[i, 0]
+            + K[i, 1] * bias[i, 1]
+            + K[i, 2] * bias[i, 2]
+            + K[i, 3] * bias[i, 3]
+            + K[i, 4] * bias[i, 4]
+        )
     for j in range(6):
-        L[O_X0 + j * LANES + l] = X0[i, j]
-    L[O_U + l] = 0.0
-    L[O_T + l] = 0.0
-    L[O_INSIDE + l] = 0.0
-    L[O_TENTER + l] = 0.0
+        L[O_X0 + j * LANES + l] = X[i, j]
+    s = step[i]
+    L[O_U + l] = U[i]
+    L[O_T + l] = s * dt
+    L[O_INSIDE + l] = inside[i]
+    L[O_TENTER + l] = t_enter[i]
     J[J_TRAJ, l] = i
-    J[J_STEP, l] = 0
-    J[J_CTRL, l] = 0  # steps until the next control sample
-    J[J_NSAMP, l] = 0
-    J[J_SAVE, l] = 0  # steps until the next record
-    J[J_JSAVE, l] = 0
+    J[J_STEP, l] = s
+    ce = iopt[I_CTRL_EVERY]
+    if ce > 0:
+        J[J_CTRL, l] = (ce - s % ce) % ce  # steps until the next control sample
+        J[J_NSAMP, l] = (s + ce - 1) // ce  # samples taken so far
+    se = iopt[I_SAVE_EVERY]
+    if se > 0:
+        J[J_SAVE, l] = (se - s % se) % se  # steps until the next record
+        J[J_JSAVE, l] = (s + se - 1) // se  # records written so far
 
 
 @njit(**_JIT)
@@ -517,11 +643,7 @@ def _stage_first(
     big,
     hold,
 ):
-    """RK4 stage 1 at x for every lane, with the contact forces and the event code.
-
-    Events are checked in order of severity (most severe assigned last, so it wins),
-    exactly as listed in :class:`equilibrist.sim.engine.Outcome`.
-    """
+    """RK4 stage 1 at x for every lane, with the contact forces and the outcome check."""
     _lane_sincos(L, O_X0, nl)
     for l in range(nl):
         x0 = L[O_X0 + l]
@@ -544,22 +666,28 @@ def _stage_first(
         L[O_TB + l] = tb
         L[O_NF + l] = nf
         L[O_TF + l] = tf
-        # events, most severe last so that it wins
         s = x0 + x1 + x2 + x3 + x4 + x5 + a1 + b1 + p1
-        code = 0.0
-        if (abs(tb) > mu_b * nb) | (abs(tf) > mu_f * nf):
-            code = float(SLIP)
-        if (nb <= 0.0) | (nf <= 0.0):
-            code = float(LIFT)
-        if check_floor & (R * abs(x1) >= half_len):
-            code = float(ROLLED_OFF)
-        if check_floor & (R * (1.0 + ca + x1 * sa) - half_len * abs(sa) <= 0.0):
-            code = float(FLOOR)
-        if abs(x0) >= fall:
-            code = float(FALLEN)
-        big_rate = (abs(x3) > big) | (abs(x4) > big) | (abs(x5) > big)
-        if (not (abs(s) < math.inf)) | big_rate:
-            code = float(DIVERGED)
+        code = event_code(
+            x0,
+            x1,
+            x3,
+            x4,
+            x5,
+            s,
+            sa,
+            ca,
+            nb,
+            tb,
+            nf,
+            tf,
+            R,
+            check_floor,
+            half_len,
+            fall,
+            mu_b,
+            mu_f,
+            big,
+        )
         in_ball = (
             (abs(x0) <= conv_tol)
             & (abs(x1) <= conv_tol)
@@ -573,7 +701,7 @@ def _stage_first(
         L[O_TENTER + l] = t if in_ball & (inside == 0.0) else t_enter
         inside = inside + 1.0 if in_ball else 0.0
         L[O_INSIDE + l] = inside
-        if (code == 0.0) & (inside > hold):
+        if (code == float(TIMEOUT)) & (inside > hold):
             code = float(CONVERGED)
         L[O_CODE + l] = code
         # RK4 sums and the argument of stage 2
@@ -638,11 +766,49 @@ def _stage_last(L, nl, quant, cont, h6):
 
 
 @njit(**_JIT)
+def _store(L, J, l, i, X, U, step, inside, t_enter):
+    """Hand back the carried state of the trajectory in lane ``l``."""
+    for col in range(6):
+        X[i, col] = L[O_X0 + col * LANES + l]
+    U[i] = L[O_U + l]
+    step[i] = J[J_STEP, l]
+    inside[i] = L[O_INSIDE + l]
+    t_enter[i] = L[O_TENTER + l]
+
+
+@njit(**_JIT)
+def _free_lane(L, J, l):
+    J[J_TRAJ, l] = -1
+    # the rest of this step then maps x = 0 to x = 0 in this lane
+    for row in range(L_X0, L_S5X + 1):
+        L[row * LANES + l] = 0.0
+
+
+@njit(**_JIT)
 def _worker(
-    w, n_workers, nl, X0, P, K, fopt, iopt, bias, scale, X_out, outcome, t_event, rec, ubuf
+    w,
+    n_workers,
+    nl,
+    idx,
+    X,
+    P,
+    K,
+    bias,
+    scale,
+    U,
+    step,
+    inside,
+    t_enter,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
 ):
-    """Trajectories w, w + n_workers, ... of :func:`run`, ``LANES`` at a time."""
-    n = X0.shape[0]
+    """Trajectories idx[w], idx[w + n_workers], ... of :func:`run`, ``LANES`` at a time."""
+    n = idx.shape[0]
     n_mine = (n - w + n_workers - 1) // n_workers
     nl = min(nl, n_mine)  # a small batch does not pay for idle lanes
     dt = fopt[F_DT]
@@ -654,14 +820,18 @@ def _worker(
     mu_f = fopt[F_MU_FLOOR]
     big = fopt[F_DIVERGE]
     quant = fopt[F_QUANT]
-    n_steps = iopt[I_N_STEPS]
+    hold = fopt[F_HOLD]
+    mode = iopt[I_MODE]
+    n_end = iopt[I_N_END]
+    pause_at = iopt[I_PAUSE_AT]
     ctrl_every = iopt[I_CTRL_EVERY]
     delay = iopt[I_DELAY]
-    hold = float(iopt[I_HOLD_STEPS])
     save_every = iopt[I_SAVE_EVERY]
     n_save = iopt[I_N_SAVE]
     nbuf = delay + 1
-    cont = ctrl_every == 0
+    cont = mode == MODE_CONTINUOUS
+    sampled = mode == MODE_SAMPLED
+    can_pause = pause_at <= n_end
     check_floor = math.isfinite(half_len)  # an infinite board never ends
     h2 = 0.5 * dt
     h6 = dt / 6.0
@@ -670,16 +840,26 @@ def _worker(
     n_next = 0  # trajectories of this worker started so far
     n_active = 0
     while True:
+        if can_pause:
+            # a trajectory at its pause step hands back its state, unchecked: the next
+            # call checks that step with the voltage it brings
+            for l in range(nl):
+                i = J[J_TRAJ, l]
+                if i >= 0 and J[J_STEP, l] == pause_at:
+                    _store(L, J, l, i, X, U, step, inside, t_enter)
+                    _free_lane(L, J, l)
+                    n_active -= 1
         # (re)fill free lanes; an idle lane keeps the state x = 0, which stays 0
         if n_active < nl and n_next < n_mine:
             for l in range(nl):
                 if J[J_TRAJ, l] < 0 and n_next < n_mine:
-                    _load_lane(L, J, l, w + n_next * n_workers, X0, P, K, bias, scale)
+                    i = idx[w + n_next * n_workers]
+                    _load_lane(L, J, l, i, X, P, K, bias, scale, U, step, inside, t_enter, dt, iopt)
                     n_next += 1
                     n_active += 1
         if n_active == 0:
             break
-        if not cont:
+        if sampled:
             # sampled-data control: zero-order hold with `delay` samples of latency
             for l in range(nl):
                 i = J[J_TRAJ, l]
@@ -694,7 +874,7 @@ def _worker(
                     J[J_NSAMP, l] = ns + 1
                 J[J_CTRL, l] -= 1
 
-        # stage 1 at x: accelerations, contact forces, events
+        # stage 1 at x: accelerations, contact forces, outcome check
         _stage_first(
             L,
             nl,
@@ -717,7 +897,7 @@ def _worker(
             i = J[J_TRAJ, l]
             if i < 0:
                 continue
-            step = J[J_STEP, l]
+            s = J[J_STEP, l]
             if save_every > 0:
                 if J[J_SAVE, l] == 0:
                     J[J_SAVE, l] = save_every
@@ -734,32 +914,32 @@ def _worker(
                         rec[i, j, 11] = L[O_TF + l]
                 J[J_SAVE, l] -= 1
             code = int(L[O_CODE + l])
-            if code != TIMEOUT or step == n_steps:
-                for col in range(6):
-                    X_out[i, col] = L[O_X0 + col * LANES + l]
+            if code != TIMEOUT or s == n_end:
+                _store(L, J, l, i, X, U, step, inside, t_enter)
                 outcome[i] = code
                 if code == TIMEOUT:
-                    t_event[i] = n_steps * dt
+                    t_event[i] = n_end * dt
                 elif code == CONVERGED:
                     t_event[i] = L[O_TENTER + l]
                 else:
                     t_event[i] = L[O_T + l]
+                F_out[i, 0] = L[O_NB + l]
+                F_out[i, 1] = L[O_TB + l]
+                F_out[i, 2] = L[O_NF + l]
+                F_out[i, 3] = L[O_TF + l]
                 if save_every > 0:
                     # rows after the stop are NaN: the trajectory ended there
                     for j in range(J[J_JSAVE, l], n_save):
                         for col in range(N_REC):
                             rec[i, j, col] = np.nan
-                J[J_TRAJ, l] = -1
+                _free_lane(L, J, l)
                 n_active -= 1
-                # the rest of this step then maps x = 0 to x = 0 in this lane
-                for row in range(L_X0, L_S5X + 1):
-                    L[row * LANES + l] = 0.0
             else:
-                J[J_STEP, l] = step + 1
-                L[O_T + l] = (step + 1) * dt
+                J[J_STEP, l] = s + 1
+                L[O_T + l] = (s + 1) * dt
 
-        # stages 2 to 4; the voltage is held over the step when sampled, re-evaluated
-        # per stage when continuous
+        # stages 2 to 4; the voltage is held over the step when sampled or given,
+        # re-evaluated per stage when continuous
         _stage_mid(L, nl, quant, cont, h2)
         _stage_mid(L, nl, quant, cont, dt)
         _stage_last(L, nl, quant, cont, h6)
@@ -767,28 +947,182 @@ def _worker(
 
 @njit(parallel=True, **_JIT)
 def run_workers(
-    n_workers, nl, X0, P, K, fopt, iopt, bias, scale, X_out, outcome, t_event, rec, ubuf
+    n_workers,
+    nl,
+    idx,
+    X,
+    P,
+    K,
+    bias,
+    scale,
+    U,
+    step,
+    inside,
+    t_enter,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
 ):
     """The parallel part of :func:`run`: one :func:`_worker` per thread."""
     for w in prange(n_workers):
         _worker(
-            w, n_workers, nl, X0, P, K, fopt, iopt, bias, scale, X_out, outcome, t_event, rec, ubuf
+            w,
+            n_workers,
+            nl,
+            idx,
+            X,
+            P,
+            K,
+            bias,
+            scale,
+            U,
+            step,
+            inside,
+            t_enter,
+            fopt,
+            iopt,
+            outcome,
+            t_event,
+            F_out,
+            rec,
+            ubuf,
         )
 
 
-def run(X0, P, K, fopt, iopt, bias, scale, X_out, outcome, t_event, rec, ubuf):
-    """Advance every trajectory with fixed-step RK4 until an event or the end.
+@njit(**_JIT)
+def run_serial(
+    nl,
+    idx,
+    X,
+    P,
+    K,
+    bias,
+    scale,
+    U,
+    step,
+    inside,
+    t_enter,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
+):
+    """:func:`run` on the calling thread (small batches: no thread wake-up)."""
+    _worker(
+        0,
+        1,
+        nl,
+        idx,
+        X,
+        P,
+        K,
+        bias,
+        scale,
+        U,
+        step,
+        inside,
+        t_enter,
+        fopt,
+        iopt,
+        outcome,
+        t_event,
+        F_out,
+        rec,
+        ubuf,
+    )
 
-    Parameters are documented in :func:`equilibrist.sim.engine.simulate`; this kernel
-    writes the final states, outcome codes, event times and (if ``iopt[I_SAVE_EVERY]``
-    > 0) the decimated records ``rec[i, j, :] = (t, x[6], u, N_b, T_b, N_f, T_f)``.
-    ``ubuf`` (N, delay + 1) holds each trajectory's delayed voltages.  Trajectory i is
-    advanced by worker i mod (number of threads); results do not depend on that.
+
+#: Batches smaller than this run on the calling thread: waking the thread pool costs
+#: more than it saves below a few lanes' worth of trajectories.  Results do not depend
+#: on the choice (lane arithmetic is independent of the lane and of the thread).
+SERIAL_BELOW = 2 * LANES
+
+
+def run(
+    idx,
+    X,
+    P,
+    K,
+    bias,
+    scale,
+    U,
+    step,
+    inside,
+    t_enter,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
+):
+    """Advance the trajectories ``idx`` from their carried state.
+
+    Arrays are per trajectory (row i of each belongs to trajectory i), updated in place:
+    ``X`` (N, 6) state, ``U`` (N,) held voltage, ``step`` (N,) steps taken, ``inside``
+    and ``t_enter`` (N,) convergence bookkeeping; ``outcome``, ``t_event`` (N,) and
+    ``F_out`` (N, 4) are written for trajectories that end (an event, or the final check
+    at step ``iopt[I_N_END]``); a trajectory reaching step ``iopt[I_PAUSE_AT]`` (if that
+    is at or before the end) pauses there unchecked, to be checked by the next call.
+    ``K``, ``bias``, ``scale`` (N, 5) are the gains and the measurement errors of section 6 (law modes), ``rec`` the records
+    ``rec[i, j, :] = (t, x[6], u, N_b, T_b, N_f, T_f)`` at steps that are multiples of
+    ``iopt[I_SAVE_EVERY]`` (if > 0), ``ubuf`` (N, delay + 1) the delayed voltages of
+    the sampled law.  Trajectory idx[j] is advanced by worker j mod (number of
+    threads); results do not depend on that.
     """
-    n_workers = min(numba.get_num_threads(), X0.shape[0])
+    n = idx.shape[0]
     # LANES is passed at run time on purpose: with a compile-time trip count LLVM fully
     # unrolls the lane loops, and numba leaves the SLP vectorizer off, so nothing would
     # vectorize; with an opaque count the loop vectorizer takes them
+    if n < SERIAL_BELOW:
+        run_serial(
+            LANES,
+            idx,
+            X,
+            P,
+            K,
+            bias,
+            scale,
+            U,
+            step,
+            inside,
+            t_enter,
+            fopt,
+            iopt,
+            outcome,
+            t_event,
+            F_out,
+            rec,
+            ubuf,
+        )
+        return
+    n_workers = min(numba.get_num_threads(), n)
     run_workers(
-        n_workers, LANES, X0, P, K, fopt, iopt, bias, scale, X_out, outcome, t_event, rec, ubuf
+        n_workers,
+        LANES,
+        idx,
+        X,
+        P,
+        K,
+        bias,
+        scale,
+        U,
+        step,
+        inside,
+        t_enter,
+        fopt,
+        iopt,
+        outcome,
+        t_event,
+        F_out,
+        rec,
+        ubuf,
     )

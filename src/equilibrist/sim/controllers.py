@@ -34,6 +34,7 @@ from scipy.signal import cont2discrete, place_poles
 from ..errors import ParameterError
 from ..model.linear import REDUCED_STATE_NAMES, voltage_state_space
 from ..params import RobotParams
+from .core import limit_voltage
 from .measurement import CAMERA_OUTPUTS
 from .measurement import _check_outputs as _outputs
 
@@ -42,7 +43,7 @@ __all__ = [
     "FiniteDifferenceFeedback",
     "ObserverFeedback",
     "StateFeedback",
-    "limit_voltage",
+    "kalman_gain",
 ]
 
 
@@ -65,19 +66,6 @@ class Controller(Protocol):
     def __call__(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """Commanded voltages ``(n,)`` for the measurements ``y`` ``(n, m)`` at ``t``."""
         ...
-
-
-def limit_voltage(u: ArrayLike, u0: float, quantization: float = 0.0) -> NDArray[np.float64]:
-    """Saturation (4.5), u = clip(V, -u0, u0), then rounding to ``quantization`` volts.
-
-    Rounding is to the nearest multiple (ties up), moved one step inwards if it left
-    [-u0, u0]: the same rule as the compiled engine.
-    """
-    v = np.clip(np.asarray(u, dtype=float), -u0, u0)
-    if quantization > 0.0:
-        v = quantization * np.floor(v / quantization + 0.5)
-        v = np.where(v > u0, v - quantization, np.where(v < -u0, v + quantization, v))
-    return v
 
 
 def _gains(gains: ArrayLike) -> NDArray[np.float64]:
@@ -119,6 +107,49 @@ def _check_y(y: NDArray, m: int, what: str) -> NDArray[np.float64]:
 
 #: Default noise levels of :class:`ObserverFeedback` per output (rad, rad/s).
 _DEFAULT_STD = {"alpha": 1e-4, "beta": 1e-3, "alpha_dot": 1e-2, "beta_dot": 1e-2, "phi_dot": 1e-2}
+
+
+def kalman_gain(
+    A_d: NDArray[np.float64],
+    B_d: NDArray[np.float64],
+    C: NDArray[np.float64],
+    measurement_std: ArrayLike,
+    process_std: float,
+    *,
+    outputs: Sequence[str],
+) -> NDArray[np.float64]:
+    """Steady-state Kalman gain M of the "current" filter x-hat = x-bar + M (y - C x-bar).
+
+    For x_{j+1} = A_d x_j + B_d (u_j + w_j), y_j = C x_j + v_j with white noises of
+    standard deviations ``process_std`` (V, a voltage disturbance standing for model
+    error) and ``measurement_std`` (one per output; values below 1e-9 are raised to
+    1e-9: the filter needs R > 0), from :func:`scipy.linalg.solve_discrete_are`.
+
+    Raises
+    ------
+    ParameterError
+        For noise levels that are not allowed.
+    """
+    m = C.shape[0]
+    std = np.asarray(measurement_std, dtype=float)
+    if std.shape != (m,) or not np.all(np.isfinite(std)) or np.any(std < 0):
+        raise ParameterError(
+            f"`measurement_std` must be {m} finite numbers >= 0 (one per output "
+            f"{', '.join(outputs)}): {np.asarray(measurement_std).tolist()!r}",
+            field="measurement_std",
+        )
+    if not (
+        isinstance(process_std, int | float) and math.isfinite(process_std) and process_std > 0
+    ):
+        raise ParameterError(
+            f"`process_std` must be > 0 (V): {process_std!r}",
+            field="process_std",
+            value=process_std,
+        )
+    Rn = np.diag(np.maximum(std, 1e-9) ** 2)
+    Qn = process_std**2 * np.outer(B_d, B_d)
+    P = solve_discrete_are(A_d.T, C.T, Qn, Rn)
+    return P @ C.T @ np.linalg.inv(C @ P @ C.T + Rn)
 
 
 class StateFeedback:
@@ -310,23 +341,9 @@ class ObserverFeedback:
         if poles is None:
             if measurement_std is None:
                 measurement_std = [_DEFAULT_STD[o] for o in self.outputs]
-            std = np.asarray(measurement_std, dtype=float)
-            if std.shape != (len(idx),) or not np.all(np.isfinite(std)) or np.any(std < 0):
-                raise ParameterError(
-                    f"`measurement_std` must be {len(idx)} finite numbers >= 0 (one per "
-                    f"output {', '.join(self.outputs)}): {np.asarray(measurement_std).tolist()!r}",
-                    field="measurement_std",
-                )
-            if not (math.isfinite(process_std) and process_std > 0):
-                raise ParameterError(
-                    f"`process_std` must be > 0 (V): {process_std!r}",
-                    field="process_std",
-                    value=process_std,
-                )
-            Rn = np.diag(np.maximum(std, 1e-9) ** 2)
-            Qn = process_std**2 * np.outer(self.B_d, self.B_d)
-            P = solve_discrete_are(Ad.T, C.T, Qn, Rn)
-            self.M = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rn)
+            self.M = kalman_gain(
+                Ad, Bd[:, 0], C, measurement_std, process_std, outputs=self.outputs
+            )
         else:
             s = np.asarray(poles, dtype=complex)
             if s.shape != (5,) or not np.all(np.isfinite(s)) or np.any(s.real >= 0):

@@ -1,38 +1,38 @@
 """Simulation outputs: trajectories as NPZ and CSV with named columns, summary JSON.
 
-Every file is written atomically: to a temporary file in the target directory, then
-renamed into place with :func:`os.replace`, so a reader never sees half a file;
-:func:`write_together` does the same for a set of files (all or none).
+Each output is rendered to bytes (``*_bytes``); the ``write_*`` functions hand them to
+the package's one atomic writer (:func:`equilibrist.fileio.write_files`), and a command
+that writes several files passes them all to it at once, so they appear together or not
+at all.
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import json
 import math
 import os
-from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import OutputError
-from ..fileio import atomic_path, atomic_write
+from ..fileio import atomic_write_bytes, render
 from ..params import PARAM_FIELDS
-from .engine import RECORD_COLUMNS, Batch, Outcome
+from .results import RECORD_COLUMNS, Batch, Outcome
 
 __all__ = [
     "TABLE_COLUMNS",
+    "csv_bytes",
+    "npz_bytes",
     "summary",
+    "summary_bytes",
     "trajectory_table",
     "write_csv",
     "write_npz",
     "write_summary",
-    "write_together",
 ]
 
 #: Columns of :func:`trajectory_table` and of the CSV file.
@@ -46,62 +46,6 @@ TABLE_COLUMNS: tuple[str, ...] = (
 )
 
 
-def ensure_parent(path: str | os.PathLike[str]) -> None:
-    """Create the folder of ``path`` (and its parents); OutputError if that fails."""
-    folder = Path(path).parent
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(
-            f"cannot write {str(path)!r}: cannot create folder {str(folder)!r} ({err.strerror})"
-        ) from None
-
-
-def _atomic_write(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None]) -> Path:
-    ensure_parent(path)
-    return atomic_write(path, write)
-
-
-def write_together(jobs: Sequence[tuple[Path, Callable[[Path], object]]]) -> list[Path]:
-    """Write a set of files all or none; returns the targets.
-
-    Each ``write(tmp)`` of ``jobs = [(target, write), ...]`` writes a temporary file
-    beside its target; only when every one has succeeded are they renamed into place.
-    If a write or a rename fails, the temporary files and the targets already renamed
-    by this call are removed (targets not yet reached keep what they held).
-
-    Raises
-    ------
-    OutputError
-        Naming the file that could not be written.
-    """
-    renamed: list[Path] = []
-
-    @contextlib.contextmanager
-    def staged(target: Path) -> Iterator[Path]:
-        with atomic_path(target) as tmp:
-            yield tmp
-        renamed.append(target)
-
-    try:
-        with contextlib.ExitStack() as stack:
-            for target, write in jobs:
-                ensure_parent(target)
-                tmp = stack.enter_context(staged(Path(target)))
-                try:
-                    write(tmp)
-                except OutputError:
-                    raise
-                except OSError as err:
-                    raise OutputError(f"cannot write {str(target)!r}: {err.strerror}") from None
-    except OutputError as err:
-        for path in renamed:
-            with contextlib.suppress(OSError):
-                path.unlink()
-        raise OutputError(f"{err}; no file written") from None
-    return [Path(target) for target, _ in jobs]
-
-
 def trajectory_table(batch: Batch, index: int = 0) -> dict[str, NDArray]:
     """The recorded trajectory ``index`` with contact margins, ``{column: array}``.
 
@@ -111,11 +55,11 @@ def trajectory_table(batch: Batch, index: int = 0) -> dict[str, NDArray]:
     ``outcome`` repeats the trajectory's final outcome name on every row.
     """
     cols: dict[str, NDArray] = dict(batch.trajectory(index))
-    opts = batch.options
-    R = batch.params[index, PARAM_FIELDS.index("R")]
-    L = float(opts["board_half_length"])
+    lim = batch.limits
+    R = batch.param("R")[index]
+    L = lim.board_half_length
     with np.errstate(invalid="ignore"):
-        for where, mu in (("board", opts["mu_board"]), ("floor", opts["mu_floor"])):
+        for where, mu in (("board", lim.mu_board), ("floor", lim.mu_floor)):
             normal, friction = cols[f"normal_{where}"], cols[f"friction_{where}"]
             cols[f"friction_margin_{where}"] = (
                 np.full_like(normal, np.inf) if math.isinf(mu) else mu * normal - np.abs(friction)
@@ -129,8 +73,8 @@ def trajectory_table(batch: Batch, index: int = 0) -> dict[str, NDArray]:
     return cols
 
 
-def write_npz(batch: Batch, path: str | os.PathLike[str]) -> Path:
-    """Write the whole batch (outcomes, events, final states, records, inputs) as NPZ."""
+def npz_bytes(batch: Batch) -> bytes:
+    """The whole batch (outcomes, events, final states, records, inputs) as NPZ."""
     arrays: dict[str, Any] = {
         "outcome": batch.outcome,
         "outcome_names": np.array([o.name.lower() for o in Outcome]),
@@ -144,11 +88,11 @@ def write_npz(batch: Batch, path: str | os.PathLike[str]) -> Path:
     if batch.records is not None:
         arrays["records"] = batch.records
         arrays["record_columns"] = np.array(RECORD_COLUMNS)
-    return _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
+    return render(lambda fh: np.savez_compressed(fh, **arrays))
 
 
-def write_csv(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> Path:
-    """Write trajectory ``index`` as CSV with a header row of :data:`TABLE_COLUMNS`."""
+def csv_bytes(batch: Batch, *, index: int = 0) -> bytes:
+    """Trajectory ``index`` as CSV with a header row of :data:`TABLE_COLUMNS`."""
     cols = trajectory_table(batch, index)
     n = cols["t"].shape[0]
     buf = io.StringIO()
@@ -158,8 +102,7 @@ def write_csv(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> 
         w.writerow(
             [cols[c][r] if c == "outcome" else repr(float(cols[c][r])) for c in TABLE_COLUMNS]
         )
-    data = buf.getvalue().encode("utf-8")
-    return _atomic_write(path, lambda fh: fh.write(data))
+    return buf.getvalue().encode("utf-8")
 
 
 def summary(batch: Batch, *, max_listed: int = 1000) -> dict[str, Any]:
@@ -185,8 +128,8 @@ def summary(batch: Batch, *, max_listed: int = 1000) -> dict[str, Any]:
     return out
 
 
-def write_summary(batch: Batch, path: str | os.PathLike[str], **kwargs: Any) -> Path:
-    """Write :func:`summary` as JSON (non-finite numbers as strings "inf"/"nan")."""
+def summary_bytes(batch: Batch, **kwargs: Any) -> bytes:
+    """:func:`summary` as JSON (non-finite numbers as strings "inf"/"nan")."""
 
     def clean(v: Any) -> Any:
         if isinstance(v, float) and not math.isfinite(v):
@@ -197,5 +140,19 @@ def write_summary(batch: Batch, path: str | os.PathLike[str], **kwargs: Any) -> 
             return [clean(x) for x in v]
         return v
 
-    text = json.dumps(clean(summary(batch, **kwargs)), indent=2) + "\n"
-    return _atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
+    return (json.dumps(clean(summary(batch, **kwargs)), indent=2) + "\n").encode("utf-8")
+
+
+def write_npz(batch: Batch, path: str | os.PathLike[str]) -> Path:
+    """Write :func:`npz_bytes` to ``path`` (atomically; the folder must exist)."""
+    return atomic_write_bytes(path, npz_bytes(batch))
+
+
+def write_csv(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> Path:
+    """Write :func:`csv_bytes` to ``path`` (atomically; the folder must exist)."""
+    return atomic_write_bytes(path, csv_bytes(batch, index=index))
+
+
+def write_summary(batch: Batch, path: str | os.PathLike[str], **kwargs: Any) -> Path:
+    """Write :func:`summary_bytes` to ``path`` (atomically; the folder must exist)."""
+    return atomic_write_bytes(path, summary_bytes(batch, **kwargs))

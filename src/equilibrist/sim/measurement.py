@@ -102,8 +102,7 @@ class IdealMeasurement:
     y = x + bias + proportional * x (componentwise, :meth:`MeasurementErrors.measure`)
     restricted to the columns ``outputs``; with ``errors=None`` the measurement is the
     true reduced state ``(alpha, beta, alpha', beta', phi')`` of section 3.  This is
-    the measurement of :func:`equilibrist.sim.simulate` (``measurement_bias``,
-    ``measurement_scale``).
+    the measurement of :func:`equilibrist.sim.simulate` (its ``errors``).
 
     Parameters
     ----------

@@ -9,7 +9,8 @@ function needs them (install with ``pip install matplotlib imageio imageio-ffmpe
 """
 
 from ._common import VizError
-from .animate import frame_times, render_frames, resample, write_animation
+from .animate import animation_bytes, frame_times, render_frames, resample, write_animation
+from .batch_plot import batch_png, plot_run
 from .drawing import RobotArtist, draw_robot
 from .geometry import flywheel_display_radius, robot_geometry, view_windows
 from .plots import trajectory_figure, trajectory_png, write_trajectory_plot
@@ -18,10 +19,13 @@ from .report import player_data, report_html, write_report
 __all__ = [
     "RobotArtist",
     "VizError",
+    "animation_bytes",
+    "batch_png",
     "draw_robot",
     "flywheel_display_radius",
     "frame_times",
     "player_data",
+    "plot_run",
     "render_frames",
     "report_html",
     "resample",

@@ -1,4 +1,4 @@
-"""Shared helpers of the presentation layer: input checks, atomic writes, lazy imports."""
+"""Shared helpers of the presentation layer: input checks and lazy imports."""
 
 from __future__ import annotations
 
@@ -9,9 +9,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import EquilibristError
-from ..fileio import atomic_path
 
-__all__ = ["VizError", "atomic_path", "check_trajectory", "require"]
+__all__ = ["VizError", "check_trajectory", "require"]
 
 
 class VizError(EquilibristError, ValueError):

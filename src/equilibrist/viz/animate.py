@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..fileio import atomic_write_bytes
 from ..params import RobotParams
-from ._common import VizError, atomic_path, check_trajectory, require
+from ._common import VizError, check_trajectory, require
 from .drawing import COLORS, RobotArtist
 from .geometry import robot_geometry, view_windows
 
@@ -278,7 +279,8 @@ def write_animation(
     suffix = target.suffix.lower()
     if suffix not in ANIMATION_FORMATS:
         raise VizError(f"`path` must end in {' or '.join(ANIMATION_FORMATS)}: {str(target)!r}")
-    frames = render_frames(
+    data = animation_bytes(
+        suffix,
         params,
         t,
         states,
@@ -292,12 +294,36 @@ def write_animation(
         follow=follow,
         title=title,
     )
-    with atomic_path(target) as tmp:
+    return atomic_write_bytes(target, data)
+
+
+def animation_bytes(
+    suffix: str,
+    params: RobotParams,
+    t: ArrayLike,
+    states: ArrayLike,
+    u: ArrayLike,
+    **options: Any,
+) -> bytes:
+    """The bytes of the animation :func:`write_animation` writes, for ``suffix`` ``.gif``
+    or ``.mp4`` (``options`` as there).
+
+    The video is encoded in a private temporary folder (ffmpeg writes to a file) and
+    read back, so that the caller can write it together with other outputs.
+    """
+    import tempfile
+
+    if suffix not in ANIMATION_FORMATS:
+        raise VizError(f"`suffix` must be {' or '.join(ANIMATION_FORMATS)}: {suffix!r}")
+    frames = render_frames(params, t, states, u, **options)
+    fps = options.get("fps", 25.0)
+    with tempfile.TemporaryDirectory(prefix="equilibrist-") as folder:
+        tmp = Path(folder) / f"animation{suffix}"
         if suffix == ".gif":
             _write_gif(tmp, frames, fps=fps)
         else:
             _write_mp4(tmp, frames, fps=fps)
-    return target
+        return tmp.read_bytes()
 
 
 def _write_gif(path: Path, frames: Iterator[NDArray], *, fps: float) -> None:

@@ -16,8 +16,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..fileio import atomic_write_bytes
 from ..params import RobotParams
-from ._common import VizError, atomic_path, check_trajectory, require
+from ._common import VizError, check_trajectory, require
 
 __all__ = ["trajectory_figure", "trajectory_png", "write_trajectory_plot"]
 
@@ -138,6 +139,4 @@ def write_trajectory_plot(
     data = trajectory_png(
         params, t, states, u, extra=extra, title=title, angle_unit=angle_unit, dpi=dpi
     )
-    with atomic_path(target) as tmp:
-        tmp.write_bytes(data)
-    return target
+    return atomic_write_bytes(target, data)

@@ -25,9 +25,10 @@ from numpy.typing import ArrayLike
 
 from .. import __version__
 from .. import params as _params_module
+from ..fileio import atomic_write_bytes
 from ..params import PARAM_FIELDS, RobotParams
 from ..reproduce import ReproRow
-from ._common import VizError, atomic_path, check_trajectory
+from ._common import VizError, check_trajectory
 from ._player import CSS, JS
 from .animate import SATURATED_COLOR, frame_times, resample
 from .drawing import COLORS
@@ -378,6 +379,4 @@ def write_report(
         flywheel_radius=flywheel_radius,
         follow=follow,
     )
-    with atomic_path(target) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return target
+    return atomic_write_bytes(target, text.encode("utf-8"))

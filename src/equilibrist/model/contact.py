@@ -25,8 +25,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..model.dynamics import accelerations
 from ..params import RobotParams
+from .dynamics import accelerations
 
 __all__ = ["ContactForces", "board_clearance", "contact_forces"]
 

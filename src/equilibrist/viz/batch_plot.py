@@ -1,4 +1,5 @@
-"""PNG plot of one simulated run: alpha, beta, phi', u and the contact margins vs time.
+"""PNG plot of one trajectory of a :class:`~equilibrist.sim.Batch`: alpha, beta, phi', u
+and the contact margins against time.
 
 matplotlib is imported lazily with the Agg backend, so the simulator never needs it.
 """
@@ -10,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..fileio import atomic_path
-from .engine import Batch
-from .io import ensure_parent, trajectory_table
+from ..fileio import atomic_write_bytes, render
+from ..sim.io import trajectory_table
+from ..sim.results import Batch
 
-__all__ = ["plot_run", "require_matplotlib"]
+__all__ = ["batch_png", "plot_run", "require_matplotlib"]
 
 
 def require_matplotlib() -> None:
@@ -27,8 +28,8 @@ def require_matplotlib() -> None:
         ) from err
 
 
-def plot_run(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> Path:
-    """Write a five-panel PNG of recorded trajectory ``index``; returns the path.
+def batch_png(batch: Batch, *, index: int = 0) -> bytes:
+    """A five-panel PNG of recorded trajectory ``index``.
 
     Raises
     ------
@@ -62,8 +63,9 @@ def plot_run(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> P
     axes[4].legend(fontsize="small")
     axes[4].set_xlabel("t, s")
     axes[0].set_title(f"trajectory {index}: {cols['outcome'][0] if t.size else '-'}")
-    p = Path(path)
-    ensure_parent(p)
-    with atomic_path(p) as tmp:
-        fig.savefig(tmp, format="png", dpi=100)
-    return p
+    return render(lambda fh: fig.savefig(fh, format="png", dpi=100))
+
+
+def plot_run(batch: Batch, path: str | os.PathLike[str], *, index: int = 0) -> Path:
+    """Write :func:`batch_png` to ``path`` (atomically; the folder must exist)."""
+    return atomic_write_bytes(Path(path), batch_png(batch, index=index))

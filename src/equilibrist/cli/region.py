@@ -17,12 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import OutputError, ParameterError
-from ..fileio import atomic_write_bytes, make_folder
+from ..errors import ParameterError
 from ..params import RobotParams
-from .runner import MAX_STATES, RunConfig
-from .tasks import largest_recoverable, recoverable_fraction, region_slice
-from .theory import COORDINATES, LIMITS, coordinate_index
+from ..region.runner import MAX_STATES, RunConfig
+from ..region.tasks import largest_recoverable, recoverable_fraction, region_slice
+from ..region.theory import COORDINATES, LIMITS, coordinate_index
+from ..registry import controller_names
+from ._common import Outputs, add_controller_option, controller_gains, name_list, robot
+from .simulate import SPELLING, add_run_options, limits_of, sampling_of
 
 __all__ = ["register"]
 
@@ -129,25 +131,20 @@ _DEFAULT_BOX = (
 )
 
 
+#: ``--out`` when not given.
+DEFAULT_OUT = "region-out"
+
+
 def register(
     subparsers: argparse._SubParsersAction, common_parent: argparse.ArgumentParser
 ) -> argparse.ArgumentParser:
     """Add ``region`` with its sub-commands; returns the ``region`` parser."""
     sim = argparse.ArgumentParser(add_help=False)
+    add_controller_option(sim)
+    add_run_options(sim, duration=10.0, rate=1000.0)
     sim.add_argument(
-        "--controller",
-        default="paper-slow",
-        help="paper-slow (default), paper-fast, lqr (continuous LQR), saturation-aware "
-        "(the modal design of docs/controllers.md) or five gains k1,k2,k3,k4,k5 (V per SI unit)",
+        "--out", metavar="DIR", default=DEFAULT_OUT, help=f"output folder (default ./{DEFAULT_OUT})"
     )
-    sim.add_argument("--duration", type=float, default=10.0, help="horizon, s (default 10)")
-    sim.add_argument("--dt", type=float, default=1e-3, help="RK4 step, s (default 1e-3)")
-    sim.add_argument(
-        "--rate", type=float, default=1000.0, help="control rate, Hz (default 1000; 0: continuous)"
-    )
-    sim.add_argument("--delay", type=int, default=0, help="delay, whole samples")
-    sim.add_argument("--board-half-length", type=float, default=0.5, help="m (default 0.5)")
-    sim.add_argument("--out", metavar="DIR", default=None, help="output folder")
     sim.add_argument("--workers", type=int, default=None, help="start a local Dask cluster")
     sim.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -235,76 +232,61 @@ def register(
     )
     p.add_argument(
         "--controllers",
-        default="paper-slow;paper-fast",
-        help="semicolon-separated controllers (default paper-slow;paper-fast)",
+        type=name_list(controller_names(linear_only=True), "controllers"),
+        default=["paper-slow", "paper-fast"],
+        metavar="NAME,...",
+        help="comma-separated registered linear controllers (default paper-slow,paper-fast); "
+        "replaces --controller/--gains",
     )
-    p.set_defaults(region_func=_cmd_table)
+    p.set_defaults(region_func=_cmd_table, controller=None)
+    region.set_defaults(func=lambda args: args.region_func(args, robot(args)))
     return region
 
 
 def _config(args: argparse.Namespace, params: RobotParams, controller: str | None = None):
-    from ..sim.cli import gains_from_option
+    """The :class:`~equilibrist.region.runner.RunConfig` of the run options, checked."""
+    from ..sim.options import plan_run
 
     for name, value, ok, allowed in (
         ("--duration", args.duration, math.isfinite(args.duration) and args.duration > 0, "> 0 s"),
-        ("--dt", args.dt, math.isfinite(args.dt) and 0 < args.dt <= 0.1, "in (0, 0.1] s"),
-        ("--rate", args.rate, math.isfinite(args.rate) and args.rate >= 0, ">= 0 Hz"),
-        ("--delay", args.delay, args.delay >= 0, ">= 0"),
         ("--workers", args.workers, args.workers is None or args.workers >= 1, ">= 1"),
-        (
-            "--board-half-length",
-            args.board_half_length,
-            args.board_half_length > 0,
-            "> 0 m",
-        ),
     ):
         if not ok:
             raise ParameterError(f"`{name}` must be {allowed}: {value!r}", field=name, value=value)
-    gains = gains_from_option(controller or args.controller, params)
+    sampling = sampling_of(args, params)
+    limits = limits_of(args)
+    plan_run(args.duration, sampling, spelling=SPELLING)
+    if controller is not None:
+        args = argparse.Namespace(**{**vars(args), "controller": controller, "gains": None})
+    _, gains = controller_gains(args, params, rate=sampling.rate)
     return RunConfig(
         params=params,
         gains=tuple(float(g) for g in gains),
         duration=args.duration,
-        dt=args.dt,
-        rate=args.rate or None,
-        delay=args.delay,
-        sim_options={"board_half_length": args.board_half_length},
+        sampling=sampling,
+        limits=limits,
     )
 
 
-def _run_options(args: argparse.Namespace, out: Path | None) -> dict[str, Any]:
+def _run_options(args: argparse.Namespace, chunks: Path | None) -> dict[str, Any]:
     return {
-        "out_dir": out / "chunks" if out is not None else None,
+        "out_dir": chunks,
         "workers": args.workers,
         "scheduler": args.scheduler,
         "progress": not args.no_progress,
     }
 
 
-def _prepare_out(folder: Path) -> None:
-    """Create ``folder`` and make sure it takes files, before any simulation runs."""
-    import tempfile
-
-    make_folder(folder)
-    try:
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as err:
-        raise OutputError(f"`--out` {str(folder)!r} is not writable: {err.strerror}") from None
+def _json_bytes(data: Any) -> bytes:
+    return (json.dumps(data, indent=2, default=float) + "\n").encode()
 
 
-def _write_json(path: Path, data: Any) -> None:
-    make_folder(path.parent)
-    atomic_write_bytes(path, (json.dumps(data, indent=2, default=float) + "\n").encode())
-
-
-def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
-    make_folder(path.parent)
+def _csv_bytes(header: list[str], rows: list[list[Any]]) -> bytes:
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(header)
     w.writerows(rows)
-    atomic_write_bytes(path, buf.getvalue().encode())
+    return buf.getvalue().encode()
 
 
 def _slice_base(args: argparse.Namespace) -> np.ndarray:
@@ -325,9 +307,9 @@ def _slice_base(args: argparse.Namespace) -> np.ndarray:
 
 
 def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
+    from ..region.theory import slab_lines
     from ..sim import Outcome
-    from .plot import plot_slice
-    from .theory import slab_lines
+    from ..viz.region_plot import slice_png
 
     if args.x[0] == args.y[0]:
         raise ParameterError(f"`--x` and `--y` must be different coordinates, both are {args.x[0]}")
@@ -340,43 +322,43 @@ def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
             value=n,
         )
     base = _slice_base(args)
-    out = Path(args.out or "equilibrist-region")
     cfg = _config(args, params)
-    _prepare_out(out)
-    res = region_slice(cfg, x=args.x, y=args.y, base=base, **_run_options(args, out))
+    out = Outputs(args.out, ("slice.csv", "slice.json", "slice.png"))
+    chunks = out.create() / "chunks"
+    res = region_slice(cfg, x=args.x, y=args.y, base=base, **_run_options(args, chunks))
     names = {int(o): o.name.lower() for o in Outcome}
     X, Y = np.meshgrid(res.x_values, res.y_values, indexing="ij")
-    _write_csv(
-        out / "slice.csv",
-        [res.axes[0], res.axes[1], "outcome"],
-        [
-            [f"{a:.10g}", f"{b:.10g}", names[int(c)]]
-            for a, b, c in zip(X.ravel(), Y.ravel(), res.outcome.ravel(), strict=True)
-        ],
-    )
     axes = (coordinate_index(res.axes[0]), coordinate_index(res.axes[1]))
     theory = {}
     for kind in LIMITS:
         c2, lo, hi = slab_lines(params, kind, axes=axes, base=res.base)
         theory[kind] = {"line_coefficients": c2.tolist(), "bounds": [lo, hi]}
-    _write_json(
-        out / "slice.json",
-        {
-            "axes": list(res.axes),
-            "base": res.base.tolist(),
-            "counts": res.counts(),
-            "converged_fraction": res.converged_fraction,
-            "theory": theory,
-            "config": cfg.to_json(),
-        },
-    )
-    plot_slice(res, out / "slice.png", title=f"{args.controller}: outcome of each start")
+    label = args.controller if args.gains is None else "gains"
+    files = {
+        "slice.csv": _csv_bytes(
+            [res.axes[0], res.axes[1], "outcome"],
+            [
+                [f"{a:.10g}", f"{b:.10g}", names[int(c)]]
+                for a, b, c in zip(X.ravel(), Y.ravel(), res.outcome.ravel(), strict=True)
+            ],
+        ),
+        "slice.json": _json_bytes(
+            {
+                "axes": list(res.axes),
+                "base": res.base.tolist(),
+                "counts": res.counts(),
+                "converged_fraction": res.converged_fraction,
+                "theory": theory,
+                "config": cfg.to_json(),
+            }
+        ),
+        "slice.png": slice_png(res, title=f"{label}: outcome of each start"),
+    }
     print(
         f"{res.converged_fraction:.2%} converged; "
         + ", ".join(f"{k} {v}" for k, v in res.counts().items() if v)
     )
-    for f in ("slice.png", "slice.csv", "slice.json"):
-        print(f"wrote {out / f}")
+    out.write(files)
     return 0
 
 
@@ -402,7 +384,7 @@ def _check_tolerance(tolerance: float) -> None:
 
 def _bisect(cfg: RunConfig, dirs: list[np.ndarray], s_max, args) -> Any:
     if s_max is None:
-        from .theory import limit_along
+        from ..region.theory import limit_along
 
         # twice the exact linear limit (no controller can do better on the linear plant)
         s_max = [2.0 * min(limit_along(cfg.params, "null_controllable", d), 1e3) for d in dirs]
@@ -428,8 +410,7 @@ def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
         raise ParameterError(f"`--s-max` must be > 0: {args.s_max!r}", field="--s-max")
     _check_tolerance(args.tolerance)
     cfg = _config(args, params)
-    if args.out:
-        _prepare_out(Path(args.out))
+    out = Outputs(args.out, ("bisect.json",))
     dirs, labels = (
         (args.direction, [_label(d) for d in args.direction])
         if args.direction
@@ -445,13 +426,13 @@ def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
             f"null-controllable {r['limit_null_controllable']:.5g}, "
             f"(5.18) {r['limit_paper']:.5g}"
         )
-    if args.out:
-        out = Path(args.out)
-        _write_json(
-            out / "bisect.json",
-            {"rows": rows, "tolerance": args.tolerance, "config": cfg.to_json()},
-        )
-        print(f"wrote {out / 'bisect.json'}")
+    out.write(
+        {
+            "bisect.json": _json_bytes(
+                {"rows": rows, "tolerance": args.tolerance, "config": cfg.to_json()}
+            )
+        }
+    )
     return 0
 
 
@@ -462,51 +443,44 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
         )
     if args.seed < 0:
         raise ParameterError(f"`--seed` must be >= 0: {args.seed}", field="--seed", value=args.seed)
-    out = Path(args.out) if args.out else None
     cfg = _config(args, params)
-    if out is not None:
-        _prepare_out(out)
+    out = Outputs(args.out, ("montecarlo.json",))
+    chunks = out.create() / "chunks"
     lo, hi = args.box
     res = recoverable_fraction(
-        cfg, lows=lo, highs=hi, n=args.n, seed=args.seed, **_run_options(args, out)
+        cfg, lows=lo, highs=hi, n=args.n, seed=args.seed, **_run_options(args, chunks)
     )
     print(
         f"recoverable fraction {res.fraction:.4f} ({res.converged}/{res.n}), "
         f"{res.confidence:.0%} CI [{res.ci_low:.4f}, {res.ci_high:.4f}]; "
         + ", ".join(f"{k} {v}" for k, v in res.counts.items() if v)
     )
-    if out is not None:
-        _write_json(
-            out / "montecarlo.json",
-            {
-                "box_low": lo.tolist(),
-                "box_high": hi.tolist(),
-                "n": res.n,
-                "seed": res.seed,
-                "fraction": res.fraction,
-                "ci": [res.ci_low, res.ci_high],
-                "confidence": res.confidence,
-                "counts": res.counts,
-                "config": cfg.to_json(),
-            },
-        )
-        print(f"wrote {out / 'montecarlo.json'}")
+    data = {
+        "box_low": lo.tolist(),
+        "box_high": hi.tolist(),
+        "n": res.n,
+        "seed": res.seed,
+        "fraction": res.fraction,
+        "ci": [res.ci_low, res.ci_high],
+        "confidence": res.confidence,
+        "counts": res.counts,
+        "config": cfg.to_json(),
+    }
+    out.write({"montecarlo.json": _json_bytes(data)})
     return 0
 
 
 def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
-    dirs, labels = _default_directions()
-    controllers = [c.strip() for c in args.controllers.split(";") if c.strip()]
-    if not controllers:
+    if args.gains is not None or args.controller is not None:
         raise ParameterError(
-            f"`--controllers` must name at least one controller, e.g. paper-slow;lqr: "
-            f"{args.controllers!r}",
+            "`region table` compares the controllers of `--controllers` (e.g. "
+            "--controllers paper-slow,lqr); `--controller`/`--gains` are not used by it",
             field="--controllers",
-            value=args.controllers,
         )
+    dirs, labels = _default_directions()
+    controllers = args.controllers
     configs = {ctl: _config(args, params, ctl) for ctl in controllers}  # all checked first
-    if args.out:
-        _prepare_out(Path(args.out))
+    out = Outputs(args.out, ("table.json",))
     results = {ctl: _bisect(cfg, dirs, None, args) for ctl, cfg in configs.items()}
     first = results[controllers[0]]
     header = (
@@ -539,11 +513,11 @@ def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
                 **dict(zip(LIMITS, lim, strict=True)),
             }
         )
-    if args.out:
-        out = Path(args.out)
-        _write_json(
-            out / "table.json",
-            {"rows": table, "duration": args.duration, "rate": args.rate, "dt": args.dt},
-        )
-        print(f"wrote {out / 'table.json'}")
+    out.write(
+        {
+            "table.json": _json_bytes(
+                {"rows": table, "duration": args.duration, "rate": args.rate, "dt": args.dt}
+            )
+        }
+    )
     return 0

@@ -1,41 +1,37 @@
 """``equilibrist simulate``: a thin command over :func:`equilibrist.sim.simulate`.
 
-Hook it into the main parser with :func:`register`; :func:`run` executes the parsed
-arguments.  Invalid options raise :class:`~equilibrist.errors.ParameterError` naming the
-option, its value and the allowed range.
+Invalid options raise :class:`~equilibrist.errors.ParameterError` naming the option,
+its value and the allowed range, before anything is simulated or written.
 
-With any of the measurement options (``--measurement``, ``--estimator``, ``--noise``,
-``--encoder-noise``, ``--camera-*``, ``--seed``) the run goes through
+A linear law (``--controller`` of the registry, or ``--gains``) with ideal sensors runs
+on the batched engine.  With any of the measurement options (``--measurement``,
+``--estimator``, ``--noise``, ``--encoder-noise``, ``--camera-*``, ``--seed``), or a
+controller with its own state (``mpc``), the run goes through
 :func:`equilibrist.sim.loop.simulate_loop` instead: ideal sensors or the section 6
-camera (:class:`~equilibrist.sim.measurement.CameraMeasurement`), and the paper's law
-on the measured state, on finite-difference velocities or on an observer's estimate
+camera (:class:`~equilibrist.sim.measurement.CameraMeasurement`), and the law on the
+measured state, on finite-difference velocities or on an observer's estimate
 (:mod:`equilibrist.sim.controllers`).  That path needs ``--rate``.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
-import re
-from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-from numpy.typing import NDArray
-
-from ..errors import OutputError, ParameterError
+from ..errors import ParameterError
 from ..errors import require as _require
 from ..params import RobotParams
+from ..registry import get_controller
+from ._common import Outputs, add_controller_option, controller_gains, robot
 
 if TYPE_CHECKING:
-    from .controllers import Controller
-    from .engine import Batch, RunTiming
-    from .measurement import Measurement
+    from ..sim.controllers import Controller
+    from ..sim.measurement import Measurement
+    from ..sim.options import Limits, Sampling
 
-__all__ = ["gains_from_option", "loop_setup", "register", "run"]
+__all__ = ["SPELLING", "loop_setup", "register", "run"]
 
-_CONTROLLERS = ("paper-slow", "paper-fast", "lqr", "saturation-aware")
 _MEASUREMENTS = ("ideal", "camera")
 _ESTIMATORS = ("fd", "observer")
 #: Default camera geometry z'_1, z'_2, h, k: markers at a quarter and three quarters of
@@ -55,28 +51,111 @@ _CAMERA_OPTIONS = (
     ("encoder_noise", "--encoder-noise"),
     *((attr, option) for attr, option, _, _ in _CAMERA_LISTS),
 )
-#: Options of the library's run checks, by the name the library gives them.
-_RUN_OPTIONS = {
+#: How the command spells the fields of the run's option groups.
+SPELLING = {
     "dt": "--dt",
     "duration": "--duration",
     "rate": "--rate",
     "delay": "--delay",
     "quantization": "--quantization",
     "save_every": "--save-every",
+    "board_half_length": "--board-half-length",
+    "mu_board": "--mu-board",
+    "mu_floor": "--mu-floor",
 }
 #: ``--save-every`` when not given (fewer for runs shorter than this many steps).
 _DEFAULT_SAVE_EVERY = 10
-#: The files ``simulate`` writes, in this order; the PNG last, and only with matplotlib.
+#: ``--out`` when not given.
+DEFAULT_OUT = "sim-out"
+#: The files ``simulate`` writes; the PNG only without ``--no-plot``.
 _OUTPUT_NAMES = ("trajectory.csv", "trajectory.npz", "summary.json", "trajectory.png")
+#: Longest run the command accepts, s (a guard against a mistyped duration).
+MAX_DURATION = 3600.0
+#: Largest RK4 step the command accepts, s.
+MAX_DT = 0.1
 
 
-def register(
-    subparsers: argparse._SubParsersAction, common_parent: argparse.ArgumentParser
-) -> argparse.ArgumentParser:
-    """Add the ``simulate`` sub-command; returns its parser (``func`` default set to run)."""
-    p = subparsers.add_parser(
+def add_run_options(p: argparse.ArgumentParser, *, duration: float, rate: float | None) -> None:
+    """``--duration --dt --rate --delay --quantization`` and the limits group."""
+    p.add_argument(
+        "--duration", type=float, default=duration, help=f"simulated time, s (default {duration:g})"
+    )
+    p.add_argument("--dt", type=float, default=1e-3, help="RK4 step, s (default 1e-3)")
+    rate_help = "continuous control" if rate is None else f"{rate:g}"
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=rate,
+        help=f"control rate, Hz, zero-order hold (default {rate_help}"
+        + ("" if rate is None else "; 0: continuous control")
+        + ")",
+    )
+    p.add_argument(
+        "--delay", type=int, default=0, help="delay in whole control samples (default 0)"
+    )
+    p.add_argument(
+        "--quantization", type=float, default=0.0, help="voltage step, V (default 0: none)"
+    )
+    g = p.add_argument_group("limits (when the model stops holding)")
+    g.add_argument(
+        "--board-half-length",
+        type=float,
+        default=0.5,
+        help="half-length of the board, m (default 0.5; inf: no floor/rolled-off checks)",
+    )
+    g.add_argument(
+        "--mu-board",
+        type=float,
+        default=0.8,
+        help="friction coefficient board-cylinder (default 0.8; inf: never slips)",
+    )
+    g.add_argument(
+        "--mu-floor",
+        type=float,
+        default=0.8,
+        help="friction coefficient cylinder-floor (default 0.8; inf: never slips)",
+    )
+
+
+def sampling_of(args: argparse.Namespace, params: RobotParams) -> Sampling:
+    """The :class:`~equilibrist.sim.options.Sampling` of the run options, checked."""
+    from ..sim.options import Sampling
+
+    _require(
+        "--dt", args.dt, math.isfinite(args.dt) and 0 < args.dt <= MAX_DT, f"in (0, {MAX_DT:g}] s"
+    )
+    _require(
+        "--quantization",
+        args.quantization,
+        math.isfinite(args.quantization) and 0 <= args.quantization <= params.u0,
+        f"in [0, u0 = {params.u0:g}] V",
+    )
+    rate = args.rate if args.rate else None  # 0 or None: continuous control
+    if args.rate is not None:
+        ok = math.isfinite(args.rate) and args.rate >= 0
+        _require("--rate", args.rate, ok, ">= 0 Hz (0: continuous control)")
+    return Sampling(
+        dt=args.dt, rate=rate, delay=args.delay, quantization=args.quantization, spelling=SPELLING
+    )
+
+
+def limits_of(args: argparse.Namespace) -> Limits:
+    """The :class:`~equilibrist.sim.options.Limits` of the limits options, checked."""
+    from ..sim.options import Limits
+
+    return Limits(
+        board_half_length=args.board_half_length,
+        mu_board=args.mu_board,
+        mu_floor=args.mu_floor,
+        spelling=SPELLING,
+    )
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """Add the ``simulate`` sub-command."""
+    p = sub.add_parser(
         "simulate",
-        parents=[common_parent],
+        parents=[common],
         help="simulate the nonlinear saturated closed loop (1.6), (4.5)",
         description=(
             "Simulate the closed loop: nonlinear model (1.6) with the drive (4.1), "
@@ -84,31 +163,18 @@ def register(
             "writes trajectory.csv, trajectory.npz, summary.json and trajectory.png."
         ),
     )
-    p.add_argument(
-        "--controller",
-        default="paper-slow",
-        help=(
-            "paper-slow, paper-fast or five gains k1,k2,k3,k4,k5 (V per SI unit), "
-            "e.g. --controller -64,4.5,-14.4,0.53,-0.95"
-        ),
-    )
+    add_controller_option(p, linear_only=False)
     for name, helptext in (
-        ("--alpha0", "initial board angle, rad"),
-        ("--beta0", "initial rolling angle, rad"),
-        ("--alpha-dot0", "initial alpha', rad/s"),
-        ("--beta-dot0", "initial beta', rad/s"),
-        ("--phi-dot0", "initial flywheel speed phi', rad/s"),
+        ("--alpha0", "initial board angle, rad (default 0.002)"),
+        ("--beta0", "initial rolling angle, rad (default 0)"),
+        ("--alpha-dot0", "initial alpha', rad/s (default 0)"),
+        ("--beta-dot0", "initial beta', rad/s (default 0)"),
+        ("--phi-dot0", "initial flywheel speed phi', rad/s (default 0)"),
     ):
         p.add_argument(
             name, type=float, default=0.002 if name == "--alpha0" else 0.0, help=helptext
         )
-    p.add_argument("--duration", type=float, default=20.0, help="simulated time, s")
-    p.add_argument("--dt", type=float, default=1e-3, help="RK4 step, s")
-    p.add_argument(
-        "--rate", type=float, default=None, help="control rate, Hz (default: continuous)"
-    )
-    p.add_argument("--delay", type=int, default=0, help="delay in whole control samples")
-    p.add_argument("--quantization", type=float, default=0.0, help="voltage step, V")
+    add_run_options(p, duration=20.0, rate=None)
     g = p.add_argument_group(
         "measurement (runs the sampled loop; needs --rate)",
         "Lists whose first value is negative need '=': --camera-deltas=-1e-3,0,0.",
@@ -170,47 +236,17 @@ def register(
         help=f"record every n-th step (default {_DEFAULT_SAVE_EVERY}, at most the number of steps)",
     )
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
-    p.add_argument("--out", default="sim-out", help="output directory (default ./sim-out)")
+    p.add_argument(
+        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
+    )
     p.set_defaults(func=run)
-    return p
 
 
-def gains_from_option(text: str, params: RobotParams) -> NDArray[np.float64]:
-    """Gains for ``--controller``: a preset name or five comma-separated numbers."""
-    from ..design.paper import paper_fast_gains, paper_slow_gains
-
-    if text == "paper-slow":
-        return paper_slow_gains(params)
-    if text == "paper-fast":
-        return paper_fast_gains(params)
-    if text == "lqr":
-        from ..design.lqr import lqr
-
-        return lqr(params).gains
-    if text == "saturation-aware":
-        from ..design.saturation import saturation_aware_gains
-
-        return saturation_aware_gains(params)
-    parts = [s for s in text.replace(" ", "").split(",") if s]
-    try:
-        k = np.array([float(s) for s in parts])
-    except ValueError:
-        k = np.array([])
-    if k.shape != (5,) or not np.all(np.isfinite(k)):
-        raise ParameterError(
-            f"`--controller` must be one of {', '.join(_CONTROLLERS)} or five finite "
-            f"comma-separated gains k1,k2,k3,k4,k5: {text!r}",
-            field="controller",
-            value=text,
-        )
-    return k
-
-
-def run(args: argparse.Namespace, params: RobotParams) -> int:
+def run(args: argparse.Namespace) -> int:
     """Run ``simulate`` and print the outcome and the files written; returns 0.
 
-    Every option is checked, and the output folder created, before the simulation
-    starts; the files are written all or none.
+    Every option is checked, and the output folder too, before the simulation starts;
+    the files are written all or none, and the folder is created only then.
 
     Raises
     ------
@@ -219,85 +255,77 @@ def run(args: argparse.Namespace, params: RobotParams) -> int:
     OutputError
         If ``--out`` cannot hold the files (nothing is left written).
     """
-    from .engine import Outcome, simulate
+    from ..sim.options import Convergence, plan_run
+    from ..sim.results import Outcome
 
-    gains = gains_from_option(args.controller, params)
-    x0 = [args.alpha0, args.beta0, 0.0, args.alpha_dot0, args.beta_dot0, args.phi_dot0]
-    _check_initial_state(args, params)
-    _require("--dt", args.dt, math.isfinite(args.dt) and 0 < args.dt <= 0.1, "in (0, 0.1] s")
+    params = robot(args)
     _require(
         "--duration",
         args.duration,
-        math.isfinite(args.duration) and 0 < args.duration <= 3600,
-        "in (0, 3600] s",
+        math.isfinite(args.duration) and 0 < args.duration <= MAX_DURATION,
+        f"in (0, {MAX_DURATION:g}] s",
     )
-    _require(
-        "--quantization",
-        args.quantization,
-        math.isfinite(args.quantization) and 0 <= args.quantization <= params.u0,
-        f"in [0, u0 = {params.u0:g}] V",
+    sampling = sampling_of(args, params)
+    limits = limits_of(args)
+    x0 = [args.alpha0, args.beta0, 0.0, args.alpha_dot0, args.beta_dot0, args.phi_dot0]
+    _check_initial_state(args, params, limits)
+    plan = plan_run(args.duration, sampling, spelling=SPELLING)
+    save_every = args.save_every
+    if save_every is None:
+        save_every = max(1, min(_DEFAULT_SAVE_EVERY, plan.n_steps))
+    plan = plan_run(args.duration, sampling, save_every=save_every, spelling=SPELLING)
+    duration = plan.n_steps * sampling.dt
+    runtime = (
+        args.gains is None and not get_controller(args.controller, option="--controller").linear
     )
-    _require("--out", args.out, str(args.out).strip() != "", "a folder path, not empty")
-    timing = _run_timing(args)
-    duration = timing.n_steps * args.dt
-    save_every = timing.save_every
-    loop = _uses_loop(args)
+    loop = runtime or _uses_loop(args)
     if loop:
-        controller, measurement = loop_setup(args, params, gains)
-    out = Path(args.out)
+        controller, measurement = loop_setup(args, params, sampling)
+    else:
+        _, gains = controller_gains(args, params, rate=sampling.rate)
     names = _OUTPUT_NAMES if not args.no_plot else _OUTPUT_NAMES[:-1]
-    created = _prepare_out(out, names)
-    try:
-        if loop:
-            from .loop import simulate_loop
+    out = Outputs(args.out, names)
+    if loop:
+        from ..sim.loop import simulate_loop
 
-            batch = simulate_loop(
-                params,
-                x0,
-                controller,
-                measurement=measurement,
-                duration=duration,
-                dt=args.dt,
-                rate=args.rate,
-                delay=args.delay,
-                quantization=args.quantization,
-                save_every=save_every,
-                seed=args.seed if args.seed is not None else 0,
-            )
-        else:
-            batch = simulate(
-                params,
-                x0,
-                gains=gains,
-                duration=duration,
-                dt=args.dt,
-                rate=args.rate,
-                delay=args.delay,
-                quantization=args.quantization,
-                save_every=save_every,
-            )
-        written = _write_outputs(batch, out, plot=not args.no_plot)
-    except BaseException:
-        for folder in reversed(created):  # only folders this call made, and only if empty
-            with contextlib.suppress(OSError):
-                folder.rmdir()
-        raise
+        batch = simulate_loop(
+            params,
+            x0,
+            controller,
+            measurement=measurement,
+            duration=duration,
+            sampling=sampling,
+            limits=limits,
+            convergence=Convergence(),
+            save_every=save_every,
+            seed=args.seed if args.seed is not None else 0,
+        )
+    else:
+        from ..sim.engine import simulate
+
+        batch = simulate(
+            params,
+            x0,
+            gains=gains,
+            duration=duration,
+            sampling=sampling,
+            limits=limits,
+            save_every=save_every,
+        )
     name = Outcome(int(batch.outcome[0])).name.lower()
     print(f"outcome: {name} at t = {batch.t_event[0]:.3f} s")
-    for path in written:
-        print(f"wrote {path}")
+    out.write(_outputs(batch, plot=not args.no_plot))
     return 0
 
 
-def _check_initial_state(args: argparse.Namespace, params: RobotParams) -> None:
+def _check_initial_state(args: argparse.Namespace, params: RobotParams, limits: Limits) -> None:
     """Refuse a start that has already ended: fallen, board on the floor, rolled off.
 
     The library reports such a start as an outcome at t = 0 (a failed trajectory is
     data); on the command line it is a mistake in the options.  The limits are those of
-    the engine's events for the default board, :data:`~.engine.DEFAULT_BOARD_HALF_LENGTH`.
+    the run's outcome checks.
     """
-    from .contact import board_clearance
-    from .engine import DEFAULT_BOARD_HALF_LENGTH
+    from ..model.contact import board_clearance
 
     for opt, v in zip(
         ("--alpha0", "--beta0", "--alpha-dot0", "--beta-dot0", "--phi-dot0"),
@@ -306,16 +334,16 @@ def _check_initial_state(args: argparse.Namespace, params: RobotParams) -> None:
     ):
         _require(opt, v, math.isfinite(v), "finite")
     alpha0, beta0 = args.alpha0, args.beta0
-    R, L = params.R, DEFAULT_BOARD_HALF_LENGTH
-    if R * abs(beta0) >= L:  # the engine's ROLLED_OFF
+    R, L = params.R, limits.board_half_length
+    if R * abs(beta0) >= L:  # the core's ROLLED_OFF
         raise ParameterError(
             f"`--beta0` = {beta0!r} puts the contact point off the board; with board "
             f"half-length {L:g} m and R = {R:g} m |beta0| must be < {L / R:.4g} rad",
             field="--beta0",
             value=beta0,
         )
-    _require("--alpha0", alpha0, abs(alpha0) < math.pi / 2, "in (-pi/2, pi/2) rad")
-    if board_clearance(params, alpha0, beta0, board_half_length=L) <= 0.0:  # FLOOR
+    _require("--alpha0", alpha0, abs(alpha0) < limits.fall_angle, "in (-pi/2, pi/2) rad")
+    if math.isfinite(L) and board_clearance(params, alpha0, beta0, board_half_length=L) <= 0.0:
         # R (1 + cos a) + R b sin a - L |sin a| > 0  <=>  tan(|a|/2) < R / (L -+ R b)
         upper = 2.0 * math.atan(R / (L - R * beta0))
         lower = -2.0 * math.atan(R / (L + R * beta0))
@@ -332,97 +360,25 @@ def _check_initial_state(args: argparse.Namespace, params: RobotParams) -> None:
         )
 
 
-def _run_timing(args: argparse.Namespace) -> RunTiming:
-    """The library's checks of the run's timing, with the command line's option names."""
-    from .engine import DEFAULT_BOARD_HALF_LENGTH, DEFAULT_MU, validated_run_options
+def _outputs(batch, *, plot: bool) -> dict[str, bytes]:
+    """The run's files as bytes, in the order they are reported."""
+    from ..sim.io import csv_bytes, npz_bytes, summary_bytes
 
-    def check(save_every: int | None) -> RunTiming:
-        # placeholders for the options the command does not set: only timing is checked
-        return validated_run_options(
-            dt=args.dt,
-            duration=args.duration,
-            rate=args.rate,
-            delay=args.delay,
-            quantization=args.quantization,
-            board_half_length=DEFAULT_BOARD_HALF_LENGTH,
-            mu_board=DEFAULT_MU,
-            mu_floor=DEFAULT_MU,
-            converge_tol=0.0,
-            converge_tol_phi_dot=0.0,
-            hold_time=0.0,
-            fall_angle=math.pi / 2,
-            diverge_limit=math.inf,
-            save_every=save_every,
-        )
-
-    try:
-        if args.save_every is not None:
-            return check(args.save_every)
-        steps = check(None).n_steps
-        return check(max(1, min(_DEFAULT_SAVE_EVERY, steps)))
-    except ParameterError as err:
-        if err.field not in _RUN_OPTIONS:
-            raise
-        text = re.sub(r"`(\w+)`", lambda m: f"`{_RUN_OPTIONS.get(m[1], m[1])}`", str(err))
-        raise ParameterError(text, field=_RUN_OPTIONS[err.field], value=err.value) from None
-
-
-def _prepare_out(out: Path, names: tuple[str, ...]) -> list[Path]:
-    """Create ``--out`` (and missing parents) to hold the files ``names``.
-
-    Returns the folders made, outermost first, for removal should the run fail.
-
-    Raises
-    ------
-    OutputError
-        If ``out`` is a file, cannot be created, or holds a folder where a file goes.
-    """
-    missing = [folder for folder in (out, *out.parents) if not folder.exists()][::-1]
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"`--out` must be a folder: {str(out)!r} is a file")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        for folder in reversed(missing):
-            with contextlib.suppress(OSError):
-                folder.rmdir()
-        raise OutputError(
-            f"`--out` must be a folder that can be created: {str(out)!r} ({err.strerror})"
-        ) from None
-    for name in names:
-        if (out / name).is_dir():
-            for folder in reversed(missing):
-                with contextlib.suppress(OSError):
-                    folder.rmdir()
-            raise OutputError(
-                f"`--out` must be a folder where {name} can be written: "
-                f"{str(out / name)!r} is a folder"
-            )
-    return missing
-
-
-def _write_outputs(batch: Batch, out: Path, *, plot: bool) -> list[Path]:
-    """Write the run's files into ``out``, all or none (see :func:`.io.write_together`)."""
-    from .io import write_csv, write_npz, write_summary, write_together
-
-    jobs = [
-        (out / "trajectory.csv", lambda p: write_csv(batch, p)),
-        (out / "trajectory.npz", lambda p: write_npz(batch, p)),
-        (out / "summary.json", lambda p: write_summary(batch, p)),
-    ]
+    files = {
+        "trajectory.csv": csv_bytes(batch),
+        "trajectory.npz": npz_bytes(batch),
+        "summary.json": summary_bytes(batch),
+    }
     if plot:
-        from .plot import plot_run, require_matplotlib
+        from ..viz.batch_plot import batch_png, require_matplotlib
 
         try:
             require_matplotlib()
-        except ImportError as err:
+        except ImportError as err:  # pragma: no cover - depends on the environment
             print(f"note: no plot written ({err})")
         else:
-            jobs.append((out / "trajectory.png", lambda p: plot_run(batch, p)))
-    try:
-        return write_together(jobs)
-    except OutputError as err:
-        raise OutputError(f"`--out` {str(out)!r}: {err}") from None
+            files["trajectory.png"] = batch_png(batch)
+    return files
 
 
 def _uses_loop(args: argparse.Namespace) -> bool:
@@ -456,7 +412,7 @@ def _camera_lists(args: argparse.Namespace) -> dict[str, tuple[float, ...]]:
 
 
 def loop_setup(
-    args: argparse.Namespace, params: RobotParams, gains: NDArray[np.float64]
+    args: argparse.Namespace, params: RobotParams, sampling: Sampling
 ) -> tuple[Controller, Measurement]:
     """Controller and measurement for the sampled loop from the measurement options.
 
@@ -471,15 +427,19 @@ def loop_setup(
         Naming the option, its value and what is allowed.
     """
     from ..analysis.camera import CameraSetup, MeasurementErrors
-    from .controllers import FiniteDifferenceFeedback, ObserverFeedback, StateFeedback
-    from .measurement import CAMERA_OUTPUTS, CameraMeasurement, IdealMeasurement
+    from ..model.linear import REDUCED_STATE_NAMES
+    from ..registry import make_controller
+    from ..sim.controllers import FiniteDifferenceFeedback, ObserverFeedback, StateFeedback
+    from ..sim.measurement import CAMERA_OUTPUTS, CameraMeasurement, IdealMeasurement
 
     _require(
         "--rate",
         args.rate,
-        args.rate is not None,
-        "given (Hz) with the measurement options: the sensors and the estimator are sampled",
+        sampling.rate is not None,
+        "given (Hz) with the measurement options or a controller with its own state: "
+        "the sensors and the controller are sampled",
     )
+    rate = sampling.rate
     kind = "ideal" if args.measurement is None else args.measurement
     _require("--measurement", kind, kind in _MEASUREMENTS, f"one of {', '.join(_MEASUREMENTS)}")
     estimator = args.estimator
@@ -523,7 +483,7 @@ def loop_setup(
                 field=option,
                 value=text,
             ) from None
-        measurement = CameraMeasurement(
+        measurement: Measurement = CameraMeasurement(
             params,
             camera,
             errors=errors,
@@ -534,19 +494,60 @@ def loop_setup(
         noise_alpha_beta = measurement.angle_noise_std()
         estimator = estimator or "fd"
     elif estimator is None:
-        return StateFeedback(gains), IdealMeasurement()
+        measurement = IdealMeasurement()
     else:
         measurement = IdealMeasurement(outputs=CAMERA_OUTPUTS)
-    if estimator == "fd":
-        return FiniteDifferenceFeedback(gains, rate=args.rate), measurement
     # the filter needs some noise to trust the model; floors well below any real sensor
     std = (max(noise_alpha_beta[0], 1e-5), max(noise_alpha_beta[1], 1e-4), max(encoder_noise, 1e-3))
+    if args.gains is None and not get_controller(args.controller, option="--controller").linear:
+        outputs = measurement.outputs
+        controller = make_controller(
+            args.controller,
+            params,
+            rate=rate,
+            delay=sampling.delay,
+            quantization=sampling.quantization,
+            outputs=outputs,
+            measurement_std=None if outputs == REDUCED_STATE_NAMES else std,
+            option="--controller",
+        )
+        return controller, measurement
+    _, gains = controller_gains(args, params, rate=rate)
+    if estimator is None:
+        return StateFeedback(gains), measurement
+    if estimator == "fd":
+        return FiniteDifferenceFeedback(gains, rate=rate), measurement
     controller = ObserverFeedback(
         params,
         gains,
-        rate=args.rate,
-        delay=args.delay,
-        quantization=args.quantization,
+        rate=rate,
+        delay=sampling.delay,
+        quantization=sampling.quantization,
         measurement_std=std,
     )
     return controller, measurement
+
+
+def _floats(option: str, text: str, count: int, what: str) -> tuple[float, ...]:
+    parts = [s for s in text.replace(" ", "").split(",") if s]
+    try:
+        values = [float(s) for s in parts]
+    except ValueError:
+        values = []
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise ParameterError(
+            f"`{option}` must be {count} finite comma-separated numbers {what}: {text!r}",
+            field=option,
+            value=text,
+        )
+    return tuple(values)
+
+
+def _camera_lists(args: argparse.Namespace) -> dict[str, tuple[float, ...]]:
+    """Values of the camera's list options (:data:`_CAMERA_LISTS`), defaults filled in."""
+    return {
+        attr: default
+        if getattr(args, attr) is None
+        else _floats(option, getattr(args, attr), len(default), what)
+        for attr, option, what, default in _CAMERA_LISTS
+    }

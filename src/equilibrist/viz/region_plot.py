@@ -1,4 +1,5 @@
-"""PNG of a region slice: outcome classes with the theoretical boundaries overlaid."""
+"""PNG of a region slice (:func:`equilibrist.region.region_slice`): outcome classes with
+the theoretical boundaries overlaid."""
 
 from __future__ import annotations
 
@@ -6,12 +7,12 @@ import os
 
 import numpy as np
 
-from ..fileio import atomic_write_bytes
-from ..sim import Outcome
-from .tasks import SliceResult
-from .theory import coordinate_index, slab_lines
+from ..fileio import atomic_write_bytes, render
+from ..region.tasks import SliceResult
+from ..region.theory import coordinate_index, slab_lines
+from ..sim.results import Outcome
 
-__all__ = ["OUTCOME_COLORS", "plot_slice"]
+__all__ = ["OUTCOME_COLORS", "plot_slice", "slice_png"]
 
 #: One colour per outcome class (colour-blind friendly where possible).
 OUTCOME_COLORS: dict[str, str] = {
@@ -33,7 +34,12 @@ _LIMIT_STYLES = {
 
 
 def plot_slice(result: SliceResult, path: str | os.PathLike[str], *, title: str = "") -> None:
-    """Write a PNG of the outcome classes of a slice and the theoretical boundaries."""
+    """Write :func:`slice_png` to ``path`` (atomically; the folder must exist)."""
+    atomic_write_bytes(path, slice_png(result, title=title))
+
+
+def slice_png(result: SliceResult, *, title: str = "") -> bytes:
+    """PNG of the outcome classes of a slice and the theoretical boundaries."""
     from matplotlib.colors import ListedColormap
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
@@ -82,8 +88,4 @@ def plot_slice(result: SliceResult, path: str | os.PathLike[str], *, title: str 
         title or f"outcome of each initial state ({result.converged_fraction:.1%} converged)"
     )
     fig.tight_layout()
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    atomic_write_bytes(path, buf.getvalue())
+    return render(lambda fh: fig.savefig(fh, format="png"))

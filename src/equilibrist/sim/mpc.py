@@ -38,12 +38,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import solve_discrete_are
 
+from ..design.lqr import discretize, dlqr
 from ..errors import DesignError
 from ..model.linear import REDUCED_STATE_NAMES, voltage_state_space
 from ..params import RobotParams
-from .lqr import dlqr
+from .controllers import kalman_gain
+from .core import limit_voltage
 
 __all__ = ["CondensedQP", "MPCController", "condensed_qp"]
 
@@ -137,15 +138,6 @@ def condensed_qp(
     # the x_0 term of the stage cost does not depend on U and is dropped
     F = 2.0 * u0 * GQ @ Phi
     return CondensedQP(H=H, F=F, Phi=Phi, Gamma=Gamma, u0=float(u0))
-
-
-def _limit(v: NDArray, u0: float, quantization: float) -> NDArray[np.float64]:
-    # same rule as the loop (4.5): clip, round to the nearest step, stay inside
-    v = np.clip(v, -u0, u0)
-    if quantization > 0.0:
-        v = quantization * np.floor(v / quantization + 0.5)
-        v = np.where(v > u0, v - quantization, np.where(v < -u0, v + quantization, v))
-    return v
 
 
 class MPCController:
@@ -244,8 +236,6 @@ class MPCController:
         self.lqr_gains = design.gains
         self.P = design.P
         A, B = voltage_state_space(params)
-        from .lqr import discretize
-
         self.A_d, Bd = discretize(A, B, self.period)
         self.B_d = Bd[:, 0]
         self.qp = condensed_qp(
@@ -275,19 +265,8 @@ class MPCController:
 
     # ------------------------------------------------------------------ observer
     def _kalman(self, measurement_std: ArrayLike | None, process_std: float) -> NDArray:
-        m = self.C.shape[0]
-        std = np.full(m, 1e-4) if measurement_std is None else np.asarray(measurement_std, float)
-        if std.shape != (m,) or not np.all(np.isfinite(std)) or np.any(std < 0):
-            raise DesignError(
-                f"`measurement_std` must be {m} finite numbers >= 0 (one per output): "
-                f"{np.asarray(measurement_std).tolist()!r}"
-            )
-        if not (math.isfinite(process_std) and process_std > 0):
-            raise DesignError(f"`process_std` must be > 0 (V): {process_std!r}")
-        Rn = np.diag(np.maximum(std, 1e-9) ** 2)
-        Qn = process_std**2 * np.outer(self.B_d, self.B_d)
-        Pk = solve_discrete_are(self.A_d.T, self.C.T, Qn, Rn)
-        return Pk @ self.C.T @ np.linalg.inv(self.C @ Pk @ self.C.T + Rn)
+        std = np.full(self.C.shape[0], 1e-4) if measurement_std is None else measurement_std
+        return kalman_gain(self.A_d, self.B_d, self.C, std, process_std, outputs=self.outputs)
 
     def estimate(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """Reduced-state estimate ``(n, 5)`` at this sample (measurement update)."""
@@ -380,7 +359,7 @@ class MPCController:
         for u in self._pending[len(self._pending) - self.delay :] if self.delay else []:
             xp = xp @ self.A_d.T + u[:, None] * self.B_d
         v = np.array([self._solve_one(i, xp[i])[0] for i in range(xp.shape[0])])
-        self._pending.append(_limit(v, self.params.u0, self.quantization))
+        self._pending.append(limit_voltage(v, self.params.u0, self.quantization))
         applied = self._pending.pop(0) if len(self._pending) > self.delay else np.zeros_like(v)
         if not self.full_state:
             self._xbar = xhat @ self.A_d.T + applied[:, None] * self.B_d

@@ -1,0 +1,158 @@
+"""``equilibrist compare``: the comparison experiment (:func:`equilibrist.compare.compare`)
+as a command: it prints the markdown table and writes it with the JSON into ``--out``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+
+from ..registry import controller_names
+from ._common import Outputs, name_list, robot
+
+__all__ = ["register"]
+
+#: ``--out`` when not given.
+DEFAULT_OUT = "compare-out"
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    from ..compare import CONTROLLERS, ENGINE_BUDGET, LOOP_BUDGET, SCENARIOS
+
+    p = sub.add_parser(
+        "compare",
+        parents=[common],
+        help="paper vs LQR vs saturation-aware vs MPC: regions, fractions, pushes",
+        description="Largest recoverable alpha0/beta0, recoverable fraction of a box and a "
+        "standard push for each controller, ideal and with a real camera (100 Hz, one "
+        "sample delay). MPC and observer runs are budgeted (Python loops). Finished rows "
+        "are kept in OUT/rows, so an interrupted run resumes.",
+    )
+    p.add_argument(
+        "--controllers",
+        type=name_list(controller_names(), "controllers"),
+        default=list(CONTROLLERS),
+        metavar="NAME,...",
+        help=f"comma-separated registered controllers (default {','.join(CONTROLLERS)})",
+    )
+    p.add_argument(
+        "--scenarios",
+        type=name_list(SCENARIOS, "scenarios"),
+        default=["ideal", "camera"],
+        metavar="NAME,...",
+        help=f"comma-separated, from {', '.join(SCENARIOS)} (default ideal,camera)",
+    )
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=1000.0,
+        help="ideal-scenario rate of linear laws, Hz (default 1000)",
+    )
+    p.add_argument(
+        "--mpc-rate", type=float, default=200.0, help="ideal-scenario rate of MPC, Hz (default 200)"
+    )
+    p.add_argument(
+        "--n-box",
+        type=int,
+        default=ENGINE_BUDGET.n_box,
+        help=f"box samples on the engine (default {ENGINE_BUDGET.n_box})",
+    )
+    p.add_argument(
+        "--n-box-loop",
+        type=int,
+        default=LOOP_BUDGET.n_box,
+        help=f"box samples in the Python loop (default {LOOP_BUDGET.n_box})",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=ENGINE_BUDGET.duration,
+        help=f"horizon on the engine, s (default {ENGINE_BUDGET.duration:g})",
+    )
+    p.add_argument(
+        "--loop-duration",
+        type=float,
+        default=LOOP_BUDGET.duration,
+        help=f"horizon in the Python loop, s (default {LOOP_BUDGET.duration:g})",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the box samples and the camera noise, integer >= 0 (default 0)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default=DEFAULT_OUT,
+        help=f"output folder: compare.md, compare.json and the finished rows in rows/ "
+        f"(default ./{DEFAULT_OUT})",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _budget(base, option: str, **changes):
+    """``base`` with ``changes``; errors name the command-line option."""
+    from ..errors import ParameterError
+
+    try:
+        return replace(base, **changes)
+    except ParameterError as err:
+        raise ParameterError(
+            f"`{option[err.field]}` must be as the budget allows: {err}",
+            field=option[err.field],
+            value=err.value,
+        ) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``equilibrist compare``: print the markdown table, write it and the JSON.
+
+    Every option and the output folder are checked before anything is simulated.
+    """
+    from ..compare import ENGINE_BUDGET, LOOP_BUDGET, check_rate, compare
+    from ..errors import check_seed
+    from ..rowcache import json_default
+
+    params = robot(args)
+    check_rate("--rate", args.rate)
+    check_rate("--mpc-rate", args.mpc_rate)
+    check_seed(args.seed, "--seed")
+    engine = _budget(
+        ENGINE_BUDGET,
+        {"n_box": "--n-box", "duration": "--duration"},
+        n_box=args.n_box,
+        duration=args.duration,
+    )
+    loop = _budget(
+        LOOP_BUDGET,
+        {"n_box": "--n-box-loop", "duration": "--loop-duration"},
+        n_box=args.n_box_loop,
+        duration=args.loop_duration,
+    )
+    out = Outputs(args.out, ("compare.md", "compare.json"))
+    rows = out.create() / "rows"
+    res = compare(
+        params,
+        controllers=args.controllers,
+        scenarios=args.scenarios,
+        rate=args.rate,
+        mpc_rate=args.mpc_rate,
+        engine_budget=engine,
+        loop_budget=loop,
+        seed=args.seed,
+        cache_dir=rows,
+        progress=not args.no_progress,
+    )
+    text = res.to_markdown()
+    print(text)
+    out.write(
+        {
+            "compare.md": (text + "\n").encode(),
+            "compare.json": (
+                json.dumps(res.to_json(), indent=2, default=json_default) + "\n"
+            ).encode(),
+        }
+    )
+    return 0

@@ -1,0 +1,276 @@
+"""The controller registry: one table from a controller's name to its design.
+
+Every command and the Python API look controllers up here, so a name means the same
+everywhere (``lqr`` is always the continuous design, ``dlqr`` always the sampled one).
+A controller is either *linear* - static gains k of the law (4.3) with the saturation
+(4.5), which the batched engine evaluates itself - or a *runtime* controller with its
+own state (MPC), which runs in :func:`~equilibrist.sim.simulate_loop`.  A linear law
+seen through sensors that do not give the whole reduced state runs there too, on the
+estimate of a steady-state Kalman observer (:func:`make_controller`).
+
+New controllers register with :func:`register_controller`.
+
+Examples
+--------
+>>> from equilibrist import RobotParams
+>>> controller_names()
+('paper-slow', 'paper-fast', 'lqr', 'dlqr', 'saturation-aware', 'mpc')
+>>> k = design_gains("paper-slow", RobotParams())
+>>> round(float(k[0]), 3)
+-64.058
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import DesignError, ParameterError
+from .model.linear import REDUCED_STATE_NAMES
+from .params import RobotParams
+
+__all__ = [
+    "CONTROLLERS",
+    "ControllerSpec",
+    "controller_names",
+    "describe_controllers",
+    "design_gains",
+    "get_controller",
+    "make_controller",
+    "register_controller",
+]
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One registered controller.
+
+    Attributes
+    ----------
+    name
+        Its name in commands and the API, e.g. ``"paper-slow"``.
+    description
+        One line for ``--help`` and the docs.
+    gains
+        ``gains(params, rate) -> k`` (5,) for a linear law (``rate`` is the control
+        rate in Hz or None for continuous control); None for a runtime controller.
+    runtime
+        ``runtime(params, rate=..., delay=..., quantization=..., outputs=...,
+        measurement_std=...) -> Controller`` for a controller with its own state; None
+        for a linear law.
+    needs_rate
+        Whether the design needs the control rate (a sampled design).
+    """
+
+    name: str
+    description: str
+    gains: Callable[[RobotParams, float | None], NDArray[np.float64]] | None = None
+    runtime: Callable[..., object] | None = None
+    needs_rate: bool = False
+
+    @property
+    def linear(self) -> bool:
+        """Static gains the batched engine can evaluate itself."""
+        return self.gains is not None
+
+
+def _paper_slow(params: RobotParams, rate: float | None) -> NDArray[np.float64]:
+    from .design.paper import paper_slow_gains
+
+    return paper_slow_gains(params)
+
+
+def _paper_fast(params: RobotParams, rate: float | None) -> NDArray[np.float64]:
+    from .design.paper import paper_fast_gains
+
+    return paper_fast_gains(params)
+
+
+def _lqr(params: RobotParams, rate: float | None) -> NDArray[np.float64]:
+    from .design.lqr import lqr
+
+    return lqr(params).gains
+
+
+def _dlqr(params: RobotParams, rate: float | None) -> NDArray[np.float64]:
+    from .design.lqr import dlqr
+
+    if rate is None:
+        raise DesignError("`dlqr` is a sampled design: it needs the control rate (Hz)")
+    return dlqr(params, rate=rate).gains
+
+
+def _saturation_aware(params: RobotParams, rate: float | None) -> NDArray[np.float64]:
+    from .design.saturation import saturation_aware_gains
+
+    return saturation_aware_gains(params)
+
+
+def _mpc(params: RobotParams, **options: object) -> object:
+    from .sim.mpc import MPCController
+
+    return MPCController(params, **options)  # type: ignore[arg-type]
+
+
+#: The registered controllers, in the order commands list them.
+CONTROLLERS: dict[str, ControllerSpec] = {
+    spec.name: spec
+    for spec in (
+        ControllerSpec(
+            "paper-slow",
+            "the paper's calm design, poles -1 ... -1.04 (sect. 7)",
+            gains=_paper_slow,
+        ),
+        ControllerSpec(
+            "paper-fast",
+            "the paper's k4 = 0 design, chi (-15 ... -19) (4.8)",
+            gains=_paper_fast,
+        ),
+        ControllerSpec("lqr", "continuous LQR, Bryson's weights", gains=_lqr),
+        ControllerSpec(
+            "dlqr", "LQR of the plant sampled at the control rate", gains=_dlqr, needs_rate=True
+        ),
+        ControllerSpec(
+            "saturation-aware",
+            "full voltage on the unstable mode, calm elsewhere (docs/controllers.md)",
+            gains=_saturation_aware,
+        ),
+        ControllerSpec(
+            "mpc",
+            "constrained MPC (OSQP), |u| <= u0 as a hard constraint",
+            runtime=_mpc,
+            needs_rate=True,
+        ),
+    )
+}
+
+
+def controller_names(*, linear_only: bool = False) -> tuple[str, ...]:
+    """Registered names in table order (only the linear laws with ``linear_only``)."""
+    return tuple(n for n, s in CONTROLLERS.items() if s.linear or not linear_only)
+
+
+def describe_controllers(*, linear_only: bool = False) -> str:
+    """``name: description`` for every registered controller, one per line."""
+    return "\n".join(
+        f"{n}: {CONTROLLERS[n].description}" for n in controller_names(linear_only=linear_only)
+    )
+
+
+def get_controller(name: str, *, option: str = "controller") -> ControllerSpec:
+    """The registered controller ``name``.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``option`` (how the caller spells the argument), the value and the
+        registered names.
+    """
+    spec = CONTROLLERS.get(name) if isinstance(name, str) else None
+    if spec is None:
+        raise ParameterError(
+            f"`{option}` must be one of {', '.join(CONTROLLERS)}: {name!r}",
+            field=option,
+            value=name,
+        )
+    return spec
+
+
+def register_controller(spec: ControllerSpec) -> None:
+    """Add a controller to the registry (a new name; the built-in ones cannot be replaced).
+
+    Raises
+    ------
+    ParameterError
+        If the name is taken or the spec has neither ``gains`` nor ``runtime``.
+    """
+    if spec.name in CONTROLLERS:
+        raise ParameterError(
+            f"a controller named {spec.name!r} is registered already", field="name", value=spec.name
+        )
+    if (spec.gains is None) == (spec.runtime is None):
+        raise ParameterError(
+            f"controller {spec.name!r} must have exactly one of `gains` and `runtime`",
+            field="spec",
+        )
+    CONTROLLERS[spec.name] = spec
+
+
+def design_gains(
+    name: str, params: RobotParams, *, rate: float | None = None, option: str = "controller"
+) -> NDArray[np.float64]:
+    """Gains k1..k5 of the linear law ``name`` for ``params`` (at ``rate`` Hz if sampled).
+
+    Raises
+    ------
+    ParameterError
+        For an unknown name or a runtime controller (it has no gains).
+    DesignError
+        If the design fails for this robot (e.g. criterion (4.6) for ``paper-fast``).
+    """
+    spec = get_controller(name, option=option)
+    if spec.gains is None:
+        raise ParameterError(
+            f"`{option}` {name!r} has no static gains (it runs in the Python loop); "
+            f"linear laws: {', '.join(controller_names(linear_only=True))}",
+            field=option,
+            value=name,
+        )
+    return np.asarray(spec.gains(params, rate), dtype=float)
+
+
+def make_controller(
+    name: str,
+    params: RobotParams,
+    *,
+    rate: float,
+    delay: int = 0,
+    quantization: float = 0.0,
+    outputs: Sequence[str] = REDUCED_STATE_NAMES,
+    measurement_std: ArrayLike | None = None,
+    estimator: str = "observer",
+    option: str = "controller",
+) -> object:
+    """A controller object for :func:`~equilibrist.sim.simulate_loop`.
+
+    A linear law becomes :class:`~equilibrist.sim.controllers.StateFeedback` when
+    ``outputs`` is the whole reduced state, otherwise (4.3) on the estimate of
+    ``estimator``: ``"observer"``
+    (:class:`~equilibrist.sim.controllers.ObserverFeedback`, a steady-state Kalman
+    filter) or ``"fd"`` (:class:`~equilibrist.sim.controllers.FiniteDifferenceFeedback`).
+    A runtime controller is built with these options.
+    """
+    from .sim.controllers import FiniteDifferenceFeedback, ObserverFeedback, StateFeedback
+
+    spec = get_controller(name, option=option)
+    outputs = tuple(outputs)
+    if spec.runtime is not None:
+        return spec.runtime(
+            params,
+            rate=rate,
+            delay=delay,
+            quantization=quantization,
+            outputs=outputs,
+            measurement_std=measurement_std,
+        )
+    k = design_gains(name, params, rate=rate, option=option)
+    if outputs == REDUCED_STATE_NAMES:
+        return StateFeedback(k)
+    if estimator == "fd":
+        return FiniteDifferenceFeedback(k, rate=rate, outputs=outputs)
+    if estimator != "observer":
+        raise ParameterError(
+            f"`estimator` must be observer or fd: {estimator!r}", field="estimator", value=estimator
+        )
+    return ObserverFeedback(
+        params,
+        k,
+        rate=rate,
+        delay=delay,
+        quantization=quantization,
+        outputs=outputs,
+        measurement_std=measurement_std,
+    )

@@ -1,0 +1,267 @@
+"""The stepping core's Python face: one call advances trajectories of the closed loop.
+
+:func:`advance` prepares the arrays of :func:`equilibrist.sim._kernel.run` and calls it;
+the engine, the Gymnasium stepper and the Python loop all go through it, so the RK4
+step, the outcome checks and the voltage rule (4.5) exist once, in compiled code.
+:func:`limit_voltage` is that voltage rule for arrays; :func:`compiled_rhs`,
+:func:`compiled_contact_forces` and :func:`compiled_events` expose the compiled physics
+and checks so that tests can hold them against the numpy model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import ParameterError
+from ..params import PARAM_FIELDS, RobotParams
+from . import _kernel as kn
+from .options import Convergence, Limits, Sampling
+
+__all__ = [
+    "Carry",
+    "advance",
+    "compiled_contact_forces",
+    "compiled_events",
+    "compiled_rhs",
+    "limit_voltage",
+    "params_matrix",
+]
+
+#: How the voltage is made in :func:`advance`.
+CONTINUOUS, SAMPLED, HELD = kn.MODE_CONTINUOUS, kn.MODE_SAMPLED, kn.MODE_HELD
+
+
+def params_matrix(
+    params: RobotParams | Sequence[RobotParams] | ArrayLike, n: int
+) -> NDArray[np.float64]:
+    """Per-trajectory parameter matrix, shape ``(n, 15)``, columns :data:`PARAM_FIELDS`.
+
+    A single :class:`RobotParams` is repeated; a sequence gives one row each.  A raw
+    array is taken as is (rows are *not* validated: use ``RobotParams`` for that).
+    """
+    if isinstance(params, RobotParams):
+        row = np.array([getattr(params, f) for f in PARAM_FIELDS])
+        return np.tile(row, (n, 1))
+    if isinstance(params, Sequence) and params and isinstance(params[0], RobotParams):
+        P = np.array([[getattr(p, f) for f in PARAM_FIELDS] for p in params])
+    else:
+        P = np.array(params, dtype=float)
+        if P.ndim == 1:
+            P = np.tile(P, (n, 1))
+    if P.shape != (n, len(PARAM_FIELDS)):
+        raise ParameterError(
+            f"`params` must be one RobotParams, a sequence of {n} or an array of shape "
+            f"({n}, {len(PARAM_FIELDS)}) with columns {', '.join(PARAM_FIELDS)}; got {P.shape}",
+            field="params",
+        )
+    return np.ascontiguousarray(P)
+
+
+def limit_voltage(
+    u: ArrayLike, u0: float | ArrayLike, quantization: float = 0.0
+) -> NDArray[np.float64]:
+    """The drive's voltage rule: saturation (4.5) to [-u0, u0], then rounding.
+
+    Rounding is to the nearest multiple of ``quantization`` volts (ties up), moved one
+    step inwards if it left [-u0, u0].  This is the compiled rule every simulation path
+    applies (:func:`equilibrist.sim._kernel.limit`).
+
+    Examples
+    --------
+    >>> limit_voltage([-20.0, 0.024, 0.026, 20.0], 12.0, 0.05).tolist()
+    [-12.0, 0.0, 0.05, 12.0]
+    """
+    v = np.asarray(u, dtype=float)
+    flat = np.ascontiguousarray(v.reshape(-1))
+    limits = np.ascontiguousarray(np.broadcast_to(np.asarray(u0, dtype=float), v.shape).reshape(-1))
+    out = np.empty_like(flat)
+    kn.limit_array(flat, limits, float(quantization), out)
+    return out.reshape(v.shape)
+
+
+@dataclass
+class Carry:
+    """The state a trajectory carries from one :func:`advance` call to the next.
+
+    Attributes
+    ----------
+    X
+        States ``(alpha, beta, phi, alpha', beta', phi')``, shape (N, 6).
+    u
+        Held voltage, V, (N,).
+    step
+        RK4 steps taken since the start of the run, (N,).
+    inside, t_enter
+        Steps spent in the convergence ball in a row and the time of entry, (N,).
+    outcome, t_event, forces
+        Written when a trajectory ends: its :class:`~.results.Outcome` code (-1 while
+        running), the time and the contact forces at its last check.
+    """
+
+    X: NDArray[np.float64]
+    u: NDArray[np.float64]
+    step: NDArray[np.int64]
+    inside: NDArray[np.float64]
+    t_enter: NDArray[np.float64]
+    outcome: NDArray[np.int8]
+    t_event: NDArray[np.float64]
+    forces: NDArray[np.float64]
+
+    @classmethod
+    def start(cls, X0: NDArray[np.float64], u: ArrayLike | None = None) -> Carry:
+        n = X0.shape[0]
+        return cls(
+            X=np.array(X0, dtype=float, order="C"),
+            u=np.zeros(n) if u is None else np.array(np.broadcast_to(u, (n,)), dtype=float),
+            step=np.zeros(n, dtype=np.int64),
+            inside=np.zeros(n),
+            t_enter=np.zeros(n),
+            outcome=np.full(n, kn.RUNNING, dtype=np.int8),
+            t_event=np.zeros(n),
+            forces=np.zeros((n, 4)),
+        )
+
+
+def advance(
+    carry: Carry,
+    P: NDArray[np.float64],
+    *,
+    mode: int,
+    sampling: Sampling,
+    limits: Limits,
+    convergence: Convergence | None,
+    n_end: int,
+    pause_at: int | None = None,
+    rows: NDArray[np.int64] | None = None,
+    gains: NDArray[np.float64] | None = None,
+    bias: NDArray[np.float64] | None = None,
+    scale: NDArray[np.float64] | None = None,
+    save_every: int = 0,
+    records: NDArray[np.float64] | None = None,
+    ubuf: NDArray[np.float64] | None = None,
+) -> None:
+    """Advance the trajectories ``rows`` of ``carry`` in place (options already valid).
+
+    Parameters
+    ----------
+    carry
+        The trajectories' carried state (:class:`Carry`), updated in place.
+    P
+        Parameter matrix (N, 15).
+    mode
+        :data:`CONTINUOUS` or :data:`SAMPLED` (the law (4.5) with ``gains``, ``bias``,
+        ``scale``, evaluated by the kernel) or :data:`HELD` (``carry.u`` held).
+    n_end
+        Step of the final check: a trajectory still running there ends as a timeout.
+    pause_at
+        Step at which running trajectories pause, unchecked (None: none before the end).
+    convergence
+        None: never converge (the Gymnasium stepper).
+    rows
+        Trajectories to advance (default all).
+    save_every, records
+        Record every ``save_every``-th step (global step count) into ``records``
+        (N, n_save, 12).
+    ubuf
+        Delay buffer (N, delay + 1) of the sampled law.
+    """
+    n = carry.X.shape[0]
+    idx = np.arange(n, dtype=np.int64) if rows is None else np.ascontiguousarray(rows, np.int64)
+    if idx.size == 0:
+        return
+    conv = convergence
+    fopt = np.empty(kn.N_FOPT)
+    fopt[kn.F_DT] = sampling.dt
+    fopt[kn.F_CONV_TOL] = -1.0 if conv is None else conv.tol
+    fopt[kn.F_CONV_TOL_PHI_DOT] = -1.0 if conv is None else conv.tol_phi_dot
+    fopt[kn.F_FALL_ANGLE] = limits.fall_angle
+    fopt[kn.F_HALF_LENGTH] = limits.board_half_length
+    fopt[kn.F_MU_BOARD] = limits.mu_board
+    fopt[kn.F_MU_FLOOR] = limits.mu_floor
+    fopt[kn.F_DIVERGE] = limits.diverge_limit
+    fopt[kn.F_QUANT] = sampling.quantization
+    fopt[kn.F_HOLD] = np.inf if conv is None else float(round(conv.hold_time / sampling.dt))
+    iopt = np.empty(kn.N_IOPT, dtype=np.int64)
+    iopt[kn.I_MODE] = mode
+    iopt[kn.I_N_END] = n_end
+    iopt[kn.I_PAUSE_AT] = n_end + 1 if pause_at is None else pause_at
+    iopt[kn.I_CTRL_EVERY] = sampling.ctrl_every if mode == SAMPLED else 0
+    iopt[kn.I_DELAY] = sampling.delay if mode == SAMPLED else 0
+    iopt[kn.I_SAVE_EVERY] = save_every if records is not None else 0
+    iopt[kn.I_N_SAVE] = records.shape[1] if records is not None else 0
+    zeros = np.zeros((n, 5))
+    kn.run(
+        idx,
+        carry.X,
+        P,
+        zeros if gains is None else gains,
+        zeros if bias is None else bias,
+        zeros + 1.0 if scale is None else scale,
+        carry.u,
+        carry.step,
+        carry.inside,
+        carry.t_enter,
+        fopt,
+        iopt,
+        carry.outcome,
+        carry.t_event,
+        carry.forces,
+        np.empty((1, 1, kn.N_REC)) if records is None else records,
+        np.zeros((n, 1)) if ubuf is None else ubuf,
+    )
+
+
+def _batch_inputs(params, state, u) -> tuple[NDArray, NDArray, NDArray]:
+    X = np.ascontiguousarray(np.atleast_2d(np.asarray(state, dtype=float)))
+    n = X.shape[0]
+    U = np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=float), (n,)))
+    return params_matrix(params, n), X, U
+
+
+def compiled_rhs(
+    params: RobotParams | ArrayLike, state: ArrayLike, u: ArrayLike
+) -> NDArray[np.float64]:
+    """The compiled core's x' for a batch of states, shape ``(N, 6)``.
+
+    Exposed to verify the core against :func:`equilibrist.model.dynamics.rhs`.
+    """
+    P, X, U = _batch_inputs(params, state, u)
+    out = np.empty_like(X)
+    kn.rhs_batch(P, X, U, out)
+    return out
+
+
+def compiled_contact_forces(
+    params: RobotParams | ArrayLike, state: ArrayLike, u: ArrayLike
+) -> NDArray[np.float64]:
+    """The core's contact forces (N_b, T_b, N_f, T_f), shape ``(N, 4)``.
+
+    Exposed to verify the core against :func:`equilibrist.model.contact.contact_forces`.
+    """
+    P, X, U = _batch_inputs(params, state, u)
+    out = np.empty((X.shape[0], 4))
+    kn.forces_batch(P, X, U, out)
+    return out
+
+
+def compiled_events(
+    params: RobotParams | ArrayLike, state: ArrayLike, u: ArrayLike, limits: Limits
+) -> NDArray[np.int8]:
+    """The core's outcome check of each state under voltage ``u`` (no convergence).
+
+    Exposed to verify the check against the numpy model (tests).
+    """
+    P, X, U = _batch_inputs(params, state, u)
+    fopt = np.zeros(kn.N_FOPT)
+    fopt[kn.F_FALL_ANGLE] = limits.fall_angle
+    fopt[kn.F_HALF_LENGTH] = limits.board_half_length
+    fopt[kn.F_MU_BOARD] = limits.mu_board
+    fopt[kn.F_MU_FLOOR] = limits.mu_floor
+    fopt[kn.F_DIVERGE] = limits.diverge_limit
+    out = np.empty(X.shape[0], dtype=np.int8)
+    kn.events_batch(P, X, U, fopt, out)
+    return out

@@ -1,0 +1,197 @@
+"""Results of the stepping core: outcome classes, the batch of a run, one step of many.
+
+Every trajectory ends with an :class:`Outcome` and the time it happened: a robot that
+falls is a result, not an error.  :class:`Batch` is what :func:`~equilibrist.sim.simulate`
+and :func:`~equilibrist.sim.simulate_loop` return; :class:`StepResult` is what
+:meth:`~equilibrist.sim.stepper.Stepper.advance` returns.  Writers live in
+:mod:`equilibrist.sim.io`, plots in :mod:`equilibrist.viz`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ParameterError
+from ..params import PARAM_FIELDS, RobotParams
+
+if TYPE_CHECKING:
+    from .options import Convergence, Limits, Sampling
+
+__all__ = [
+    "RECORD_COLUMNS",
+    "RUNNING",
+    "TERMINAL_OUTCOMES",
+    "Batch",
+    "Outcome",
+    "StepResult",
+]
+
+
+class Outcome(IntEnum):
+    """How a trajectory ended; checked in this order of severity at every step.
+
+    The compiled core (:mod:`equilibrist.sim._kernel`) takes its codes from here.
+    """
+
+    TIMEOUT = 0
+    """Still going at ``duration`` (no other event)."""
+    CONVERGED = 1
+    """Stayed inside the convergence ball for ``hold_time``; ``t_event`` is the entry."""
+    FALLEN = 2
+    """|alpha| >= ``fall_angle`` (pi/2: the board is vertical)."""
+    FLOOR = 3
+    """An end of the board touched the floor."""
+    ROLLED_OFF = 4
+    """The contact point left the board, R |beta| >= ``board_half_length``."""
+    LIFT = 5
+    """A normal contact force became <= 0: the model (1.6) no longer holds."""
+    SLIP = 6
+    """|friction| > mu * normal force at a contact: rolling without slip fails."""
+    DIVERGED = 7
+    """A non-finite value or a rate above ``diverge_limit``."""
+
+
+#: Outcome code of a robot still valid at the end of a :class:`StepResult` period.
+RUNNING: int = int(Outcome.TIMEOUT)
+
+#: Outcomes after which the model (1.6) no longer describes the robot.
+TERMINAL_OUTCOMES: frozenset[Outcome] = frozenset(
+    {
+        Outcome.FALLEN,
+        Outcome.FLOOR,
+        Outcome.ROLLED_OFF,
+        Outcome.LIFT,
+        Outcome.SLIP,
+        Outcome.DIVERGED,
+    }
+)
+
+#: Columns of :attr:`Batch.records` (SI units; forces in N, u in V).
+RECORD_COLUMNS: tuple[str, ...] = (
+    "t",
+    "alpha",
+    "beta",
+    "phi",
+    "alpha_dot",
+    "beta_dot",
+    "phi_dot",
+    "u",
+    "normal_board",
+    "friction_board",
+    "normal_floor",
+    "friction_floor",
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Batch:
+    """Result of a closed-loop run: one row per trajectory.
+
+    Attributes
+    ----------
+    outcome
+        Outcome codes, shape ``(N,)`` (values of :class:`Outcome`).
+    t_event
+        Time of the outcome, s (``duration`` for a timeout, the entry into the ball for
+        convergence), shape ``(N,)``.
+    final_state
+        State at ``t_event`` (at the end for a timeout), shape ``(N, 6)``.
+    records
+        Decimated trajectories, shape ``(N, n_save, 12)`` with columns
+        :data:`RECORD_COLUMNS`, NaN after the trajectory stopped; None unless
+        ``save_every`` was given.
+    gains
+        Gains used, shape ``(N, 5)`` (NaN for a controller without gains).
+    params
+        Parameter matrix, shape ``(N, 15)``, columns
+        :data:`~equilibrist.params.PARAM_FIELDS`; by name with :meth:`param`.
+    duration, sampling, limits, convergence, save_every
+        The run's options.
+    options
+        The same options as a JSON-ready dict (written to ``summary.json``), with
+        anything else the run recorded (controller, measurement, seed).
+    """
+
+    outcome: NDArray[np.int8]
+    t_event: NDArray[np.float64]
+    final_state: NDArray[np.float64]
+    records: NDArray[np.float64] | None
+    gains: NDArray[np.float64]
+    params: NDArray[np.float64]
+    duration: float
+    sampling: Sampling
+    limits: Limits
+    convergence: Convergence
+    save_every: int | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.outcome.shape[0])
+
+    @property
+    def outcome_names(self) -> list[str]:
+        """Outcome names, one per trajectory, e.g. ``"converged"``."""
+        return [Outcome(int(c)).name.lower() for c in self.outcome]
+
+    def counts(self) -> dict[str, int]:
+        """How many trajectories ended with each outcome (all outcomes listed)."""
+        return {o.name.lower(): int(np.count_nonzero(self.outcome == o)) for o in Outcome}
+
+    def param(self, name: str) -> NDArray[np.float64]:
+        """Per-trajectory values of the robot parameter ``name`` (e.g. ``"c2"``), (N,)."""
+        if name not in PARAM_FIELDS:
+            raise ParameterError(
+                f"`name` must be one of {', '.join(PARAM_FIELDS)}: {name!r}",
+                field="name",
+                value=name,
+            )
+        return self.params[:, PARAM_FIELDS.index(name)]
+
+    def robot(self, index: int) -> RobotParams:
+        """The robot of trajectory ``index`` as :class:`~equilibrist.params.RobotParams`."""
+        return RobotParams(**dict(zip(PARAM_FIELDS, self.params[index].tolist(), strict=True)))
+
+    def trajectory(self, index: int = 0) -> dict[str, NDArray[np.float64]]:
+        """The recorded trajectory ``index`` as ``{column: array}``, stopped rows dropped."""
+        if self.records is None:
+            raise ParameterError(
+                "no trajectories were recorded: pass `save_every` to simulate()",
+                field="save_every",
+            )
+        rec = self.records[index]
+        keep = np.isfinite(rec[:, 0])
+        return {name: rec[keep, j] for j, name in enumerate(RECORD_COLUMNS)}
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """Result of :meth:`Stepper.advance <equilibrist.sim.stepper.Stepper.advance>`.
+
+    Attributes
+    ----------
+    states
+        States ``(alpha, beta, phi, alpha', beta', phi')`` at the end of the period, or
+        at the event for a row that had one, shape ``(N, 6)``.
+    outcome
+        Outcome codes (:class:`Outcome` values; :data:`RUNNING` = no event), ``(N,)``.
+    t_event
+        Time of the event into the period, s (``period`` for no event), ``(N,)``.
+    contact_forces
+        (N_board, T_board, N_floor, T_floor) at the returned state under the held
+        voltage, N, shape ``(N, 4)``.
+    """
+
+    states: NDArray[np.float64]
+    outcome: NDArray[np.int8]
+    t_event: NDArray[np.float64]
+    contact_forces: NDArray[np.float64]
+
+    @property
+    def terminal(self) -> NDArray[np.bool_]:
+        """True where the outcome is in :data:`TERMINAL_OUTCOMES`."""
+        return self.outcome != RUNNING
