@@ -1072,7 +1072,8 @@ def run(
     ``F_out`` (N, 4) are written for trajectories that end (an event, or the final check
     at step ``iopt[I_N_END]``); a trajectory reaching step ``iopt[I_PAUSE_AT]`` (if that
     is at or before the end) pauses there unchecked, to be checked by the next call.
-    ``K``, ``bias``, ``scale`` (N, 5) are the gains and the measurement errors of section 6 (law modes), ``rec`` the records
+    ``K``, ``bias``, ``scale`` (N, 5) are the gains and the measurement errors of
+    section 6 (law modes), ``rec`` the records
     ``rec[i, j, :] = (t, x[6], u, N_b, T_b, N_f, T_f)`` at steps that are multiples of
     ``iopt[I_SAVE_EVERY]`` (if > 0), ``ubuf`` (N, delay + 1) the delayed voltages of
     the sampled law.  Trajectory idx[j] is advanced by worker j mod (number of
