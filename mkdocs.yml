@@ -18,6 +18,7 @@ nav:
   - Regions of attraction: regions.md
   - Better controllers: controllers.md
   - Errata: errata.md
+  - Architecture: architecture.md
   - API reference:
       - api/index.md
       - params and errors: api/params.md
@@ -28,6 +29,7 @@ nav:
       - region: api/region.md
       - viz: api/viz.md
       - interop: api/interop.md
+      - experiments: api/experiments.md
       - reproduce: api/reproduce.md
 
 markdown_extensions:

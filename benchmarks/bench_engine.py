@@ -39,7 +39,7 @@ from scipy.integrate import solve_ivp
 
 from equilibrist.design.paper import paper_slow_gains
 from equilibrist.params import RobotParams
-from equilibrist.sim import simulate
+from equilibrist.sim import Convergence, Sampling, simulate
 
 REDUCED = [0, 1, 3, 4, 5]
 #: dt ladder for the matched-accuracy run, coarse to fine.
@@ -213,14 +213,14 @@ def main() -> None:
     X0 = np.zeros((n_eng, 6))
     X0[:, 0] = rng.uniform(-0.002, 0.002, n_eng)
     X0[:, 3] = rng.uniform(-0.002, 0.002, n_eng)
-    opts = {"gains": k, "duration": T, "converge_tol": 0.0}
+    opts = {"gains": k, "duration": T, "convergence": Convergence(tol=0.0)}
 
     print(
         f"scenario: paper-slow gains, {T:g} s, |alpha0|, |alpha0'| <= 0.002, contact and "
         f"event checks on; timings best of 3"
     )
     t0 = time.perf_counter()
-    simulate(p, X0[:2], dt=dt, **opts)  # compile or load the cache
+    simulate(p, X0[:2], sampling=Sampling(dt=dt), **opts)  # compile or load the cache
     t_compile = time.perf_counter() - t0
     print(
         f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} (1 min), "
@@ -232,7 +232,7 @@ def main() -> None:
 
     # (a) continuous control at dt
     print(f"\n(a) continuous control, engine dt {dt:g} s")
-    t_eng, batch = best_of(3, lambda: simulate(p, X0, dt=dt, **opts))
+    t_eng, batch = best_of(3, lambda: simulate(p, X0, sampling=Sampling(dt=dt), **opts))
     rates.append(engine_line(n_eng, steps, dt, t_eng, batch))
     stop = stop_times(batch, T, n_ivp)
     t_ivp, (ivp_final, nfev) = best_of(3, lambda: ivp_set(p, k, X0, stop, None, rtol=1e-6))
@@ -253,7 +253,7 @@ def main() -> None:
     for cand in DT_LADDER:
         if abs(round(T / cand) * cand - T) > 1e-9 * T or cand <= dt:
             continue
-        trial = simulate(p, X0[:n_ivp], dt=cand, **opts)
+        trial = simulate(p, X0[:n_ivp], sampling=Sampling(dt=cand), **opts)
         if not np.array_equal(trial.outcome, batch.outcome[:n_ivp]):
             continue
         e = max_err(trial.final_state, ref)
@@ -266,7 +266,7 @@ def main() -> None:
         f"within solve_ivp's error); engine dt {dt:g} s {err_dt:.2e}"
     )
     steps_b = round(T / chosen)
-    t_b, batch_b = best_of(3, lambda: simulate(p, X0, dt=chosen, **opts))
+    t_b, batch_b = best_of(3, lambda: simulate(p, X0, sampling=Sampling(dt=chosen), **opts))
     engine_line(n_eng, steps_b, chosen, t_b, batch_b)
     ratio_b = (t_ivp / n_ivp) / (t_b / n_eng)
     print(f"  speed ratio per trajectory at matched accuracy: {ratio_b:,.0f}x")
@@ -275,7 +275,8 @@ def main() -> None:
     ratios_c = []
     for rate in (1000.0, 200.0):
         print(f"\n(c) sampled-data control at {rate:g} Hz (zero-order hold), engine dt {dt:g} s")
-        t_e, bz = best_of(3, lambda rate=rate: simulate(p, X0, dt=dt, rate=rate, **opts))
+        zoh = Sampling(dt=dt, rate=rate)
+        t_e, bz = best_of(3, lambda s=zoh: simulate(p, X0, sampling=s, **opts))
         rates.append(engine_line(n_eng, steps, dt, t_e, bz))
         nz = n_zoh if rate >= 1000.0 else 2 * n_zoh
         stop_z = stop_times(bz, T, nz)

@@ -20,8 +20,9 @@ import time
 import numpy as np
 
 from equilibrist import RobotParams
-from equilibrist.design import MPCController, dlqr
-from equilibrist.sim import simulate_loop
+from equilibrist.design import dlqr
+from equilibrist.sim import Sampling, simulate_loop
+from equilibrist.sim.mpc import MPCController
 
 
 def main() -> int:
@@ -31,7 +32,7 @@ def main() -> int:
     x0[:, 0] = [0.005, 0.01, 0.02, 0.03]
     mpc = MPCController(p, rate=rate)
     t0 = time.perf_counter()
-    batch = simulate_loop(p, x0, mpc, duration=20.0, dt=5e-3, rate=rate)
+    batch = simulate_loop(p, x0, mpc, duration=20.0, sampling=Sampling(dt=5e-3, rate=rate))
     wall = time.perf_counter() - t0
     t = mpc.timing()
     k = dlqr(p, rate=rate).gains

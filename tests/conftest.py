@@ -22,6 +22,20 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(20021213)
 
 
+def scaled_robots(rng: np.random.Generator, n: int) -> list[RobotParams]:
+    """Section 7 robot with every parameter scaled by a random factor in [0.5, 2]."""
+    import dataclasses
+
+    out = []
+    for _ in range(n):
+        kw = {
+            f.name: getattr(PAPER, f.name) * rng.uniform(0.5, 2.0)
+            for f in dataclasses.fields(PAPER)
+        }
+        out.append(RobotParams(**kw))
+    return out
+
+
 def _pos(lo: float, hi: float):
     return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
 

@@ -38,7 +38,7 @@ def test_reproduce_json(capsys):
 
 def test_params_round_trip(tmp_path, capsys):
     path = tmp_path / "robot.toml"
-    code, out, _ = _run(capsys, "params", "--write", str(path))
+    code, out, _ = _run(capsys, "params", "--out", str(path))
     assert code == 0 and path.exists()
     code, out, _ = _run(capsys, "params", "--params", str(path), "--json")
     assert json.loads(out)["parameters"] == RobotParams().to_dict()
@@ -102,10 +102,10 @@ def test_missing_key_and_missing_file(tmp_path, capsys):
         (["reproduce", "--bogus"], ["unrecognized arguments", "--bogus"]),
         (["frobnicate"], ["invalid choice", "frobnicate"]),
         ([], ["required"]),
-        (["design", "--poles", "-1,-2"], ["`poles` must be 5 numbers"]),
+        (["design", "--poles", "-1,-2"], ["expected 5 finite comma-separated poles"]),
         (["design", "--poles", "-1,-1,-2,-3,-4"], ["distinct"]),
         (["design", "--poles", "1,2,3,4,5"], ["negative"]),
-        (["design", "--poles", "a,b"], ["comma-separated numbers"]),
+        (["design", "--poles", "a,b"], ["comma-separated poles"]),
     ],
 )
 def test_bad_options(capsys, argv, fragments):
@@ -120,12 +120,17 @@ def test_k4_zero_refused_for_short_robot(tmp_path, capsys):
     )
 
 
-def test_params_write_leaves_nothing_half_written(tmp_path, capsys):
-    target = tmp_path / "missing-dir" / "robot.toml"
-    code, _out, err = _run(capsys, "params", "--write", str(target))
-    assert code == 2 and "Traceback" not in err
-    assert "cannot write parameter file" in err
-    assert not target.exists()
+def test_params_out_creates_missing_folders_and_leaves_nothing_on_failure(tmp_path, capsys):
+    target = tmp_path / "new" / "dir" / "robot.toml"
+    code, out, err = _run(capsys, "params", "--out", str(target))
+    assert code == 0 and f"wrote {target}" in out
+    assert (
+        RobotParams.from_mapping(__import__("tomllib").loads(target.read_text())) == RobotParams()
+    )
+    (tmp_path / "file").write_text("")
+    code, _out, err = _run(capsys, "params", "--out", str(tmp_path / "file" / "x" / "robot.toml"))
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "new"]
 
 
 def test_console_script_subprocess(tmp_path):
@@ -182,11 +187,11 @@ def test_simulate_bad_options(tmp_path, capsys, argv, fragments):
 @pytest.mark.parametrize(
     ("argv", "fragment"),
     [
-        (["design", "--poles", ",,,"], "comma-separated numbers"),
+        (["design", "--poles", ",,,"], "comma-separated poles"),
         (["design", "--poles", "-1e300,-2,-3,-4,-5"], "cannot be realised"),
         (["design", "--k4-zero", "--poles", "-1e-300,-2e-300,-3e-300,-4e-300,-5e-300"], "chi"),
-        (["params", "--params", ""], "cannot read"),
-        (["params", "--write", ""], "cannot write"),
+        (["params", "--params", ""], "`--params` must name a TOML robot file"),
+        (["params", "--out", ""], "`--out` must be a file path"),
     ],
 )
 def test_degenerate_inputs_are_refused(capsys, argv, fragment):
@@ -196,3 +201,37 @@ def test_degenerate_inputs_are_refused(capsys, argv, fragment):
 def test_usage_errors_use_the_documented_prefix(capsys):
     code, _, err = _run(capsys, "design", "--poles", "x")
     assert code == 2 and err.startswith("equilibrist: error: design: argument --poles")
+
+
+def test_help_lists_exactly_the_registered_controllers(capsys):
+    from equilibrist.registry import controller_names
+
+    with pytest.raises(SystemExit):
+        main(["simulate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for name in controller_names():
+        assert f"{name}:" in text
+    with pytest.raises(SystemExit):
+        main(["region", "slice", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "lqr:" in text and "mpc:" not in text  # the batched engine runs linear laws
+
+
+def test_a_name_means_the_same_everywhere(tmp_path, capsys):
+    # simulate --controller lqr and compare/region use one registry: the continuous LQR
+    from equilibrist.design.lqr import lqr
+
+    code, _, err = _run(
+        capsys,
+        "simulate",
+        "--controller",
+        "lqr",
+        "--duration",
+        "0.01",
+        "--no-plot",
+        "--out",
+        str(tmp_path),
+    )
+    assert code == 0, err
+    gains = json.loads((tmp_path / "summary.json").read_text())["trajectories"][0]["gains"]
+    assert gains == pytest.approx(list(lqr(RobotParams()).gains), rel=1e-15)

@@ -1,15 +1,18 @@
-"""``equilibrist compare``: measurements, table, JSON and the CLI, on small budgets."""
+"""The comparison experiment and ``equilibrist compare``, on small budgets."""
 
 from __future__ import annotations
 
-import argparse
 import json
+import time
 
 import numpy as np
 import pytest
+from scipy.stats import beta as beta_dist
 
 from equilibrist import RobotParams
-from equilibrist.compare import Budget, compare, markdown_table, register, run
+from equilibrist.analysis.null_controllable import largest_along
+from equilibrist.cli import main
+from equilibrist.compare import Budget, Comparison, compare
 from equilibrist.errors import ParameterError
 
 P = RobotParams()
@@ -18,7 +21,7 @@ TINY_LOOP = Budget(duration=10.0, n_scan=2, bisect_steps=1, n_box=4)
 
 
 @pytest.fixture(scope="module")
-def ideal():
+def ideal() -> Comparison:
     return compare(
         P,
         controllers=("paper-slow", "saturation-aware"),
@@ -29,17 +32,16 @@ def ideal():
 
 
 def test_ideal_rows(ideal):
-    rows = {r["controller"]: r for r in ideal["rows"]}
-    assert ideal["limits"]["alpha"] == pytest.approx(0.0324423, rel=1e-6)
-    sat, slow = rows["saturation-aware"], rows["paper-slow"]
+    sat, slow = ideal.row("ideal", "saturation-aware"), ideal.row("ideal", "paper-slow")
+    assert ideal.limits["alpha"] == pytest.approx(largest_along(P, (1, 0, 0, 0, 0)), rel=1e-12)
+    assert ideal.limits["alpha"] == pytest.approx(0.0324423, rel=1e-6)
     assert sat["path"] == slow["path"] == "engine" and sat["rate"] == 1000.0
     # bracket 1.25 * 0.03244 * 2e-3 = 8e-5 rad below the limit (measured 0.03239)
-    assert sat["alpha"] >= 0.99 * ideal["limits"]["alpha"]
+    assert sat["alpha"] >= 0.99 * ideal.limits["alpha"]
     # paper-slow within 20 s: 0.0014 (its region needs a long horizon; 0.00279 at 60 s)
     assert sat["alpha"] > 10 * slow["alpha"]
     # the box lies 96 % in the slab (seed 0); the saturation-aware law gets all of that
     f = sat["fraction"]
-    assert f["ci95"][0] <= f["fraction"] <= f["ci95"][1]
     assert f["fraction"] >= f["null_controllable_fraction"] - 0.05
     assert slow["fraction"]["fraction"] < 0.2
     push = sat["push"]
@@ -47,81 +49,53 @@ def test_ideal_rows(ideal):
     assert 0 < push["peak_u"] <= P.u0 and push["peak_phi_dot"] < 12.64
 
 
-def test_markdown_table_and_json(ideal, tmp_path):
-    text = markdown_table(ideal)
+def test_fraction_interval_is_the_exact_binomial_one(ideal):
+    # Clopper-Pearson from the beta distribution, computed here independently
+    for r in ideal.rows:
+        f = r["fraction"]
+        k, n = f["converged"], f["n"]
+        assert f["fraction"] == k / n and n == SMALL.n_box
+        lo = 0.0 if k == 0 else beta_dist.ppf(0.025, k, n - k + 1)
+        hi = 1.0 if k == n else beta_dist.ppf(0.975, k + 1, n - k)
+        assert f["ci95"] == pytest.approx([lo, hi], abs=1e-9)
+
+
+def test_markdown_and_json(ideal):
+    text = ideal.to_markdown()
     lines = text.splitlines()
     assert lines[0].startswith("| scenario | controller |")
-    assert sum(line.startswith("| ideal |") for line in lines) == 2
+    row = next(line for line in lines if line.startswith("| ideal | saturation-aware |"))
+    assert f"| {ideal.row('ideal', 'saturation-aware')['alpha']:.4g} |" in row
     assert "Budget, loop (MPC, observers; Python, slow)" in text
-    json.dumps(ideal, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else repr(o))
+    # plain JSON, no fallback: every value is a JSON number, string, list or null
+    data = json.loads(json.dumps(ideal.to_json(), allow_nan=False))
+    assert data["rows"][1]["alpha"] == ideal.rows[1]["alpha"]
+    assert data["limits"]["alpha"] == ideal.limits["alpha"]
 
 
-def test_camera_scenario_runs_in_the_loop():
+def test_camera_scenario_recovers_from_the_push_within_12_v():
+    loop = Budget(duration=20.0, n_scan=2, bisect_steps=1, n_box=4)
     res = compare(
         P,
         controllers=("saturation-aware",),
         scenarios=("camera",),
         engine_budget=SMALL,
-        loop_budget=TINY_LOOP,
+        loop_budget=loop,
     )
-    (row,) = res["rows"]
+    row = res.row("camera", "saturation-aware")
     assert row["path"] == "loop" and row["rate"] == 100.0 and row["delay"] == 1
-    assert row["fraction"]["n"] == 4
-
-
-def _parser():
-    ap = argparse.ArgumentParser()
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--params")
-    sub = ap.add_subparsers(dest="command")
-    register(sub, common)
-    return ap
-
-
-def test_cli_in_process(tmp_path, capsys):
-    out = tmp_path / "c.json"
-    args = _parser().parse_args(
-        [
-            "compare",
-            "--no-progress",
-            "--controllers",
-            "saturation-aware",
-            "--scenarios",
-            "ideal",
-            "--n-box",
-            "16",
-            "--duration",
-            "20",
-            "--json",
-            str(out),
-        ]
-    )
-    assert run(args, P) == 0
-    printed = capsys.readouterr().out
-    assert "| ideal | saturation-aware | 1000, 0 | engine |" in printed
-    data = json.loads(out.read_text())
-    assert data["rows"][0]["controller"] == "saturation-aware"
-    # the finished row is kept beside the JSON, keyed by its fingerprint
-    (cached,) = (tmp_path / "c-rows").glob("ideal-saturation-aware-*.json")
-    assert json.loads(cached.read_text())["row"]["alpha"] == data["rows"][0]["alpha"]
-
-
-@pytest.mark.parametrize(
-    ("argv", "match"),
-    [
-        (["--controllers", "pid"], "`--controllers` must be names from"),
-        (["--scenarios", "moon"], "`--scenarios` must be names from"),
-        (["--n-box", "0"], r"`--n-box` must be in \[1, 1e\+08\]: 0"),
-    ],
-)
-def test_cli_errors(argv, match, tmp_path):
-    args = _parser().parse_args(["compare", *argv, "--json", str(tmp_path / "x.json")])
-    with pytest.raises(ParameterError, match=match):
-        run(args, P)
+    # the observer with a misaligned, noisy camera still holds 1 mrad, inside u0, and
+    # settles into the loose ball (measured 14.1 s: the observer is slow to trust beta)
+    assert row["push"]["outcome"] == "converged"
+    assert 5.0 < row["push"]["settling_time"] < 20.0
+    assert 0 < row["push"]["peak_u"] < 0.5 * P.u0
+    # on a 20 s horizon the tilt limit is set by the horizon, and the row says so
+    assert row["failure"][0] == "timeout"
+    assert row["alpha_bracket"][1] < res.limits["alpha"]
 
 
 def test_brackets_in_rows(ideal):
-    for r in ideal["rows"]:
+    for r in ideal.rows:
         for d in ("alpha", "beta"):
             lo, hi = r[f"{d}_bracket"]
             assert lo == r[d] and lo < hi and hi - lo <= SMALL.tolerance * hi
@@ -149,58 +123,89 @@ def test_interrupt_and_resume(ideal, tmp_path, capsys):
     seen = []
     resumed = compare(P, on_row=seen.append, progress=True, **kwargs)
     assert [r["controller"] for r in seen] == ["saturation-aware"]  # first row not redone
-    assert markdown_table(resumed) == markdown_table(ideal)
+    assert resumed.to_markdown() == ideal.to_markdown()
     err = capsys.readouterr().err
     assert "6/6" in err and "meas/" in err and "ETA" in err  # the rich bar: count, rate, ETA
     # other inputs (another seed) do not reuse the cached rows
     seen.clear()
     compare(P, on_row=seen.append, seed=1, **{**kwargs, "controllers": ("paper-slow",)})
     assert len(seen) == 1 and len(list((tmp_path / "rows").glob("*.json"))) == 3
+    # an unreadable row is recomputed, never fatal
+    first.write_text("{ truncated")
+    seen.clear()
+    again = compare(P, on_row=seen.append, **kwargs)
+    assert [r["controller"] for r in seen] == ["paper-slow"]
+    assert again.to_markdown() == ideal.to_markdown()
 
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
         ({"controllers": ()}, "`controllers` must name at least one"),
+        ({"controllers": ("pid",)}, "`controllers` must be names from"),
         ({"scenarios": []}, "`scenarios` must name at least one"),
         ({"rate": 300.0}, "`rate` must be a finite rate > 0 with 1/\\(rate dt\\) a whole"),
         ({"rate": float("inf")}, "`rate` must be a finite rate"),
         ({"mpc_rate": 0.0}, "`mpc_rate` must be a finite rate"),
         ({"seed": -1}, "`seed` must be an integer >= 0: -1"),
-        ({"engine_budget": Budget(tolerance=0.0)}, "`engine_budget.tolerance` must be in"),
-        ({"loop_budget": Budget(duration=0.0005)}, "`loop_budget.duration` must be > 0 s"),
+        ({"engine_budget": "fast"}, "`engine_budget` must be a Budget"),
     ],
 )
 def test_bad_inputs_fail_before_any_work(kwargs, match, monkeypatch):
     import equilibrist.compare as mod
 
-    def boom(*a, **k):
-        raise AssertionError("simulated before validating")
-
-    monkeypatch.setattr(mod, "_runner", boom)
+    monkeypatch.setattr(mod, "_runner", lambda *a, **k: pytest.fail("simulated"))
     with pytest.raises(ParameterError, match=match):
         compare(P, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda: Budget(tolerance=0.0), "`tolerance` must be in"),
+        (lambda: Budget(duration=0.0005), "`duration` must be > 0 s"),
+        (lambda: Budget(n_box=0), r"`n_box` must be in \[1, 1e\+08\]"),
+    ],
+)
+def test_budgets_validate_themselves(make, match):
+    with pytest.raises(ParameterError, match=match):
+        make()
+
+
+def test_cli_in_process(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["compare", "--no-progress", "--controllers", "saturation-aware"]
+    argv += ["--scenarios", "ideal", "--n-box", "16", "--duration", "20", "--out", str(out)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "| ideal | saturation-aware | 1000, 0 | engine |" in printed
+    assert f"wrote {out / 'compare.md'}" in printed and f"wrote {out / 'compare.json'}" in printed
+    data = json.loads((out / "compare.json").read_text())
+    assert data["rows"][0]["controller"] == "saturation-aware"
+    assert (out / "compare.md").read_text().startswith("| scenario |")
+    # the finished row is kept under rows/, keyed by its fingerprint
+    (cached,) = (out / "rows").glob("ideal-saturation-aware-*.json")
+    assert json.loads(cached.read_text())["row"]["alpha"] == data["rows"][0]["alpha"]
 
 
 @pytest.mark.parametrize(
     ("argv", "fragment"),
     [
         (["--seed", "-1"], "`--seed` must be an integer >= 0: -1"),
-        (["--controllers", ","], "`--controllers` must name at least one"),
-        (["--scenarios", ""], "`--scenarios` must name at least one"),
+        (["--controllers", ","], "argument --controllers: expected comma-separated"),
+        (["--scenarios", ""], "argument --scenarios: expected comma-separated"),
+        (["--controllers", "pid"], "argument --controllers: expected comma-separated"),
+        (["--controllers", "lqr,lqr"], "(each once)"),
         (["--rate", "300"], "`--rate` must be a finite rate > 0 with 1/(rate dt) a whole number"),
         (["--rate", "inf"], "`--rate` must be a finite rate"),
         (["--mpc-rate", "nan"], "`--mpc-rate` must be a finite rate"),
-        (["--duration", "0.0005"], "`--duration` must be > 0 s, a multiple of 0.001 s"),
-        (["--controllers", "pid"], "`--controllers` must be names from"),
-        (["--json", "/nonexistent-folder/c.json"], "folder '/nonexistent-folder' does not exist"),
+        (["--duration", "0.0005"], "`--duration` must be"),
+        (["--n-box", "0"], "`--n-box` must be"),
+        (["--out", ""], "`--out` must be a folder path"),
     ],
 )
 def test_cli_mistakes_are_one_line_and_immediate(argv, fragment, tmp_path, capsys, monkeypatch):
-    import time
-
     import equilibrist.compare as mod
-    from equilibrist.cli import main
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(mod, "_runner", lambda *a, **k: pytest.fail("simulated"))
@@ -210,15 +215,22 @@ def test_cli_mistakes_are_one_line_and_immediate(argv, fragment, tmp_path, capsy
     assert code == 2 and time.perf_counter() - t0 < 5
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("equilibrist: error: ") and fragment in lines[0]
-    assert "Traceback" not in err and not (tmp_path / "compare.json").exists()
-    assert not (tmp_path / "compare-rows").exists()  # nothing created for a mistake
+    assert "Traceback" not in err and list(tmp_path.iterdir()) == []  # nothing created
 
 
-def test_cli_json_folder_not_writable(tmp_path, capsys, monkeypatch):
-    from equilibrist.cli import main
-
+def test_cli_out_below_a_file(tmp_path, capsys):
     target = tmp_path / "file"
     target.write_text("")
-    code = main(["compare", "--no-progress", "--json", str(target / "c.json")])
+    code = main(["compare", "--no-progress", "--out", str(target / "c")])
     _, err = capsys.readouterr()
-    assert code == 2 and len(err.strip().splitlines()) == 1 and "`--json`" in err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "`--out`" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["file"]
+
+
+def test_rows_are_numbers_not_reprs(ideal):
+    # every numeric field of a row is a plain float/int (no numpy scalars, no reprs)
+    for r in ideal.rows:
+        for key in ("alpha", "beta", "rate", "seconds"):
+            assert type(r[key]) in (float, int)
+        assert all(type(v) is float for v in r["fraction"]["ci95"])
+        assert np.isfinite(r["push"]["peak_u"])

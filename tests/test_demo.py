@@ -11,9 +11,10 @@ from equilibrist.demo import run_demo
 def test_run_demo_writes_everything(tmp_path):
     res = run_demo(out_dir=tmp_path / "out", animations=False)
     assert res.outcomes == {"paper-slow": "converged", "paper-fast": "converged"}
-    for key in ("report", "slow_plot", "fast_plot"):
-        assert res.files[key].stat().st_size > 1000
-    html = res.files["report"].read_text()
+    assert sorted(res.files) == ["fast.png", "report.html", "slow.png"]
+    for path in res.files.values():
+        assert path.stat().st_size > 1000
+    html = res.files["report.html"].read_text()
     assert "k2_slow" in html and "erratum" in html
     assert "http://" not in html and "https://" not in html
 
@@ -33,5 +34,5 @@ def test_demo_cli_bad_output_folder(tmp_path, capsys):
     blocker.write_text("x")
     code = main(["demo", "--out", str(blocker / "sub"), "--no-animation"])
     _, err = capsys.readouterr()
-    assert code == 2 and "cannot create output folder" in err
+    assert code == 2 and "`--out`" in err and "is not a writable folder" in err
     assert len(err.strip().splitlines()) == 1

@@ -19,7 +19,6 @@ from equilibrist.design import (
     criterion_46,
     k4_zero_design,
     paper_gains,
-    saturated_voltage,
     z_c_bar,
 )
 from equilibrist.design.paper import (
@@ -95,7 +94,7 @@ def test_forward_map_3_5_3_6(p, kappa):
 @given(robots(), pole_sets)
 def test_closed_form_places_the_poles(p, poles):
     """(3.7)-(3.8) + (4.4): eig(A_u + B_u k) are the requested poles."""
-    k = paper_gains(p, poles)
+    k = paper_gains(p, poles, check=False)
     _assert_char_poly(closed_loop_matrix(p, k), poles)
     # and the u-bar law alone places them on (3.1)
     A, B = paper_state_space(p)
@@ -211,7 +210,7 @@ def test_k4_zero_design_section7(params):
 @given(robots(), pole_sets)
 def test_k4_zero_design_any_robot(p, base):
     assume(criterion_46(p))
-    res = k4_zero_design(p, base)
+    res = k4_zero_design(p, base, check=False)
     k = res.gains
     assert abs(k[3]) < 1e-8 * np.abs(k).max()
     _assert_char_poly(closed_loop_matrix(p, k), res.poles)
@@ -221,6 +220,31 @@ def test_k4_zero_design_any_robot(p, base):
     s = p.c1 * np.sign(p.a_alphaphi)
     assert k[0] * s > 0 and k[1] * s < 0 and k[2] * s > 0
     assert k[4] * p.c1 > 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(robots(), pole_sets)
+def test_checked_design_is_confirmed_or_refused(p, poles):
+    """With the check, gains are returned only if the float closed loop has the poles."""
+    from equilibrist.design.paper import PLACEMENT_RTOL
+
+    try:
+        k = paper_gains(p, poles)
+    except DesignError as err:
+        assert "cannot be realised in floating point" in str(err)
+        return
+    ev = np.linalg.eigvals(closed_loop_matrix(p, k))
+    got = ev[np.argsort(ev.real)]
+    want = np.sort(np.asarray(poles, dtype=float))
+    assert np.all(np.abs(got - want) <= PLACEMENT_RTOL * np.abs(want))
+
+
+def test_section_7_designs_pass_the_check_and_absurd_poles_do_not():
+    p = RobotParams()
+    paper_gains(p, PAPER_SLOW_POLES)
+    k4_zero_design(p, PAPER_FAST_BASE_POLES)
+    with pytest.raises(DesignError, match="cannot be realised in floating point"):
+        paper_gains(p, [-1e3, -2e3, -3e3, -4e3, -5e3])
 
 
 def test_k4_zero_refused_for_a_short_robot():
@@ -234,7 +258,7 @@ def test_k4_zero_refused_for_a_short_robot():
 @given(robots(), pole_sets)
 def test_gain_signs_k1_k2_k5_never_vanish(p, poles):
     """Section 4: k1, k2, k5 cannot vanish for real negative poles."""
-    k = paper_gains(p, poles)
+    k = paper_gains(p, poles, check=False)
     s = p.c1 * np.sign(p.a_alphaphi)  # see test_k4_zero_design_any_robot
     assert k[0] * s > 0
     assert k[1] * s < 0
@@ -253,9 +277,11 @@ def test_drive_coefficient_A_sign(p):
 
 
 def test_saturated_voltage_4_5(params):
+    from equilibrist.sim import limit_voltage
+
     k = paper_gains(params, PAPER_SLOW_POLES)
     x = np.array([[1e-3, 0, 0, 0, 0], [1.0, 0, 0, 0, 0], [-1.0, 0, 0, 0, 0]])
-    u = saturated_voltage(params, k, x)
+    u = limit_voltage(x @ k, params.u0)
     assert u[0] == pytest.approx(k[0] * 1e-3)
     assert u[1] == -params.u0  # k1 < 0 for c1 < 0
     assert u[2] == params.u0

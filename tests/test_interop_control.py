@@ -9,7 +9,7 @@ from equilibrist import ParameterError, RobotParams
 from equilibrist.design.paper import PAPER_SLOW_POLES, paper_slow_gains
 from equilibrist.model.dynamics import STATE_NAMES
 from equilibrist.model.linear import REDUCED_STATE_NAMES, voltage_state_space
-from equilibrist.sim import simulate, simulate_reference
+from equilibrist.sim import Sampling, simulate, simulate_reference
 
 ct = pytest.importorskip("control")
 from equilibrist.interop.control import (  # noqa: E402
@@ -106,7 +106,14 @@ def test_closed_loop_response_agrees_with_reference_and_engine(x0):
 
     errs = []
     for dt in (1e-3, 5e-4):
-        b = simulate(PAPER, x0, gains=K_SLOW, duration=5.0, dt=dt, save_every=round(0.01 / dt))
+        b = simulate(
+            PAPER,
+            x0,
+            gains=K_SLOW,
+            duration=5.0,
+            sampling=Sampling(dt=dt),
+            save_every=round(0.01 / dt),
+        )
         assert b.outcome_names == ["timeout"]
         rk4 = b.records[0, :, 1:7]
         errs.append(float((np.abs(rk4 - ref.states).max(axis=0) / scale).max()))

@@ -7,8 +7,9 @@ import pytest
 
 from equilibrist import ParameterError, RobotParams
 from equilibrist.design.paper import paper_slow_gains
-from equilibrist.sim import Outcome, simulate
-from equilibrist.sim.stepper import PARALLEL_THRESHOLD, RUNNING, TERMINAL_OUTCOMES, Stepper
+from equilibrist.sim import Limits, Outcome, Sampling, StateFeedback, limit_voltage, simulate
+from equilibrist.sim._kernel import SERIAL_BELOW
+from equilibrist.sim.stepper import RUNNING, TERMINAL_OUTCOMES, Stepper
 
 PAPER = RobotParams()
 K_SLOW = paper_slow_gains(PAPER)
@@ -24,7 +25,8 @@ def _run_law(stepper: Stepper, x0: np.ndarray, n_periods: int):
     code = np.full(X.shape[0], RUNNING)
     t_event = np.full(X.shape[0], np.nan)
     for j in range(n_periods):
-        u = np.clip(X[:, REDUCED] @ K_SLOW, -PAPER.u0, PAPER.u0)
+        # the law summed as the core sums it (StateFeedback), saturated by the core's rule
+        u = limit_voltage(StateFeedback(K_SLOW)(0.0, X[:, REDUCED]), PAPER.u0)
         r = stepper.advance(X, u)
         new = r.terminal & (code == RUNNING)
         code[new] = r.outcome[new]
@@ -40,25 +42,33 @@ def test_matches_engine_sampled_control_step_for_step():
     n = 500  # 2 s
     stepper = Stepper(PAPER, period=1 / RATE, substeps=SUBSTEPS)
     traj, code, _ = _run_law(stepper, x0, n)
-    b = simulate(PAPER, x0, gains=K_SLOW, duration=n / RATE, rate=RATE, save_every=SUBSTEPS)
+    b = simulate(
+        PAPER,
+        x0,
+        gains=K_SLOW,
+        duration=n / RATE,
+        sampling=Sampling(rate=RATE),
+        save_every=SUBSTEPS,
+    )
     assert b.outcome_names == ["timeout", "timeout"] and np.all(code == RUNNING)
-    # only the order of the dot product k . x differs: rounding, not physics
-    np.testing.assert_allclose(traj, b.records[:, :, 1:7], rtol=0, atol=1e-12)
+    # one stepping core: bit for bit
+    np.testing.assert_array_equal(traj, b.records[:, :, 1:7])
 
 
 def test_fall_is_detected_at_the_engine_step_and_outcome():
     x0 = np.array([[0.01, 0, 0, 0, 0, 0], [-0.02, 0, 0, 0, 0, 0]])
     stepper = Stepper(PAPER, period=1 / RATE, substeps=SUBSTEPS)
     _, code, t_event = _run_law(stepper, x0, 1000)
-    b = simulate(PAPER, x0, gains=K_SLOW, duration=4.0, rate=RATE)
+    b = simulate(PAPER, x0, gains=K_SLOW, duration=4.0, sampling=Sampling(rate=RATE))
     assert set(b.outcome_names) == {"floor"}
     np.testing.assert_array_equal(code, b.outcome)
+    # the engine counts time in whole steps, the caller here in periods plus a fraction
     np.testing.assert_allclose(t_event, b.t_event, rtol=0, atol=1e-12)
     assert {Outcome(int(c)) for c in code} <= TERMINAL_OUTCOMES
 
 
 def test_serial_and_parallel_kernels_agree(rng):
-    n = PARALLEL_THRESHOLD + 3
+    n = SERIAL_BELOW + 3
     X = np.zeros((n, 6))
     X[:, REDUCED] = rng.uniform(-0.05, 0.05, (n, 5))
     U = rng.uniform(-12, 12, n)
@@ -89,7 +99,9 @@ def test_contact_checks_and_forces():
         r.contact_forces[0], [(PAPER.M + PAPER.m) * g, 0, (PAPER.M + PAPER.m + PAPER.m0) * g, 0]
     )
     # a frictionless board slips as soon as the robot tilts
-    slip = Stepper(PAPER, period=0.01, mu_board=0.0).advance([0.01, 0, 0, 0, 0, 0], 0.0)
+    slip = Stepper(PAPER, period=0.01, limits=Limits(mu_board=0.0)).advance(
+        [0.01, 0, 0, 0, 0, 0], 0.0
+    )
     assert Outcome(int(slip.outcome[0])) is Outcome.SLIP and slip.t_event[0] == 0.0
     nan = Stepper(PAPER, period=0.01).advance([np.nan, 0, 0, 0, 0, 0], 0.0)
     assert Outcome(int(nan.outcome[0])) is Outcome.DIVERGED
@@ -101,12 +113,13 @@ def test_contact_checks_and_forces():
         ({"period": 0.0}, "`period` must be > 0"),
         ({"period": 0.01, "substeps": 0}, "`substeps` must be an integer >= 1"),
         ({"period": 0.01, "substeps": 2.5}, "`substeps` must be an integer >= 1"),
-        ({"period": 0.01, "mu_board": -1.0}, "`mu_board` must be >= 0"),
     ],
 )
 def test_invalid_options(kwargs, match):
     with pytest.raises(ParameterError, match=match):
         Stepper(PAPER, **kwargs)
+    with pytest.raises(ParameterError, match="`mu_board` must be >= 0"):
+        Stepper(PAPER, period=0.01, limits=Limits(mu_board=-1.0))
 
 
 def test_invalid_shapes():

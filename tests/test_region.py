@@ -31,12 +31,14 @@ from equilibrist.region import (
 )
 from equilibrist.region.tasks import scan_grid
 from equilibrist.region.theory import reduced, slab_lines
-from equilibrist.sim import Outcome, simulate
+from equilibrist.sim import Outcome, Sampling, simulate
 
 from .conftest import robots
 
 P = RobotParams()
-CFG = RunConfig(params=P, gains=tuple(paper_slow_gains()), duration=4.0, dt=2e-3, rate=250.0)
+CFG = RunConfig(
+    params=P, gains=tuple(paper_slow_gains()), duration=4.0, sampling=Sampling(dt=2e-3, rate=250.0)
+)
 
 
 # ------------------------------------------------------------------------- theory
@@ -262,7 +264,9 @@ def test_slice_rejects_bad_axes():
 
 
 def test_bisection_brackets_the_boundary():
-    cfg = RunConfig(params=P, gains=tuple(paper_slow_gains()), duration=40.0, dt=1e-3, rate=1000.0)
+    cfg = RunConfig(
+        params=P, gains=tuple(paper_slow_gains()), duration=40.0, sampling=Sampling(rate=1000.0)
+    )
     dirs = np.eye(6)[[0, 1]]
     res = largest_recoverable(
         cfg, dirs, s_max=[0.01, 0.2], n_scan=16, tolerance=1e-3, progress=False
@@ -469,8 +473,10 @@ _FAST = ["--duration", "4", "--dt", "0.002", "--rate", "250", "--no-progress"]
         (["region", "slice", "--base", "beta=0"], "`--base` sets beta, which is the `--y`"),
         (["region", "slice", "--base", "phi_dot=1,phi_dot=2"], "`phi_dot` is given twice"),
         (["region", "slice", "--x", "beta:0:1:3"], "`--x` and `--y` must be different"),
-        (["region", "table", "--controllers", ""], "`--controllers` must name at least one"),
-        (["region", "table", "--controllers", ";;"], "`--controllers` must name at least one"),
+        (["region", "table", "--controllers", ""], "argument --controllers: expected"),
+        (["region", "table", "--controllers", ",,"], "argument --controllers: expected"),
+        (["region", "table", "--controllers", "mpc"], "argument --controllers: expected"),
+        (["region", "table", "--controller", "lqr"], "unrecognized arguments: --controller"),
     ],
 )
 def test_cli_mistakes_are_one_line(tmp_path, capsys, argv, fragment):
@@ -509,14 +515,14 @@ def test_cli_default_out_holds_several_runs_and_resumes(tmp_path, capsys, monkey
     small = ["region", "slice", "--y", "beta:-0.1:0.1:3", *_FAST]
     assert main([*small, "--x", "alpha:-0.006:0.006:4"]) == 0
     assert main([*small, "--x", "alpha:-0.004:0.004:5"]) == 0  # used to fail: other run
-    runs = sorted((tmp_path / "equilibrist-region" / "chunks").iterdir())
+    runs = sorted((tmp_path / "region-out" / "chunks").iterdir())
     assert len(runs) == 2
     before = {p: p.stat().st_mtime_ns for r in runs for p in r.glob("chunk-*.npy")}
     assert main([*small, "--x", "alpha:-0.006:0.006:4"]) == 0  # the same run: resumed
     after = {p: p.stat().st_mtime_ns for r in runs for p in r.glob("chunk-*.npy")}
     assert before == after
     out = capsys.readouterr().out
-    assert out.count("wrote equilibrist-region/slice.csv") == 3
+    assert out.count("wrote region-out/slice.csv") == 3
 
 
 def test_cli_bisect_prints_and_stores_the_bracket(tmp_path, capsys):

@@ -12,12 +12,13 @@ import stat
 import numpy as np
 import pytest
 
-from equilibrist import RobotParams
+from equilibrist import RobotParams, fileio
 from equilibrist.cli import main
 from equilibrist.errors import OutputError, ParameterError
+from equilibrist.model.contact import board_clearance
+from equilibrist.sim import Sampling
 from equilibrist.sim import io as sim_io
-from equilibrist.sim.contact import board_clearance
-from equilibrist.sim.engine import DEFAULT_BOARD_HALF_LENGTH, MAX_STEPS, validated_run_options
+from equilibrist.sim.options import DEFAULT_BOARD_HALF_LENGTH, MAX_STEPS, plan_run
 
 PAPER = RobotParams()
 #: Short and cheap runs unless a test says otherwise.
@@ -52,8 +53,8 @@ def _files(folder):
 @pytest.mark.parametrize(
     ("argv", "option"),
     [
-        (["--duration", "1", "--dt", "1e-12"], "`--dt`"),  # 1e12 steps: was a MemoryError
-        (["--duration", "1", "--dt", "1e-320"], "`--dt`"),  # duration/dt overflows
+        (["--duration", "1", "--dt", "1e-12"], "`--duration`"),  # 1e12 steps: was a MemoryError
+        (["--duration", "1", "--dt", "1e-320"], "`--duration`"),  # duration/dt overflows
         (["--duration", "1", "--rate", "1e-300"], "`--rate`"),  # was an OverflowError
         (["--duration", "1", "--rate", "0.5"], "`--rate`"),  # a 2 s period in a 1 s run
         (["--duration", "1", "--rate", "10", "--delay", "10"], "`--delay`"),
@@ -90,34 +91,22 @@ def test_default_save_every_follows_a_short_run(tmp_path, capsys):
 
 
 def test_library_bounds_name_the_option():
-    opts = dict(
-        quantization=0.0,
-        board_half_length=0.5,
-        mu_board=0.8,
-        mu_floor=0.8,
-        converge_tol=1e-3,
-        converge_tol_phi_dot=1e-2,
-        hold_time=0.5,
-        fall_angle=math.pi / 2,
-        diverge_limit=1e6,
-    )
-    ok = validated_run_options(dt=1e-3, duration=1.0, rate=10.0, delay=9, save_every=1000, **opts)
+    ok = plan_run(1.0, Sampling(rate=10.0, delay=9), save_every=1000)
     assert (ok.n_steps, ok.ctrl_every, ok.n_save) == (1000, 100, 2)
     cases = [
-        (dict(dt=1.0 / MAX_STEPS / 2, duration=1.0, rate=None, delay=0, save_every=None), "dt"),
-        (dict(dt=1e-30, duration=0.0, rate=1e-300, delay=0, save_every=None), "rate"),
-        (dict(dt=1e-3, duration=1.0, rate=10.0, delay=10, save_every=None), "delay"),
-        (dict(dt=1e-3, duration=1.0, rate=None, delay=0, save_every=1001), "save_every"),
+        (lambda: plan_run(1.0, Sampling(dt=1.0 / MAX_STEPS / 2)), "duration"),
+        (lambda: Sampling(dt=1e-30, rate=1e-300), "rate"),
+        (lambda: plan_run(1.0, Sampling(rate=10.0, delay=10)), "delay"),
+        (lambda: plan_run(1.0, Sampling(), save_every=1001), "save_every"),
     ]
-    for kwargs, name in cases:
+    for make, name in cases:
         with pytest.raises(ParameterError, match=f"`{name}` must be") as info:
-            validated_run_options(**kwargs, **opts)
+            make()
         assert info.value.field == name
     # the record memory grows with the number of trajectories
-    many = dict(dt=1e-3, duration=1.0, rate=None, delay=0, save_every=1)
-    validated_run_options(**many, **opts, n_trajectories=1000)
+    plan_run(1.0, Sampling(), save_every=1, n_trajectories=1000)
     with pytest.raises(ParameterError, match="`save_every` must be >= 12 ") as info:
-        validated_run_options(**many, **opts, n_trajectories=500_000)
+        plan_run(1.0, Sampling(), save_every=1, n_trajectories=500_000)
     assert "GiB" in str(info.value)
 
 
@@ -171,6 +160,7 @@ def test_empty_out_is_an_error(tmp_path, capsys, monkeypatch):
         (["--measurement", "", "--rate", "100"], "`--measurement`"),
         (["--estimator", "", "--rate", "100"], "`--estimator`"),
         (["--controller", ""], "`--controller`"),
+        (["--controller", "lqr,mpc"], "`--controller`"),
     ],
 )
 def test_empty_values_are_errors(tmp_path, capsys, argv, option):
@@ -180,10 +170,16 @@ def test_empty_values_are_errors(tmp_path, capsys, argv, option):
 
 
 def test_failed_write_leaves_nothing(tmp_path, capsys, monkeypatch):
-    def full_disk(batch, path, **kwargs):
-        raise OSError(28, "No space left on device")
+    real = os.fsync
+    calls = []
 
-    monkeypatch.setattr(sim_io, "write_summary", full_disk)
+    def full_disk(fd):
+        calls.append(fd)
+        if len(calls) == 3:  # the third file of the set
+            raise OSError(28, "No space left on device")
+        return real(fd)
+
+    monkeypatch.setattr(os, "fsync", full_disk)
     out = tmp_path / "a" / "run"
     _assert_one_line_error(
         *_run(capsys, "simulate", *FAST, "--out", str(out)), "`--out`", "No space left"
@@ -193,15 +189,20 @@ def test_failed_write_leaves_nothing(tmp_path, capsys, monkeypatch):
 
 def test_failed_write_keeps_the_files_it_did_not_reach(tmp_path, capsys, monkeypatch):
     (tmp_path / "summary.json").write_text("old")
-    monkeypatch.setattr(
-        sim_io, "write_npz", lambda batch, path: (_ for _ in ()).throw(OSError(5, "I/O error"))
-    )
+    real_replace = os.replace
+
+    def replace(src, dst):
+        if str(dst).endswith("trajectory.npz"):
+            raise OSError(5, "I/O error")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", replace)
     _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", str(tmp_path)), "`--out`")
     assert _files(tmp_path) == ["summary.json"]
     assert (tmp_path / "summary.json").read_text() == "old"
 
 
-def test_write_together_removes_what_it_renamed(tmp_path, monkeypatch):
+def test_write_files_removes_what_it_renamed(tmp_path, monkeypatch):
     """A rename that fails after another succeeded: the renamed file goes again."""
     real_replace = os.replace
     calls = []
@@ -212,15 +213,30 @@ def test_write_together_removes_what_it_renamed(tmp_path, monkeypatch):
             raise OSError(13, "Permission denied")
         return real_replace(src, dst)
 
-    jobs = [
-        (tmp_path / "a.txt", lambda p: p.write_text("a")),
-        (tmp_path / "b.txt", lambda p: p.write_text("b")),
-        (tmp_path / "c.txt", lambda p: p.write_text("c")),
-    ]
     monkeypatch.setattr(os, "replace", replace)
+    files = {tmp_path / n: n.encode() for n in ("a.txt", "b.txt", "c.txt")}
     with pytest.raises(OutputError, match=r"b\.txt"):
-        sim_io.write_together(jobs)
+        fileio.write_files(files)
     assert _files(tmp_path) == []
+
+
+def test_a_short_write_is_detected_and_nothing_is_committed(tmp_path, monkeypatch):
+    """A full disk that truncates silently: the size check refuses to rename it."""
+    real_fstat = os.fstat
+
+    class Short:
+        def __init__(self, st):
+            self._st = st
+
+        def __getattr__(self, name):
+            return self._st.st_size // 2 if name == "st_size" else getattr(self._st, name)
+
+    monkeypatch.setattr(os, "fstat", lambda fd: Short(real_fstat(fd)))
+    (tmp_path / "chunk.npy").write_bytes(b"old")
+    with pytest.raises(OutputError, match=r"of 4096 bytes reached the disk"):
+        fileio.write_files({tmp_path / "chunk.npy": bytes(4096)})
+    assert (tmp_path / "chunk.npy").read_bytes() == b"old"
+    assert _files(tmp_path) == ["chunk.npy"]
 
 
 def test_io_writer_into_uncreatable_folder_is_output_error(tmp_path):
@@ -231,7 +247,7 @@ def test_io_writer_into_uncreatable_folder_is_output_error(tmp_path):
     b = simulate(
         PAPER, [0.002, 0, 0, 0, 0, 0], gains=paper_slow_gains(PAPER), duration=0.05, save_every=10
     )
-    with pytest.raises(OutputError, match="cannot create folder"):
+    with pytest.raises(OutputError, match="cannot create output folder"):
         sim_io.write_csv(b, tmp_path / "file" / "sub" / "x.csv")
     assert _files(tmp_path) == ["file"]
 

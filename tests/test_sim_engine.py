@@ -10,82 +10,23 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from equilibrist.analysis.camera import MeasurementErrors
 from equilibrist.design.paper import paper_slow_gains
 from equilibrist.errors import ParameterError
-from equilibrist.model.dynamics import accelerations, kinetic_energy, rhs, total_energy
+from equilibrist.model.dynamics import kinetic_energy, total_energy
 from equilibrist.model.linear import closed_loop_matrix, voltage_state_space
 from equilibrist.params import RobotParams
-from equilibrist.sim import Outcome, contact_forces, simulate, simulate_reference
-from equilibrist.sim.engine import compiled_contact_forces, compiled_rhs, params_matrix
+from equilibrist.sim import Convergence, Limits, Outcome, Sampling, simulate, simulate_reference
+
+from .conftest import scaled_robots
 
 PAPER = RobotParams()
 K_SLOW = paper_slow_gains(PAPER)
-IDEAL = {"board_half_length": math.inf, "mu_board": math.inf, "mu_floor": math.inf}
+IDEAL = Limits(board_half_length=math.inf, mu_board=math.inf, mu_floor=math.inf)
 REDUCED = [0, 1, 3, 4, 5]
 
 
-def _robots(rng: np.random.Generator, n: int) -> list[RobotParams]:
-    """Section 7 robot with every parameter scaled by a random factor in [0.5, 2]."""
-    out = []
-    for _ in range(n):
-        kw = {
-            f.name: getattr(PAPER, f.name) * rng.uniform(0.5, 2.0)
-            for f in dataclasses.fields(PAPER)
-        }
-        out.append(RobotParams(**kw))
-    return out
-
-
-# ---------------------------------------------------------------- transcription
-
-
-def test_compiled_rhs_equals_model_rhs(rng):
-    # one physics definition: the kernel is a transcription of model.dynamics.rhs
-    robots = _robots(rng, 20)
-    X = rng.normal(scale=[0.5, 0.5, 1.0, 2.0, 2.0, 20.0], size=(20, 6))
-    U = rng.uniform(-12, 12, 20)
-    ref = np.array([rhs(p, x, u) for p, x, u in zip(robots, X, U, strict=True)])
-    got = compiled_rhs(params_matrix(robots, 20), X, U)
-    # 1e-12 relative to the size of each row: a few ulps of the summed terms
-    scale = np.abs(ref).max(axis=1, keepdims=True)
-    assert np.all(np.abs(got - ref) <= 1e-12 * scale)
-
-
-def test_compiled_contact_forces_equal_numpy(rng):
-    robots = _robots(rng, 20)
-    X = rng.normal(scale=[0.3, 0.3, 1.0, 1.0, 1.0, 10.0], size=(20, 6))
-    U = rng.uniform(-12, 12, 20)
-    ref = np.array(
-        [np.stack(contact_forces(p, x, u)) for p, x, u in zip(robots, X, U, strict=True)]
-    )
-    got = compiled_contact_forces(params_matrix(robots, 20), X, U)
-    scale = np.abs(ref).max(axis=1, keepdims=True)
-    assert np.all(np.abs(got - ref) <= 1e-12 * scale)
-
-
-def test_contact_forces_static_equilibrium():
-    p = PAPER
-    f = contact_forces(p, np.zeros(6), 0.0)
-    g = p.g
-    assert f.normal_board == pytest.approx((p.M + p.m) * g, rel=1e-14)
-    assert f.normal_floor == pytest.approx((p.M + p.m + p.m0) * g, rel=1e-14)
-    assert abs(f.tangential_board) < 1e-13
-    assert abs(f.tangential_floor) < 1e-13
-    # the kernel agrees
-    k = compiled_contact_forces(p, np.zeros(6), 0.0)[0]
-    np.testing.assert_allclose(k, [(p.M + p.m) * g, 0, (p.M + p.m + p.m0) * g, 0], atol=1e-12)
-
-
-def test_contact_forces_satisfy_cylinder_torque_balance(rng):
-    # independent of how the forces were computed: J0 psi'' = R (T_board + T_floor)
-    p = PAPER
-    X = rng.normal(scale=[0.3, 0.3, 1.0, 1.0, 1.0, 10.0], size=(50, 6))
-    U = rng.uniform(-12, 12, 50)
-    f = contact_forces(p, X, U)
-    acc = accelerations(p, X, U)
-    lhs = p.J0 * (acc[:, 0] - acc[:, 1])
-    rhs_ = p.R * (f.tangential_board + f.tangential_floor)
-    np.testing.assert_allclose(lhs, rhs_, rtol=1e-9, atol=1e-11 * np.abs(f.normal_floor).max())
+_robots = scaled_robots
 
 
 # ---------------------------------------------------------------- accuracy
@@ -95,7 +36,7 @@ X_SMOOTH = np.array([0.002, 0.0, 0.0, 0.0, 0.0, 0.0])  # u stays below u0: smoot
 
 
 def test_smooth_run_is_unsaturated():
-    b = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=2.0, save_every=1, **IDEAL)
+    b = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=2.0, save_every=1, limits=IDEAL)
     assert np.abs(b.trajectory()["u"]).max() < 0.9 * PAPER.u0
 
 
@@ -105,7 +46,9 @@ def test_rk4_convergence_order():
     dts = np.array([0.04, 0.02, 0.01, 0.005])
     errs = [
         np.abs(
-            simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=2.0, dt=dt, **IDEAL).final_state[0]
+            simulate(
+                PAPER, X_SMOOTH, gains=K_SLOW, duration=2.0, sampling=Sampling(dt=dt), limits=IDEAL
+            ).final_state[0]
             - x_ref
         ).max()
         for dt in dts
@@ -116,7 +59,7 @@ def test_rk4_convergence_order():
 
 def test_agrees_with_solve_ivp():
     ref = simulate_reference(PAPER, X_SMOOTH, gains=K_SLOW, duration=5.0, rtol=1e-11)
-    b = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=5.0, dt=1e-3, **IDEAL)
+    b = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=5.0, limits=IDEAL)
     assert ref.status == 0
     # RK4 at dt = 1e-3: error ~ (|lambda| dt)^4 |x| ~ 1e-10 |x|, with |phi'| ~ 10 rad/s
     np.testing.assert_allclose(b.final_state[0], ref.states[-1], rtol=0, atol=1e-8)
@@ -132,7 +75,7 @@ def test_energy_conserved_without_drive():
     v *= 0.05 / np.abs(v[:2]).max()
     x0 = np.zeros(6)
     x0[REDUCED] = v
-    b = simulate(p, x0, gains=np.zeros(5), duration=2.0, dt=1e-3, save_every=1, **IDEAL)
+    b = simulate(p, x0, gains=np.zeros(5), duration=2.0, save_every=1, limits=IDEAL)
     assert b.outcome[0] == Outcome.TIMEOUT
     tr = b.trajectory()
     X = np.stack([tr[c] for c in ("alpha", "beta", "phi", "alpha_dot", "beta_dot", "phi_dot")], 1)
@@ -153,7 +96,7 @@ def test_small_amplitude_agrees_with_linear_model():
     for eps in (1e-4, 2e-4):
         x0 = np.zeros(6)
         x0[0] = eps
-        b = simulate(PAPER, x0, gains=K_SLOW, duration=t, **IDEAL)
+        b = simulate(PAPER, x0, gains=K_SLOW, duration=t, limits=IDEAL)
         lin = expm(A_cl * t) @ x0[REDUCED]
         errs.append(np.abs(b.final_state[0, REDUCED] - lin).max())
     # (1.6) is odd under (alpha, beta, rates) -> -(...), so the nonlinear remainder is
@@ -168,7 +111,7 @@ def test_batch_equals_single_runs(rng):
     X0[:, 0] = rng.uniform(-0.003, 0.003, 6)
     X0[:, 3] = rng.uniform(-0.01, 0.01, 6)
     K = np.array([paper_slow_gains(p) for p in robots])
-    kw = {"duration": 3.0, "rate": 200.0, "delay": 1, "quantization": 0.01}
+    kw = {"duration": 3.0, "sampling": Sampling(rate=200.0, delay=1, quantization=0.01)}
     batch = simulate(robots, X0, gains=K, **kw)
     for i in range(6):
         one = simulate(robots[i], X0[i], gains=K[i], **kw)
@@ -215,24 +158,38 @@ def test_large_push_ends_on_the_floor():
 
 
 def test_large_push_falls_with_infinite_board():
-    b = simulate(PAPER, [0.5, 0, 0, 0, 0, 0], gains=K_SLOW, duration=10.0, fall_angle=1.0, **IDEAL)
+    b = simulate(
+        PAPER,
+        [0.5, 0, 0, 0, 0, 0],
+        gains=K_SLOW,
+        duration=10.0,
+        limits=dataclasses.replace(IDEAL, fall_angle=1.0),
+    )
     assert b.outcome[0] == Outcome.FALLEN
     assert abs(b.final_state[0, 0]) >= 1.0
     # without the fall threshold the model breaks down by losing contact first
-    b = simulate(PAPER, [0.5, 0, 0, 0, 0, 0], gains=K_SLOW, duration=10.0, **IDEAL)
+    b = simulate(PAPER, [0.5, 0, 0, 0, 0, 0], gains=K_SLOW, duration=10.0, limits=IDEAL)
     assert b.outcome[0] == Outcome.LIFT
 
 
 def test_slip_with_little_friction():
-    b = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=5.0, mu_board=1e-4)
+    b = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=5.0, limits=Limits(mu_board=1e-4))
     assert b.outcome[0] == Outcome.SLIP
     # at rest nothing slips however small mu is: friction is 0 in equilibrium (test above)
-    b = simulate(PAPER, np.zeros(6), gains=K_SLOW, duration=1.0, mu_board=0.0, mu_floor=0.0)
+    b = simulate(
+        PAPER, np.zeros(6), gains=K_SLOW, duration=1.0, limits=Limits(mu_board=0.0, mu_floor=0.0)
+    )
     assert b.outcome[0] == Outcome.CONVERGED
 
 
 def test_rolled_off_and_diverged():
-    b = simulate(PAPER, [0, 2.1, 0, 0, 0, 0], gains=K_SLOW, duration=1.0, board_half_length=0.1)
+    b = simulate(
+        PAPER,
+        [0, 2.1, 0, 0, 0, 0],
+        gains=K_SLOW,
+        duration=1.0,
+        limits=Limits(board_half_length=0.1),
+    )
     assert b.outcome[0] == Outcome.ROLLED_OFF and b.t_event[0] == 0.0
     b = simulate(PAPER, [0, 0, 0, 0, 0, 1e7], gains=K_SLOW, duration=1.0)
     assert b.outcome[0] == Outcome.DIVERGED
@@ -244,17 +201,23 @@ def test_failed_trajectories_are_data():
     X0[2, 5] = 1e7
     b = simulate(PAPER, X0, gains=K_SLOW, duration=30.0)
     assert b.outcome_names == ["converged", "floor", "diverged"]
-    assert sum(b.counts().values()) == 3
+    counts = b.counts()
+    assert counts["converged"] == counts["floor"] == counts["diverged"] == 1
+    assert counts["timeout"] == counts["fallen"] == 0
+    # the diverged start stops at once, the floor within the fall, convergence later
+    assert b.t_event[2] == 0.0 < b.t_event[1] < 2.0 < b.t_event[0]
 
 
 # ---------------------------------------------------------------- sampled data
 
 
 def test_fast_sampling_approaches_continuous():
-    cont = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=3.0, **IDEAL)
+    cont = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=3.0, limits=IDEAL)
     diffs = []
     for rate in (250.0, 500.0, 1000.0):
-        s = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=3.0, rate=rate, **IDEAL)
+        s = simulate(
+            PAPER, X_SMOOTH, gains=K_SLOW, duration=3.0, sampling=Sampling(rate=rate), limits=IDEAL
+        )
         diffs.append(np.abs(s.final_state[0] - cont.final_state[0]).max())
     # zero-order hold is first order in the control period
     assert diffs[0] / diffs[1] == pytest.approx(2.0, rel=0.15)
@@ -267,9 +230,7 @@ def test_zero_order_hold_delay_and_quantization():
         X_SMOOTH,
         gains=K_SLOW,
         duration=1.0,
-        rate=100.0,
-        delay=2,
-        quantization=0.05,
+        sampling=Sampling(rate=100.0, delay=2, quantization=0.05),
         save_every=1,
     )
     tr = b.trajectory()
@@ -287,7 +248,9 @@ def test_zero_order_hold_delay_and_quantization():
 
 
 def test_long_delay_destabilizes():
-    b = simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=30.0, rate=100.0, delay=30)
+    b = simulate(
+        PAPER, X_SMOOTH, gains=K_SLOW, duration=30.0, sampling=Sampling(rate=100.0, delay=30)
+    )
     assert b.outcome[0] not in (Outcome.CONVERGED, Outcome.TIMEOUT)
 
 
@@ -300,9 +263,9 @@ def test_measurement_bias_leaves_flywheel_spinning():
         np.zeros(6),
         gains=K_SLOW,
         duration=40.0,
-        measurement_bias=bias,
-        converge_tol=0.0,
-        **IDEAL,
+        errors=MeasurementErrors(d_alpha=bias[0], d_beta=bias[1], dbar_phi=bias[4]),
+        convergence=Convergence(tol=0.0),
+        limits=IDEAL,
     )
     A_u, B_u = voltage_state_space(PAPER)
     x_star = -np.linalg.solve(A_u + B_u @ K_SLOW[None, :], B_u[:, 0] * (K_SLOW @ bias))
@@ -315,25 +278,40 @@ def test_measurement_bias_leaves_flywheel_spinning():
 
 
 @pytest.mark.parametrize(
-    ("kw", "name"),
+    ("make", "name"),
     [
-        ({"dt": -1e-3}, "dt"),
-        ({"duration": 1.0005}, "duration"),
-        ({"rate": 300.0}, "rate"),
-        ({"delay": 2}, "delay"),
-        ({"quantization": -1.0}, "quantization"),
-        ({"board_half_length": 0.0}, "board_half_length"),
-        ({"mu_board": -0.1}, "mu_board"),
-        ({"save_every": 0}, "save_every"),
-        ({"gains": [1.0, 2.0]}, "gains"),
-        ({"measurement_bias": [0.0]}, "measurement_bias"),
+        (lambda: Sampling(dt=-1e-3), "dt"),
+        (lambda: Sampling(rate=300.0), "rate"),
+        (lambda: Sampling(delay=2), "delay"),
+        (lambda: Sampling(quantization=-1.0), "quantization"),
+        (lambda: Limits(board_half_length=0.0), "board_half_length"),
+        (lambda: Limits(mu_board=-0.1), "mu_board"),
+        (lambda: Limits(fall_angle=2.0), "fall_angle"),
+        (lambda: Convergence(hold_time=math.inf), "hold_time"),
+        (lambda: simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=1.0005), "duration"),
+        (lambda: simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=1.0, save_every=0), "save_every"),
+        (lambda: simulate(PAPER, X_SMOOTH, gains=[1.0, 2.0], duration=1.0), "gains"),
+        (lambda: simulate(PAPER, X_SMOOTH, gains=K_SLOW, duration=1.0, errors=[1.0]), "errors"),
     ],
 )
-def test_bad_options_raise_parameter_error(kw, name):
-    args = {"gains": K_SLOW, "duration": 1.0} | kw
+def test_bad_options_raise_parameter_error(make, name):
     with pytest.raises(ParameterError, match=f"`{name}`") as info:
-        simulate(PAPER, X_SMOOTH, **args)
+        make()
     assert info.value.field == name
+
+
+def test_option_groups_spell_fields_as_the_caller_does():
+    # a command line passes its spelling; the message then names what the user typed
+    with pytest.raises(ParameterError, match="`--rate` must be such that") as info:
+        Sampling(dt=1e-3, rate=300.0, spelling={"rate": "--rate", "dt": "--dt"})
+    assert info.value.field == "--rate" and "`--dt` = 0.001" in str(info.value)
+
+
+def test_too_many_steps_blame_the_duration():
+    from equilibrist.sim.options import plan_run
+
+    with pytest.raises(ParameterError, match="`duration` must be at most 1,000,000,000 steps"):
+        plan_run(1e9, Sampling(dt=1e-3))
 
 
 def test_bad_shapes_raise_parameter_error():
@@ -341,3 +319,12 @@ def test_bad_shapes_raise_parameter_error():
         simulate(PAPER, np.zeros(5), gains=K_SLOW, duration=1.0)
     with pytest.raises(ParameterError, match="`params`"):
         simulate(np.zeros((2, 3)), np.zeros((2, 6)), gains=K_SLOW, duration=1.0)
+
+
+def test_per_trajectory_parameters_are_readable_by_name(rng):
+    robots = _robots(rng, 3)
+    b = simulate(robots, np.zeros((3, 6)), gains=K_SLOW, duration=0.01)
+    np.testing.assert_array_equal(b.param("c2"), [p.c2 for p in robots])
+    assert b.robot(1) == robots[1]
+    with pytest.raises(ParameterError, match="`name` must be one of"):
+        b.param("mass")

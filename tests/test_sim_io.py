@@ -1,19 +1,18 @@
-"""Simulation outputs (NPZ, CSV, JSON, PNG) and the ``simulate`` CLI hook."""
+"""Simulation outputs (NPZ, CSV, JSON, PNG) and the ``simulate`` command."""
 
 from __future__ import annotations
 
-import argparse
 import csv
+import io
 import json
 
 import numpy as np
 import pytest
 
+from equilibrist.cli import main
 from equilibrist.design.paper import paper_slow_gains
-from equilibrist.errors import ParameterError
 from equilibrist.params import RobotParams
 from equilibrist.sim import simulate
-from equilibrist.sim.cli import register, run
 from equilibrist.sim.io import TABLE_COLUMNS, trajectory_table, write_csv, write_npz, write_summary
 
 PAPER = RobotParams()
@@ -55,7 +54,7 @@ def test_csv_npz_json_roundtrip(batch, tmp_path):
     assert list(z["outcome_names"][z["outcome"]]) == ["timeout", "floor"]
     s = json.loads(write_summary(batch, tmp_path / "s.json").read_text())
     assert s["counts"]["floor"] == 1 and s["counts"]["timeout"] == 1
-    assert s["options"]["board_half_length"] == 0.5
+    assert s["options"]["limits"]["board_half_length"] == 0.5
     # atomic writes leave no temporary files behind
     assert sorted(x.name for x in tmp_path.rglob("*") if x.is_file()) == [
         "b.npz",
@@ -64,46 +63,37 @@ def test_csv_npz_json_roundtrip(batch, tmp_path):
     ]
 
 
-def test_plot_writes_png(batch, tmp_path):
-    pytest.importorskip("matplotlib")
-    p = batch.plot(tmp_path / "run.png", index=1)
-    assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+def test_plot_draws_the_trajectory(batch, tmp_path):
+    imageio = pytest.importorskip("imageio.v3")
+    from equilibrist.viz import batch_png, plot_run
 
-
-def _parser():
-    parent = argparse.ArgumentParser(add_help=False)
-    parser = argparse.ArgumentParser(prog="equilibrist")
-    register(parser.add_subparsers(dest="command"), parent)
-    return parser
+    path = plot_run(batch, tmp_path / "run.png", index=1)
+    img = imageio.imread(path)
+    # 8 x 10 inches at 100 dpi, five panels of curves on white
+    assert img.shape[:2] == (1000, 800)
+    ink = np.mean(img[..., :3] < 200)
+    assert 0.02 < ink < 0.5
+    # the picture is of the trajectory: another trajectory draws another picture, and
+    # the same one draws the same bytes
+    other = imageio.imread(io.BytesIO(batch_png(batch, index=0)))
+    assert np.mean(np.any(other != img, axis=-1)) > 0.01
+    assert batch_png(batch, index=1) == path.read_bytes()
 
 
 def test_cli_simulate(tmp_path, capsys):
-    args = _parser().parse_args(
-        [
-            "simulate",
-            "--duration",
-            "1",
-            "--rate",
-            "100",
-            "--delay",
-            "1",
-            "--no-plot",
-            "--out",
-            str(tmp_path),
-        ]
-    )
-    assert run(args, PAPER) == 0
+    argv = ["simulate", "--duration", "1", "--rate", "100", "--delay", "1", "--no-plot"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "outcome: timeout at t = 1.000 s" in out
-    assert (tmp_path / "trajectory.csv").exists() and (tmp_path / "summary.json").exists()
+    assert f"wrote {tmp_path / 'trajectory.csv'}" in out
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["options"]["sampling"] == {"dt": 0.001, "rate": 100.0, "delay": 1, "quantization": 0.0}
 
 
 def test_cli_explicit_gains(tmp_path):
     k = ",".join(f"{v:.17g}" for v in paper_slow_gains(PAPER))
-    args = _parser().parse_args(
-        ["simulate", f"--controller={k}", "--duration", "0.5", "--no-plot", "--out", str(tmp_path)]
-    )
-    assert run(args, PAPER) == 0
+    argv = ["simulate", f"--gains={k}", "--duration", "0.5", "--no-plot", "--out", str(tmp_path)]
+    assert main(argv) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     np.testing.assert_allclose(s["trajectories"][0]["gains"], paper_slow_gains(PAPER), rtol=1e-15)
 
@@ -112,17 +102,21 @@ def test_cli_explicit_gains(tmp_path):
     ("argv", "option"),
     [
         (["--controller", "fast"], "--controller"),
-        (["--controller", "1,2,3"], "--controller"),
+        (["--gains", "1,2,3"], "--gains"),
         (["--alpha0", "2"], "--alpha0"),
         (["--dt", "0"], "--dt"),
         (["--rate", "300"], "--rate"),
         (["--delay", "2"], "--delay"),
         (["--quantization", "20"], "--quantization"),
         (["--duration", "-1"], "--duration"),
+        (["--mu-board", "-1"], "--mu-board"),
+        (["--board-half-length", "0"], "--board-half-length"),
     ],
 )
-def test_cli_bad_options(argv, option, tmp_path):
-    args = _parser().parse_args(["simulate", *argv, "--out", str(tmp_path)])
-    with pytest.raises(ParameterError, match=f"`{option}` must be") as info:
-        run(args, PAPER)
-    assert argv[1] in str(info.value)
+def test_cli_bad_options(argv, option, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["simulate", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"`{option}` must be" in err or f"argument {option}" in err
+    assert argv[1] in err and err.count("\n") == 1
+    assert not out.exists()

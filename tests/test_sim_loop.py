@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -15,17 +14,15 @@ from equilibrist.analysis.camera import (
     bias_flywheel_speed,
     bias_flywheel_speed_paper,
 )
+from equilibrist.cli import main
 from equilibrist.design.paper import paper_fast_gains, paper_gains, paper_slow_gains
 from equilibrist.errors import ParameterError
 from equilibrist.params import RobotParams
-from equilibrist.sim import Batch, Outcome, simulate
-from equilibrist.sim.cli import register, run
+from equilibrist.sim import Batch, Convergence, Outcome, Sampling, simulate
 from equilibrist.sim.controllers import (
-    Controller,
     FiniteDifferenceFeedback,
     ObserverFeedback,
     StateFeedback,
-    limit_voltage,
 )
 from equilibrist.sim.io import write_csv, write_npz, write_summary
 from equilibrist.sim.loop import simulate_loop
@@ -33,7 +30,6 @@ from equilibrist.sim.measurement import (
     CAMERA_OUTPUTS,
     CameraMeasurement,
     IdealMeasurement,
-    Measurement,
 )
 
 PAPER = RobotParams()
@@ -56,21 +52,24 @@ def _x0(*alpha: float) -> np.ndarray:
 # ---------------------------------------------------------------- protocol, basics
 
 
-def test_provided_objects_satisfy_the_protocols():
-    for c in (
-        StateFeedback(K_SLOW),
-        FiniteDifferenceFeedback(K_SLOW, rate=100.0),
-        ObserverFeedback(PAPER, K_SLOW, rate=100.0),
-    ):
-        assert isinstance(c, Controller)
-    for m in (IdealMeasurement(), CameraMeasurement(PAPER, CAMERA)):
-        assert isinstance(m, Measurement)
-
-
-def test_limit_voltage_saturates_and_quantizes():
-    u = limit_voltage([-20.0, -11.97, 0.024, 0.026, 11.99, 20.0], 12.0, 0.05)
-    np.testing.assert_allclose(u, [-12.0, -11.95, 0.0, 0.05, 12.0, 12.0], atol=1e-12)
-    assert np.all(np.abs(limit_voltage([100.0, -100.0], 12.0, 0.7)) <= 12.0)
+def test_provided_controllers_compute_the_law_on_their_estimate():
+    x = np.array([[1e-3, -2e-2, 3e-3, -4e-2, 0.5], [0.0, 0.0, 0.0, 0.0, 0.0]])
+    sf = StateFeedback(K_SLOW)
+    sf.reset(2, rng=np.random.default_rng(0))
+    np.testing.assert_allclose(sf(0.0, x), x @ K_SLOW, rtol=1e-14)
+    # differences: the second frame's velocities are (angle change) / T
+    fd = FiniteDifferenceFeedback(K_SLOW, rate=100.0)
+    fd.reset(2, rng=np.random.default_rng(0))
+    y0 = x[:, [0, 1, 4]]
+    fd(0.0, y0)
+    y1 = y0 + np.array([[1e-4, -2e-3, 0.0]])
+    est = fd.estimate(y1)
+    np.testing.assert_allclose(est[:, 2:4], [[1e-2, -0.2], [1e-2, -0.2]], rtol=1e-9)
+    # the observer at the equilibrium, measured exactly, stays at 0 volts
+    obs = ObserverFeedback(PAPER, K_SLOW, rate=100.0)
+    obs.reset(2, rng=np.random.default_rng(0))
+    for j in range(5):
+        assert np.all(obs(0.01 * j, np.zeros((2, 3))) == 0.0)
 
 
 # ---------------------------------------------------------------- engine equality
@@ -79,34 +78,23 @@ def test_limit_voltage_saturates_and_quantizes():
 @pytest.mark.parametrize(
     "kw",
     [
-        {"rate": 1000.0, "gains": K_SLOW},
-        {"rate": 200.0, "delay": 2, "quantization": 0.05, "gains": K_MID},
+        {"sampling": Sampling(rate=1000.0), "gains": K_SLOW},
+        {"sampling": Sampling(rate=200.0, delay=2, quantization=0.05), "gains": K_MID},
         {
-            "rate": 500.0,
-            "delay": 1,
+            "sampling": Sampling(rate=500.0, delay=1),
             "measurement_bias": [1e-4, -2e-4, 0, 1e-4, 0.01],
             "gains": K_MID,
         },
     ],
 )
 def test_state_feedback_equals_compiled_engine(kw):
-    # Same RK4, same held voltage, same checks: the Python loop is the engine
+    # Same core, same held voltage, same checks: the Python loop is the engine
     x0 = _x0(0.002, 0.05, 0.15)
     x0[2, 4] = 0.3
     kw = dict(kw)
     gains = kw.pop("gains")
     bias = kw.pop("measurement_bias", None)
     scale = [2e-3, -1e-3, 0.0, 1e-2, 0.0] if bias is not None else None
-    ref = simulate(
-        PAPER,
-        x0,
-        gains=gains,
-        duration=4.0,
-        save_every=25,
-        measurement_bias=bias,
-        measurement_scale=scale,
-        **kw,
-    )
     errors = None
     if bias is not None:
         names = ("d_alpha", "d_beta", "dbar_alpha", "dbar_beta", "dbar_phi")
@@ -114,6 +102,7 @@ def test_state_feedback_equals_compiled_engine(kw):
         errors = MeasurementErrors(
             **dict(zip(names, bias, strict=True)), **dict(zip(pnames, scale, strict=True))
         )
+    ref = simulate(PAPER, x0, gains=gains, duration=4.0, save_every=25, errors=errors, **kw)
     got = simulate_loop(
         PAPER,
         x0,
@@ -126,39 +115,32 @@ def test_state_feedback_equals_compiled_engine(kw):
     assert isinstance(got, Batch)
     np.testing.assert_array_equal(got.outcome, ref.outcome)
     assert len(set(ref.outcome_names)) > 1  # the cases end differently
-    np.testing.assert_allclose(got.t_event, ref.t_event, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(got.final_state, ref.final_state, rtol=0, atol=1e-10)
+    # with errors the loop measures x + bias + p x, the engine folds them into the
+    # gains: the same law summed in another order, equal to rounding
+    tol = 0.0 if errors is None else 1e-9
+    np.testing.assert_allclose(got.t_event, ref.t_event, rtol=0, atol=tol)
+    np.testing.assert_allclose(got.final_state, ref.final_state, rtol=0, atol=tol)
     np.testing.assert_array_equal(np.isnan(got.records), np.isnan(ref.records))
-    np.testing.assert_allclose(got.records, ref.records, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.records, ref.records, rtol=0, atol=tol)
     np.testing.assert_array_equal(got.gains, ref.gains)
 
 
 def test_convergence_matches_engine():
     # a converged outcome: t_event is the entry into the ball, as in the engine
-    kw = {"duration": 3.0, "rate": 1000.0, "converge_tol": 0.05, "converge_tol_phi_dot": 1.0}
-    ref = simulate(PAPER, _x0(0.002), gains=K_SLOW, hold_time=0.2, **kw)
-    got = simulate_loop(PAPER, _x0(0.002), StateFeedback(K_SLOW), hold_time=0.2, **kw)
+    conv = Convergence(tol=0.05, tol_phi_dot=1.0, hold_time=0.2)
+    kw = {"duration": 3.0, "sampling": Sampling(rate=1000.0), "convergence": conv}
+    ref = simulate(PAPER, _x0(0.002), gains=K_SLOW, **kw)
+    got = simulate_loop(PAPER, _x0(0.002), StateFeedback(K_SLOW), **kw)
     assert ref.outcome_names == got.outcome_names == ["converged"]
     assert got.t_event[0] == pytest.approx(ref.t_event[0], abs=1e-12)
     np.testing.assert_allclose(got.final_state, ref.final_state, atol=1e-10)
 
 
-def test_numpy_backend_equals_compiled():
-    # one physics: the numpy model (1.6) and the compiled kernel give the same run
-    x0 = _x0(0.002, 0.12)
-    kw = {"duration": 1.5, "rate": 200.0, "save_every": 10}
-    a = simulate_loop(PAPER, x0, StateFeedback(K_MID), backend="compiled", **kw)
-    b = simulate_loop(PAPER, x0, StateFeedback(K_MID), backend="numpy", **kw)
-    np.testing.assert_array_equal(a.outcome, b.outcome)
-    np.testing.assert_allclose(a.final_state, b.final_state, atol=1e-11)
-    np.testing.assert_allclose(a.records, b.records, atol=1e-9)
-
-
 def test_slow_gains_fall_at_200_hz():
     # why K_MID: the section 7 slow gains need a faster loop even with exact states
-    ref = simulate(PAPER, _x0(0.002), gains=K_SLOW, duration=8.0, rate=200.0)
+    ref = simulate(PAPER, _x0(0.002), gains=K_SLOW, duration=8.0, sampling=Sampling(rate=200.0))
     assert ref.outcome_names == ["floor"]
-    ok = simulate(PAPER, _x0(0.002), gains=K_MID, duration=8.0, rate=200.0)
+    ok = simulate(PAPER, _x0(0.002), gains=K_MID, duration=8.0, sampling=Sampling(rate=200.0))
     assert ok.outcome_names == ["converged"]
 
 
@@ -175,7 +157,7 @@ def test_perfect_camera_equals_ideal_angle_sensors(estimator):
         return ObserverFeedback(PAPER, K_MID, rate=200.0)
 
     x0 = _x0(0.002, 0.03)
-    kw = {"duration": 3.0, "rate": 200.0}
+    kw = {"duration": 3.0, "sampling": Sampling(rate=200.0)}
     cam = simulate_loop(PAPER, x0, controller(), measurement=CameraMeasurement(PAPER, CAMERA), **kw)
     ideal = simulate_loop(PAPER, x0, controller(), measurement=ANGLES, **kw)
     np.testing.assert_array_equal(cam.outcome, ideal.outcome)
@@ -187,7 +169,7 @@ def test_camera_errors_equal_ideal_with_the_same_errors():
     errors = MeasurementErrors(
         d_alpha=1e-4, d_beta=-3e-4, dp_alpha=0.02, dp_beta=-0.01, dbar_phi=0.02, dpbar_phi=1e-3
     )
-    kw = {"duration": 2.0, "rate": 200.0}
+    kw = {"duration": 2.0, "sampling": Sampling(rate=200.0)}
     x0 = _x0(0.002)
     cam = simulate_loop(
         PAPER,
@@ -239,10 +221,8 @@ def test_camera_misalignment_leaves_the_corrected_65_flywheel_speed():
         FiniteDifferenceFeedback(K_FAST, rate=rate),
         measurement=meas,
         duration=2.5,
-        dt=1 / rate,
-        rate=rate,
-        converge_tol_phi_dot=math.inf,
-        hold_time=10.0,
+        sampling=Sampling(dt=1 / rate, rate=rate),
+        convergence=Convergence(tol_phi_dot=math.inf, hold_time=10.0),
     )
     assert b.outcome_names == ["timeout"]
     x = b.final_state[0]
@@ -285,7 +265,7 @@ def _noisy_run(seed: int, meas_seed: int) -> Batch:
         ctl,
         measurement=meas,
         duration=1.0,
-        rate=200.0,
+        sampling=Sampling(rate=200.0),
         seed=seed,
         save_every=20,
     )
@@ -308,7 +288,7 @@ def test_measurement_object_reused_gives_the_same_run():
             FiniteDifferenceFeedback(K_MID, rate=200.0),
             measurement=meas,
             duration=0.5,
-            rate=200.0,
+            sampling=Sampling(rate=200.0),
         )
         for _ in range(2)
     ]
@@ -333,7 +313,7 @@ def test_observer_recovers_with_noise_where_differences_chatter():
     # noise into volts of chatter (k3 sqrt(2) sigma_alpha / T ~ 5 V)
     meas = CameraMeasurement(PAPER, CAMERA, noise_std=1e-4, encoder_noise_std=0.01, seed=11)
     sa, sb = meas.angle_noise_std()
-    kw = {"measurement": meas, "duration": 8.0, "rate": 200.0, "save_every": 5}
+    kw = {"measurement": meas, "duration": 8.0, "sampling": Sampling(rate=200.0), "save_every": 5}
     obs = simulate_loop(
         PAPER,
         _x0(0.002),
@@ -360,9 +340,7 @@ def test_observer_with_delay_recovers():
         ctl,
         measurement=meas,
         duration=8.0,
-        rate=200.0,
-        delay=1,
-        quantization=0.01,
+        sampling=Sampling(rate=200.0, delay=1, quantization=0.01),
     )
     assert b.outcome_names in (["timeout"], ["converged"])
     assert abs(b.final_state[0, 0]) < 1e-3
@@ -389,13 +367,22 @@ class Bangbang:
 
 def test_custom_controller_is_accepted():
     ctl = Bangbang(K_MID)
-    b = simulate_loop(PAPER, _x0(0.002, 0.01), ctl, duration=2.0, rate=100.0, seed=4)
+    b = simulate_loop(
+        PAPER, _x0(0.002, 0.01), ctl, duration=2.0, sampling=Sampling(rate=100.0), seed=4
+    )
     assert ctl.calls == 201  # samples at 0, 0.01, ..., 2.0
-    ref = simulate_loop(PAPER, _x0(0.002, 0.01), StateFeedback(K_MID), duration=2.0, rate=100.0)
+    ref = simulate_loop(
+        PAPER, _x0(0.002, 0.01), StateFeedback(K_MID), duration=2.0, sampling=Sampling(rate=100.0)
+    )
     np.testing.assert_allclose(b.final_state, ref.final_state, atol=1e-5)
     np.testing.assert_array_equal(b.gains, np.tile(K_MID, (2, 1)))
     again = simulate_loop(
-        PAPER, _x0(0.002, 0.01), Bangbang(K_MID), duration=2.0, rate=100.0, seed=4
+        PAPER,
+        _x0(0.002, 0.01),
+        Bangbang(K_MID),
+        duration=2.0,
+        sampling=Sampling(rate=100.0),
+        seed=4,
     )
     np.testing.assert_array_equal(b.final_state, again.final_state)
 
@@ -406,7 +393,7 @@ def test_custom_controller_is_accepted():
         def __call__(self, t, y):
             return np.zeros(y.shape[0])
 
-    b = simulate_loop(PAPER, _x0(0.002), NoGains(), duration=0.1, rate=100.0)
+    b = simulate_loop(PAPER, _x0(0.002), NoGains(), duration=0.1, sampling=Sampling(rate=100.0))
     assert np.all(np.isnan(b.gains))
 
 
@@ -418,7 +405,7 @@ def test_loop_batch_writes_with_io(tmp_path):
         FiniteDifferenceFeedback(K_MID, rate=200.0),
         measurement=meas,
         duration=0.5,
-        rate=200.0,
+        sampling=Sampling(rate=200.0),
         save_every=10,
     )
     write_csv(b, tmp_path / "t.csv")
@@ -434,11 +421,10 @@ def test_loop_batch_writes_with_io(tmp_path):
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
-        ({"rate": 300.0}, "`rate` must be such that"),
-        ({"rate": 100.0, "delay": -1}, "`delay` must be"),
-        ({"rate": 100.0, "backend": "fortran"}, "`backend` must be one of"),
-        ({"rate": 100.0, "duration": 0.0015}, "`duration` must be a whole number"),
-        ({"rate": 100.0, "seed": -1}, "`seed` must be"),
+        ({"sampling": Sampling()}, "`rate` must be given"),
+        ({"sampling": "100 Hz"}, "`sampling` must be a Sampling"),
+        ({"sampling": Sampling(rate=100.0), "duration": 0.0015}, "`duration` must be a whole"),
+        ({"sampling": Sampling(rate=100.0), "seed": -1}, "`seed` must be"),
     ],
 )
 def test_loop_rejects_bad_options(kw, match):
@@ -455,7 +441,7 @@ def test_loop_rejects_inconsistent_parts():
             FiniteDifferenceFeedback(K_MID, rate=100.0),
             measurement=ANGLES,
             duration=0.1,
-            rate=200.0,
+            sampling=Sampling(rate=200.0),
         )
     with pytest.raises(ParameterError, match="`delay` must equal the controller's delay"):
         simulate_loop(
@@ -464,11 +450,16 @@ def test_loop_rejects_inconsistent_parts():
             ObserverFeedback(PAPER, K_MID, rate=200.0, delay=1),
             measurement=ANGLES,
             duration=0.1,
-            rate=200.0,
+            sampling=Sampling(rate=200.0),
         )
     with pytest.raises(ParameterError, match=r"`y` must have shape \(n, 5\)"):
         simulate_loop(
-            PAPER, _x0(0.002), StateFeedback(K_MID), measurement=ANGLES, duration=0.1, rate=200.0
+            PAPER,
+            _x0(0.002),
+            StateFeedback(K_MID),
+            measurement=ANGLES,
+            duration=0.1,
+            sampling=Sampling(rate=200.0),
         )
 
     class Wrong:
@@ -479,38 +470,25 @@ def test_loop_rejects_inconsistent_parts():
             return np.zeros(3)
 
     with pytest.raises(ParameterError, match="must return 1 voltages"):
-        simulate_loop(PAPER, _x0(0.002), Wrong(), duration=0.1, rate=100.0)
+        simulate_loop(PAPER, _x0(0.002), Wrong(), duration=0.1, sampling=Sampling(rate=100.0))
     with pytest.raises(ParameterError, match="`gains` has 2 rows"):
         simulate_loop(
-            PAPER, _x0(0.002), StateFeedback(np.tile(K_MID, (2, 1))), duration=0.1, rate=100.0
+            PAPER,
+            _x0(0.002),
+            StateFeedback(np.tile(K_MID, (2, 1))),
+            duration=0.1,
+            sampling=Sampling(rate=100.0),
         )
 
 
 # ---------------------------------------------------------------- CLI
 
 
-def _parser():
-    parent = argparse.ArgumentParser(add_help=False)
-    parser = argparse.ArgumentParser(prog="equilibrist")
-    register(parser.add_subparsers(dest="command"), parent)
-    return parser
-
-
 def _run_cli(tmp_path, *argv):
     k = ",".join(f"{v:.17g}" for v in K_MID)
-    args = _parser().parse_args(
-        [
-            "simulate",
-            f"--controller={k}",
-            "--duration",
-            "1",
-            "--no-plot",
-            "--out",
-            str(tmp_path),
-            *argv,
-        ]
+    return main(
+        ["simulate", f"--gains={k}", "--duration", "1", "--no-plot", "--out", str(tmp_path), *argv]
     )
-    return run(args, PAPER)
 
 
 def test_cli_camera_observer(tmp_path, capsys):
@@ -585,7 +563,8 @@ def test_cli_ideal_loop_equals_engine(tmp_path):
         (["--rate", "200", "--seed", "-2"], "--seed", "-2"),
     ],
 )
-def test_cli_bad_measurement_options(tmp_path, argv, option, value):
-    with pytest.raises(ParameterError, match=f"`{option}`") as info:
-        _run_cli(tmp_path, *argv)
-    assert value in str(info.value)
+def test_cli_bad_measurement_options(tmp_path, capsys, argv, option, value):
+    assert _run_cli(tmp_path, *argv) == 2
+    err = capsys.readouterr().err
+    assert f"`{option}`" in err and value in err and err.count("\n") == 1
+    assert not tmp_path.exists() or not any(tmp_path.iterdir())

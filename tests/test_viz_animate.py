@@ -94,13 +94,15 @@ def test_bad_suffix_and_folder(tmp_path):
     t, x, u = slow_run()
     with pytest.raises(VizError, match="`path`"):
         write_animation(tmp_path / "run.avi", P, t[:3], x[:3], u[:3])
-    with pytest.raises(OutputError, match="does not exist"):
-        write_animation(tmp_path / "no" / "run.gif", P, t[:3], x[:3], u[:3])
+    (tmp_path / "file").write_text("")
+    with pytest.raises(OutputError, match="cannot create output folder"):
+        write_animation(tmp_path / "file" / "no" / "run.gif", P, t[:3], x[:3], u[:3])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
     diverged = x[:3].copy()
     diverged[2, 1] = np.inf
     with pytest.raises(VizError, match="finite"):
         write_animation(tmp_path / "run.gif", P, t[:3], diverged, u[:3])
-    assert list(tmp_path.iterdir()) == []
+    assert [p.name for p in tmp_path.iterdir()] == ["file"]
 
 
 def test_gif_artifact(tmp_path):

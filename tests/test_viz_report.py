@@ -159,4 +159,15 @@ def test_report_artifact(tmp_path):
         plots={"slow design, alpha0 = 0.003": trajectory_png(P, t, x, u)},
         description="Section 7 robot under the saturated slow design (4.5).",
     )
-    assert out.stat().st_size < 2_000_000
+    html = out.read_text(encoding="utf-8")
+    assert out.stat().st_size < 2_000_000  # one file a browser opens at once
+    data = _data(html)
+    # the falling run is kept to its end (3 s at the default 60 frames per second), the
+    # balancing one to 10 s, and the fall is visible in the stored tilt
+    falls = data["trajectories"]["slow design, alpha0 = 0.01 (falls)"]
+    holds = data["trajectories"]["slow design, alpha0 = 0.003 (balances)"]
+    assert (holds["n"], falls["n"]) == (601, 181)
+    assert falls["t"][-1] == pytest.approx(3.0) and holds["t"][-1] == pytest.approx(10.0)
+    np.testing.assert_allclose(falls["u"][-1], np.interp(3.0, tf, uf), atol=1e-6)
+    # all 16 printed numbers of section 7 are tabled
+    assert sum(html.count(f'data-name="{r.name}"') for r in reproduce(P)) == 16

@@ -14,11 +14,16 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from equilibrist import RobotParams
-from equilibrist.design.paper import paper_slow_gains, saturated_voltage
+from equilibrist.design.paper import paper_slow_gains
 from equilibrist.model.dynamics import rhs
 
 #: State components the gains act on: (alpha, beta, alpha', beta', phi').
 REDUCED = [0, 1, 3, 4, 5]
+
+
+def saturated_voltage(p: RobotParams, k: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The law (4.5), u = clip(k . x, -u0, u0), written here in numpy on purpose."""
+    return np.clip(x @ k, -p.u0, p.u0)
 
 
 @lru_cache(maxsize=8)

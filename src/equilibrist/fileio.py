@@ -147,8 +147,13 @@ def write_files(files: Mapping[str | os.PathLike[str], Content]) -> list[Path]:
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: Content) -> Path:
-    """Write one file atomically (:func:`write_files` of one)."""
-    return write_files({path: data})[0]
+    """Write one file atomically (:func:`write_files` of one), creating its folder.
+
+    Missing parent folders are created, and removed again if the write fails.
+    """
+    target = Path(path)
+    with output_folder(target.parent if str(target.parent) else "."):
+        return write_files({target: data})[0]
 
 
 def make_folder(folder: str | os.PathLike[str]) -> list[Path]:

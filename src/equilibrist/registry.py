@@ -247,15 +247,10 @@ def make_controller(
 
     spec = get_controller(name, option=option)
     outputs = tuple(outputs)
+    sampled = {"rate": rate, "delay": delay, "quantization": quantization}
+    measured = {"outputs": outputs, "measurement_std": measurement_std}
     if spec.runtime is not None:
-        return spec.runtime(
-            params,
-            rate=rate,
-            delay=delay,
-            quantization=quantization,
-            outputs=outputs,
-            measurement_std=measurement_std,
-        )
+        return spec.runtime(params, **sampled, **measured)
     k = design_gains(name, params, rate=rate, option=option)
     if outputs == REDUCED_STATE_NAMES:
         return StateFeedback(k)
@@ -265,12 +260,4 @@ def make_controller(
         raise ParameterError(
             f"`estimator` must be observer or fd: {estimator!r}", field="estimator", value=estimator
         )
-    return ObserverFeedback(
-        params,
-        k,
-        rate=rate,
-        delay=delay,
-        quantization=quantization,
-        outputs=outputs,
-        measurement_std=measurement_std,
-    )
+    return ObserverFeedback(params, k, **sampled, **measured)

@@ -43,8 +43,24 @@ class UsageError(Exception):
     """A command-line mistake argparse found: printed as one line, exit code 2."""
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter, but lines break at spaces only (names like paper-slow stay
+    whole)."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        import textwrap
+
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+
 class Parser(argparse.ArgumentParser):
     """ArgumentParser whose errors are one line and raise instead of exiting."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        # no abbreviations: `--controller` must not silently mean `--controllers`
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # type: ignore[override]
         sub = self.prog.removeprefix("equilibrist").strip()
@@ -109,6 +125,19 @@ def positive(kind: type = float, *, allow_zero: bool = False, upper: float | Non
     return parse
 
 
+def count(text: str) -> int:
+    """An argparse type: a whole number, also written like 1e4 (exactly integral)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value == int(value)):
+        raise argparse.ArgumentTypeError(
+            f"expected a whole number such as 10000 or 1e4, got {text!r}"
+        )
+    return int(value)
+
+
 #: Largest parameter file read, bytes (a robot file is a few hundred bytes).
 MAX_PARAMS_BYTES = 1 << 20
 
@@ -117,6 +146,10 @@ def robot(args: argparse.Namespace) -> RobotParams:
     """The robot of ``--params FILE`` (a regular file of sane size), or section 7."""
     if args.params is None:
         return RobotParams()
+    if not str(args.params).strip():
+        raise ParameterError(
+            "`--params` must name a TOML robot file, not be empty", field="--params"
+        )
     path = Path(args.params)
     try:
         st = path.stat()

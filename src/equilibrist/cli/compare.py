@@ -8,7 +8,7 @@ import json
 from dataclasses import replace
 
 from ..registry import controller_names
-from ._common import Outputs, name_list, robot
+from ._common import Outputs, count, name_list, robot
 
 __all__ = ["register"]
 
@@ -53,13 +53,13 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     )
     p.add_argument(
         "--n-box",
-        type=int,
+        type=count,
         default=ENGINE_BUDGET.n_box,
         help=f"box samples on the engine (default {ENGINE_BUDGET.n_box})",
     )
     p.add_argument(
         "--n-box-loop",
-        type=int,
+        type=count,
         default=LOOP_BUDGET.n_box,
         help=f"box samples in the Python loop (default {LOOP_BUDGET.n_box})",
     )

@@ -23,7 +23,7 @@ from ..region.runner import MAX_STATES, RunConfig
 from ..region.tasks import largest_recoverable, recoverable_fraction, region_slice
 from ..region.theory import COORDINATES, LIMITS, coordinate_index
 from ..registry import controller_names
-from ._common import Outputs, add_controller_option, controller_gains, name_list, robot
+from ._common import Outputs, add_controller_option, controller_gains, count, name_list, robot
 from .simulate import SPELLING, add_run_options, limits_of, sampling_of
 
 __all__ = ["register"]
@@ -140,7 +140,6 @@ def register(
 ) -> argparse.ArgumentParser:
     """Add ``region`` with its sub-commands; returns the ``region`` parser."""
     sim = argparse.ArgumentParser(add_help=False)
-    add_controller_option(sim)
     add_run_options(sim, duration=10.0, rate=1000.0)
     sim.add_argument(
         "--out", metavar="DIR", default=DEFAULT_OUT, help=f"output folder (default ./{DEFAULT_OUT})"
@@ -159,6 +158,7 @@ def register(
     sub = region.add_subparsers(dest="region_command", required=True, parser_class=type(region))
 
     p = sub.add_parser("slice", parents=[common_parent, sim], help="2-D grid of outcomes")
+    add_controller_option(p)
     axis_help = (
         "grid axis: coordinate NAME (" + ", ".join(COORDINATES) + ") from LO to HI in N "
         "points (rad, rad/s; |alpha| < pi/2)"
@@ -187,6 +187,7 @@ def register(
     p.set_defaults(region_func=_cmd_slice)
 
     p = sub.add_parser("bisect", parents=[common_parent, sim], help="largest recoverable scale")
+    add_controller_option(p)
     p.add_argument(
         "--direction",
         type=_direction,
@@ -209,6 +210,7 @@ def register(
     p.set_defaults(region_func=_cmd_bisect)
 
     p = sub.add_parser("montecarlo", parents=[common_parent, sim], help="recoverable fraction")
+    add_controller_option(p)
     p.add_argument(
         "--box",
         type=_box,
@@ -218,7 +220,7 @@ def register(
     )
     p.add_argument(
         "--n",
-        type=int,
+        type=count,
         default=10000,
         help=f"number of samples, 1 to {MAX_STATES:.0e} (default 10000)",
     )
@@ -238,7 +240,7 @@ def register(
         help="comma-separated registered linear controllers (default paper-slow,paper-fast); "
         "replaces --controller/--gains",
     )
-    p.set_defaults(region_func=_cmd_table, controller=None)
+    p.set_defaults(region_func=_cmd_table)
     region.set_defaults(func=lambda args: args.region_func(args, robot(args)))
     return region
 
@@ -471,12 +473,6 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
 
 
 def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
-    if args.gains is not None or args.controller is not None:
-        raise ParameterError(
-            "`region table` compares the controllers of `--controllers` (e.g. "
-            "--controllers paper-slow,lqr); `--controller`/`--gains` are not used by it",
-            field="--controllers",
-        )
     dirs, labels = _default_directions()
     controllers = args.controllers
     configs = {ctl: _config(args, params, ctl) for ctl in controllers}  # all checked first

@@ -386,31 +386,6 @@ def _uses_loop(args: argparse.Namespace) -> bool:
     return any(getattr(args, a, None) is not None for a in names)
 
 
-def _floats(option: str, text: str, count: int, what: str) -> tuple[float, ...]:
-    parts = [s for s in text.replace(" ", "").split(",") if s]
-    try:
-        values = [float(s) for s in parts]
-    except ValueError:
-        values = []
-    if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise ParameterError(
-            f"`{option}` must be {count} finite comma-separated numbers {what}: {text!r}",
-            field=option,
-            value=text,
-        )
-    return tuple(values)
-
-
-def _camera_lists(args: argparse.Namespace) -> dict[str, tuple[float, ...]]:
-    """Values of the camera's list options (:data:`_CAMERA_LISTS`), defaults filled in."""
-    return {
-        attr: default
-        if getattr(args, attr) is None
-        else _floats(option, getattr(args, attr), len(default), what)
-        for attr, option, what, default in _CAMERA_LISTS
-    }
-
-
 def loop_setup(
     args: argparse.Namespace, params: RobotParams, sampling: Sampling
 ) -> tuple[Controller, Measurement]:

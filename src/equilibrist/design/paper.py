@@ -144,7 +144,9 @@ def gains_from_kappa(params: RobotParams, kappa: ArrayLike) -> NDArray[np.float6
     )
 
 
-def paper_gains(params: RobotParams, poles: ArrayLike) -> NDArray[np.float64]:
+def paper_gains(
+    params: RobotParams, poles: ArrayLike, *, check: bool = True
+) -> NDArray[np.float64]:
     """Voltage gains placing the linear closed loop at ``poles``: (3.10), (3.7), (4.4).
 
     Parameters
@@ -153,6 +155,10 @@ def paper_gains(params: RobotParams, poles: ArrayLike) -> NDArray[np.float64]:
         Robot parameters.
     poles
         Five distinct negative real characteristic exponents (3.9), any order.
+    check
+        Confirm the placement on the closed loop computed in floating point
+        (:func:`check_placement`); False returns the closed form as it stands (to study
+        the formula itself).
 
     Returns
     -------
@@ -162,7 +168,8 @@ def paper_gains(params: RobotParams, poles: ArrayLike) -> NDArray[np.float64]:
     Raises
     ------
     DesignError
-        If the poles are not five distinct negative real numbers.
+        If the poles are not five distinct negative real numbers, or (with ``check``)
+        the closed loop computed from the gains does not have them.
     """
     s = _check_poles(poles)
     try:
@@ -175,22 +182,25 @@ def paper_gains(params: RobotParams, poles: ArrayLike) -> NDArray[np.float64]:
             f"`poles` {s.tolist()} overflow the closed form (3.7), (4.4): the gains are not "
             "representable; choose poles of moderate size"
         )
-    check_placement(params, k, s)
+    if check:
+        check_placement(params, k, s)
     return k
 
 
-#: Largest relative error of a closed-loop eigenvalue against its requested pole that
-#: :func:`check_placement` accepts.  The closed form is exact; in floating point the
-#: eigenvalues of A_u + B_u k of the section 7 designs agree to < 1e-9, so 1e-3 only
-#: refuses designs whose gains are too large to be evaluated.
+#: Largest error of a closed-loop eigenvalue, relative to its requested pole, that
+#: :func:`check_placement` accepts (real and imaginary parts).  The section 7 designs
+#: reach 2e-6 (slow) and 3e-6 (fast); gains too large for floating point miss by far.
 PLACEMENT_RTOL = 1e-3
 
 
 def check_placement(params: RobotParams, gains: ArrayLike, poles: ArrayLike) -> None:
-    """Check that eig(A_u + B_u k) (3.1), (4.2) equals the requested ``poles``.
+    """Check that eig(A_u + B_u k) of (3.1), (4.2) equals the requested ``poles``.
 
-    The closed form (3.7), (4.4) is exact, but a closed loop with gains of 1e300 cannot
-    be evaluated in floating point: refuse what the eigenvalues do not confirm.
+    The closed form (3.7), (4.4) is exact, but the gains are computed in floating point
+    and single-input pole placement is ill-conditioned: for large gains (stiff poles, or
+    robots far from section 7) the closed loop the gains really make has other
+    eigenvalues, and for gains of 1e300 it cannot be evaluated at all.  Refuse what the
+    eigenvalues do not confirm to :data:`PLACEMENT_RTOL`.
 
     Raises
     ------
@@ -199,12 +209,15 @@ def check_placement(params: RobotParams, gains: ArrayLike, poles: ArrayLike) -> 
     """
     want = np.sort(np.asarray(poles, dtype=float))
     with np.errstate(all="ignore"):
-        ev = np.linalg.eigvals(closed_loop_matrix(params, gains))
-    ok = bool(np.all(np.isfinite(ev)))
-    achieved = np.sort(ev.real) if ok else ev
-    if ok:
-        mismatch = np.max(np.abs(ev[np.argsort(ev.real)] - want) / np.abs(want))
-        ok = bool(mismatch <= PLACEMENT_RTOL and np.all(ev.real < 0))
+        A = closed_loop_matrix(params, gains)
+        ok = bool(np.all(np.isfinite(A)))
+        ev = np.linalg.eigvals(A) if ok else np.full(5, np.nan)
+        ok = ok and bool(np.all(np.isfinite(ev)))
+        ev = ev[np.argsort(ev.real)]
+        achieved = ev.real
+        if ok:
+            err = np.abs(ev - want) / np.abs(want)
+            ok = bool(np.max(err) <= PLACEMENT_RTOL)
     if not ok:
         raise DesignError(
             f"`poles` {want.tolist()} cannot be realised in floating point: the closed "
@@ -241,14 +254,17 @@ class K4ZeroDesign:
     """Voltage gains k_1..k_5 (k_4 = 0)."""
 
 
-def k4_zero_design(params: RobotParams, base_poles: ArrayLike) -> K4ZeroDesign:
+def k4_zero_design(
+    params: RobotParams, base_poles: ArrayLike, *, check: bool = True
+) -> K4ZeroDesign:
     """Gains with k4 = 0 by scaling the base exponents with chi of (4.8).
 
     Raises
     ------
     DesignError
-        If criterion (4.6) fails for ``params`` or the base poles are not five distinct
-        negative reals.
+        If criterion (4.6) fails for ``params``, the base poles are not five distinct
+        negative reals, or (with ``check``, see :func:`paper_gains`) the closed loop
+        computed from the gains does not have the scaled poles.
     """
     s = _check_poles(base_poles, name="base_poles")
     if not criterion_46(params):
@@ -267,7 +283,7 @@ def k4_zero_design(params: RobotParams, base_poles: ArrayLike) -> K4ZeroDesign:
             "moderate size"
         )
     poles = chi * s
-    gains = paper_gains(params, poles)  # k4 vanishes up to rounding (tested)
+    gains = paper_gains(params, poles, check=check)  # k4 vanishes up to rounding (tested)
     return K4ZeroDesign(chi=chi, base_poles=tuple(s), poles=tuple(poles), gains=gains)
 
 

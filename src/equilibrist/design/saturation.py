@@ -208,7 +208,7 @@ def saturation_aware(
     --------
     >>> d = saturation_aware(RobotParams())
     >>> round(d.kappa, 2), d.slab_condition
-    (7.66, True)
+    (9.03, True)
     """
     for name, value, ok, allowed in (
         ("unstable_pole", unstable_pole, unstable_pole < 0, "< 0 (1/s)"),

@@ -46,7 +46,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from .results import Outcome
+from .results import RECORD_COLUMNS, Outcome
 
 # Column order of the per-trajectory parameter matrix: equilibrist.params.PARAM_FIELDS.
 P_L, P_A, P_JU, P_JM, P_R, P_M, P_C1, P_J, P_M0, P_U0, P_C2, P_J0, P_GAMMA, P_MF, P_G = range(15)
@@ -85,8 +85,8 @@ N_FOPT = 10
 I_MODE, I_N_END, I_PAUSE_AT, I_CTRL_EVERY, I_DELAY, I_SAVE_EVERY, I_N_SAVE = range(7)
 N_IOPT = 7
 
-# Columns of the recorded trajectories (equilibrist.sim.results.RECORD_COLUMNS).
-N_REC = 12
+# Columns of the recorded trajectories.
+N_REC = len(RECORD_COLUMNS)
 
 #: Trajectories advanced together by one worker (see the module docstring).
 LANES = 32

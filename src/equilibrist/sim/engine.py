@@ -23,7 +23,7 @@ from ..errors import ParameterError
 from ..params import RobotParams
 from .core import CONTINUOUS, SAMPLED, Carry, advance, params_matrix
 from .options import Convergence, Limits, Sampling, plan_run
-from .results import Batch
+from .results import Batch, run_options
 
 __all__ = ["simulate", "validated_x0"]
 
@@ -169,14 +169,9 @@ def simulate(
         records=records,
         ubuf=np.zeros((n, sampling.delay + 1)),
     )
-    options = {
-        "duration": duration,
-        "sampling": sampling.to_dict(),
-        "limits": limits.to_dict(),
-        "convergence": convergence.to_dict(),
-        "errors": _errors_json(errors),
-        "save_every": save_every,
-    }
+    options = run_options(
+        duration, sampling, limits, convergence, save_every, errors=_errors_json(errors)
+    )
     return Batch(
         outcome=carry.outcome,
         t_event=carry.t_event,

@@ -37,7 +37,7 @@ from .core import HELD, Carry, advance, limit_voltage, params_matrix
 from .engine import validated_x0
 from .measurement import IdealMeasurement, Measurement
 from .options import Convergence, Limits, Sampling, plan_run
-from .results import Batch
+from .results import Batch, run_options
 
 __all__ = ["simulate_loop"]
 
@@ -214,16 +214,16 @@ def simulate_loop(
             save_every=plan.save_every,
             records=records,
         )
-    options = {
-        "duration": duration,
-        "sampling": sampling.to_dict(),
-        "limits": limits.to_dict(),
-        "convergence": convergence.to_dict(),
-        "save_every": save_every,
-        "seed": seed,
-        "controller": repr(controller),
-        "measurement": repr(measurement),
-    }
+    options = run_options(
+        duration,
+        sampling,
+        limits,
+        convergence,
+        save_every,
+        seed=seed,
+        controller=repr(controller),
+        measurement=repr(measurement),
+    )
     return Batch(
         outcome=carry.outcome,
         t_event=carry.t_event,

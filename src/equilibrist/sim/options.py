@@ -49,6 +49,9 @@ DEFAULT_MU = 0.8
 MAX_STEPS = 1_000_000_000
 #: Most memory the records (and the delay buffer) of one run may take, bytes.
 MAX_RECORD_BYTES = 4 * 2**30
+#: Doubles per record row: len(equilibrist.sim.results.RECORD_COLUMNS) (t, the state,
+#: u and four contact forces; the results module checks it).
+RECORD_WIDTH = 12
 
 
 class _Speller:
@@ -320,9 +323,7 @@ def plan_run(
         f"{say('dt')} = {dt!r} s)",
     )
     n_save = n_steps // int(save_every) + 1
-    from .results import RECORD_COLUMNS
-
-    max_rows = MAX_RECORD_BYTES // (n_trajectories * len(RECORD_COLUMNS) * 8)
+    max_rows = MAX_RECORD_BYTES // (n_trajectories * RECORD_WIDTH * 8)
     if n_save > max_rows:
         # n_steps // s + 1 <= max_rows holds from s = n_steps // max_rows + 1 on
         least = n_steps // max_rows + 1 if max_rows >= 2 else None
@@ -331,7 +332,7 @@ def plan_run(
             save_every,
             False,
             (f">= {least}" if least is not None else "None (record nothing)")
-            + f" so that the records, {n_trajectories} x {n_save} x {len(RECORD_COLUMNS)} "
+            + f" so that the records, {n_trajectories} x {n_save} x {RECORD_WIDTH} "
             f"doubles (trajectories x rows x columns), fit in {MAX_RECORD_BYTES / 2**30:g} GiB",
         )
     return RunPlan(

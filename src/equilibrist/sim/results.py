@@ -11,16 +11,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ParameterError
 from ..params import PARAM_FIELDS, RobotParams
-
-if TYPE_CHECKING:
-    from .options import Convergence, Limits, Sampling
+from .options import RECORD_WIDTH, Convergence, Limits, Sampling
 
 __all__ = [
     "RECORD_COLUMNS",
@@ -86,6 +84,26 @@ RECORD_COLUMNS: tuple[str, ...] = (
     "normal_floor",
     "friction_floor",
 )
+assert len(RECORD_COLUMNS) == RECORD_WIDTH
+
+
+def run_options(
+    duration: float,
+    sampling: Sampling,
+    limits: Limits,
+    convergence: Convergence,
+    save_every: int | None,
+    **extra: Any,
+) -> dict[str, Any]:
+    """The JSON-ready options of a run (:attr:`Batch.options`)."""
+    return {
+        "duration": duration,
+        "sampling": sampling.to_dict(),
+        "limits": limits.to_dict(),
+        "convergence": convergence.to_dict(),
+        "save_every": save_every,
+        **extra,
+    }
 
 
 @dataclass(frozen=True, eq=False)

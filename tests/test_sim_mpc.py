@@ -8,12 +8,12 @@ from scipy.optimize import minimize
 
 from equilibrist import RobotParams
 from equilibrist.design.lqr import dlqr
-from equilibrist.design.mpc import MPCController, condensed_qp
 from equilibrist.design.paper import paper_slow_gains
 from equilibrist.errors import DesignError
-from equilibrist.sim import Outcome, simulate
+from equilibrist.sim import Outcome, Sampling, simulate
 from equilibrist.sim.loop import simulate_loop
 from equilibrist.sim.measurement import IdealMeasurement
+from equilibrist.sim.mpc import MPCController, condensed_qp
 
 pytest.importorskip("osqp")
 
@@ -74,10 +74,12 @@ def test_mpc_recovers_beyond_paper_slow_at_200hz():
     x0 = np.zeros((2, 6))
     x0[:, 0] = [0.01, 0.03]
     mpc = MPCController(P, rate=200.0)
-    b = simulate_loop(P, x0, mpc, duration=15.0, dt=5e-3, rate=200.0)
+    b = simulate_loop(P, x0, mpc, duration=15.0, sampling=Sampling(dt=5e-3, rate=200.0))
     assert b.outcome_names == ["converged", "converged"]
     assert mpc.fallbacks == 0
-    slow = simulate(P, x0, gains=paper_slow_gains(P), duration=15.0, dt=5e-3, rate=200.0)
+    slow = simulate(
+        P, x0, gains=paper_slow_gains(P), duration=15.0, sampling=Sampling(dt=5e-3, rate=200.0)
+    )
     assert not np.any(slow.outcome == Outcome.CONVERGED)
 
 
@@ -91,9 +93,7 @@ def test_mpc_with_camera_outputs_and_delay():
         mpc,
         measurement=IdealMeasurement(outputs=outs),
         duration=15.0,
-        dt=5e-3,
-        rate=100.0,
-        delay=1,
+        sampling=Sampling(dt=5e-3, rate=100.0, delay=1),
     )
     assert b.outcome_names == ["converged"]
 
