@@ -40,8 +40,10 @@ __all__ = [
     "GAMMA_STAR_RTOL",
     "PARAM_FIELDS",
     "REQUIRED_KEYS",
+    "TABLES",
     "RobotParams",
     "load_params",
+    "read_toml",
     "save_params",
 ]
 
@@ -261,7 +263,7 @@ class RobotParams:
         """
         if not isinstance(data, Mapping):
             raise ParameterError(f"{source}: expected a table of parameters, got {data!r}")
-        unknown = sorted(set(data) - set(PARAM_FIELDS))
+        unknown = sorted(set(data) - set(PARAM_FIELDS) - set(TABLES))
         if unknown:
             raise ParameterError(
                 f"{source}: unknown key(s) {', '.join(map(repr, unknown))}; "
@@ -276,22 +278,39 @@ class RobotParams:
                 field=missing[0],
             )
         try:
-            return cls(**dict(data))
+            return cls(**{k: v for k, v in data.items() if k not in TABLES})
         except ParameterError as err:
             raise ParameterError(f"{source}: {err}", field=err.field, value=err.value) from None
 
 
 PARAM_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(RobotParams))
+#: Tables a robot file may hold beside the parameters (read by their own modules:
+#: ``tolerance`` by :mod:`equilibrist.tolerance`).
+TABLES: tuple[str, ...] = ("tolerance",)
 REQUIRED_KEYS: tuple[str, ...] = tuple(k for k in PARAM_FIELDS if k != "g")
 
 
 def load_params(path: str | os.PathLike[str]) -> RobotParams:
     """Read robot parameters from a TOML file with the paper's symbols as keys.
 
+    The file's other tables (:data:`TABLES`) are not read here (see
+    :func:`equilibrist.tolerance.load_robot`).
+
     Raises
     ------
     ParameterError
         If the file cannot be read, is not valid TOML, or its contents are invalid.
+    """
+    return RobotParams.from_mapping(read_toml(path), source=str(Path(path)))
+
+
+def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The TOML document of a robot file.
+
+    Raises
+    ------
+    ParameterError
+        If the file cannot be read or is not valid TOML.
     """
     p = Path(path)
     try:
@@ -303,16 +322,28 @@ def load_params(path: str | os.PathLike[str]) -> RobotParams:
         data = tomllib.loads(text)
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
         raise ParameterError(f"{p}: not a valid TOML file: {err}") from None
-    return RobotParams.from_mapping(data, source=str(p))
+    return data
 
 
-def save_params(params: RobotParams, path: str | os.PathLike[str]) -> None:
-    """Write parameters as TOML, atomically (a temporary file renamed into place)."""
+def save_params(
+    params: RobotParams,
+    path: str | os.PathLike[str],
+    *,
+    tables: Mapping[str, Mapping[str, Any]] | None = None,
+) -> None:
+    """Write parameters as TOML, atomically (a temporary file renamed into place).
+
+    ``tables`` are further tables of :data:`TABLES` to write (e.g. ``tolerance``).
+    """
     import tomli_w
 
     p = Path(path)
     lines = "# robot-equilibrist parameters, SI units (Golubev 2002, sect. 1 and 7)\n"
-    body = tomli_w.dumps(params.to_dict())
+    extra = dict(tables or {})
+    unknown = sorted(set(extra) - set(TABLES))
+    if unknown:
+        raise ParameterError(f"`tables` must be from {', '.join(TABLES)}: {unknown[0]!r}")
+    body = tomli_w.dumps({**params.to_dict(), **{k: dict(v) for k, v in extra.items() if v}})
     try:
         atomic_write_bytes(p, (lines + body).encode("utf-8"))
     except OutputError as err:

@@ -24,8 +24,9 @@ from numpy.typing import NDArray
 
 from ..errors import OutputError, ParameterError
 from ..fileio import Content, make_folder, remove_folders, write_files
-from ..params import RobotParams, load_params
+from ..params import RobotParams
 from ..registry import controller_names, describe_controllers, design_gains, get_controller
+from ..tolerance import Tolerances, load_robot
 
 __all__ = [
     "Outputs",
@@ -143,9 +144,17 @@ MAX_PARAMS_BYTES = 1 << 20
 
 
 def robot(args: argparse.Namespace) -> RobotParams:
-    """The robot of ``--params FILE`` (a regular file of sane size), or section 7."""
+    """The robot of ``--params FILE`` (a regular file of sane size), or section 7.
+
+    The file's ``[tolerance]`` table is validated too (:func:`robot_and_tolerances`).
+    """
+    return robot_and_tolerances(args)[0]
+
+
+def robot_and_tolerances(args: argparse.Namespace) -> tuple[RobotParams, Tolerances]:
+    """The robot of ``--params FILE`` and its tolerances (none for section 7)."""
     if args.params is None:
-        return RobotParams()
+        return RobotParams(), Tolerances()
     if not str(args.params).strip():
         raise ParameterError(
             "`--params` must name a TOML robot file, not be empty", field="--params"
@@ -170,7 +179,7 @@ def robot(args: argparse.Namespace) -> RobotParams:
             f"{MAX_PARAMS_BYTES} bytes, it has {st.st_size}",
             field="--params",
         )
-    return load_params(path)
+    return load_robot(path)
 
 
 def add_controller_option(

@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 
 from ..errors import OutputError
-from ..params import save_params
-from ._common import robot
+from ..tolerance import save_robot
+from ._common import robot_and_tolerances
 
 __all__ = ["register"]
 
@@ -18,8 +18,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "params",
         parents=[common],
         help="show or write robot parameters",
-        description="The parameters (paper's symbols, SI) and the derived coefficients "
-        "(1.4), (2.2); with --out, write them as a TOML robot file instead.",
+        description="The parameters (paper's symbols, SI), their tolerances (the robot "
+        "file's [tolerance] table) and the derived coefficients (1.4), (2.2); with --out, "
+        "write the robot file instead.",
     )
     p.add_argument(
         "--out",
@@ -35,21 +36,31 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 def run(args: argparse.Namespace) -> int:
     from ..fileio import output_folder
 
-    p = robot(args)
+    p, tol = robot_and_tolerances(args)
     if args.out is not None:
         path = Path(args.out)
         if not str(args.out).strip() or path.is_dir():
             raise OutputError(f"`--out` must be a file path: {args.out!r}")
         with output_folder(path.parent if str(path.parent) else "."):
-            save_params(p, path)
+            save_robot(p, tol, path)
         print(f"wrote {path}")
         return 0
-    out = {"parameters": p.to_dict(), "derived": p.coefficients()}
+    out = {"parameters": p.to_dict(), "tolerance": tol.to_toml(), "derived": p.coefficients()}
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     for section, values in out.items():
         print(f"[{section}]")
+        if section == "tolerance":
+            if not values:
+                print("    (none: every parameter exact)")
+            for e in tol.entries:
+                x = getattr(p, e.name)
+                h = e.half_width(x)
+                kind = "+-" if e.distribution == "uniform" else "sigma "
+                rel = f" ({e.bound:.3g} relative)" if e.relative else ""
+                print(f"{e.name:>14} = {x:.10g} {kind}{h:.6g}{rel}, {e.distribution}")
+            continue
         for k, v in values.items():
             print(f"{k:>14} = {v:.10g}")
     return 0
