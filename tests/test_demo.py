@@ -36,3 +36,23 @@ def test_demo_cli_bad_output_folder(tmp_path, capsys):
     _, err = capsys.readouterr()
     assert code == 2 and "`--out`" in err and "is not a writable folder" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_demo_of_another_robot_is_not_labelled_section_7(tmp_path, capsys):
+    import dataclasses
+
+    from equilibrist import RobotParams
+    from equilibrist.params import save_params
+
+    short = dataclasses.replace(RobotParams(), l=0.2, a=0.1)  # fails criterion (4.6)
+    save_params(short, tmp_path / "short.toml")
+    out = tmp_path / "o"
+    code = main(
+        ["demo", "--params", str(tmp_path / "short.toml"), "--out", str(out), "--no-animation"]
+    )
+    printed = capsys.readouterr().out
+    assert code == 0 and "section 7: printed values" not in printed
+    html = (out / "report.html").read_text()
+    assert "Section 7 robot." not in html and 'class="status-erratum"' not in html
+    assert "criterion (4.6) fails for this robot" in html
+    assert sorted(p.name for p in out.iterdir()) == ["report.html", "slow.png"]

@@ -100,6 +100,13 @@ def test_delta_closed_form_and_delta0_positive(p):
         ("a", True, "`a` must be a real number"),
         ("gamma", -300.0, "too near gamma*"),
         ("gamma", -300.2, "too near gamma*"),
+        # issue 10, item 12: huge values failed later with OverflowError tracebacks
+        ("M", 1e300, "`M` must be in [1e-06, 1e+06] (kg; the range in which the model"),
+        ("M", 1e150, "`M` must be in [1e-06, 1e+06]"),
+        ("J_u", 1e-20, "`J_u` must be in [1e-12, 1e+06]"),
+        ("c1", -1e12, "`c1` must have |c1| in [1e-09, 1e+06]"),
+        ("gamma", 1e9, "`gamma` must have |gamma| in [0, 1e+06]"),
+        ("R", 1e4, "`R` must be in [0.0001, 1000]"),
     ],
 )
 def test_invalid_values_name_field_value_and_rule(field, value, fragment):
@@ -226,3 +233,20 @@ def test_loader_fuzz_raw_bytes(tmp_path_factory, blob):
     path.write_bytes(blob)
     with pytest.raises(ParameterError):
         load_params(path)  # random bytes never contain all 14 valid keys
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.sampled_from(["l", "a", "R", "M", "m", "m0", "J", "J_m", "J_u", "J0", "u0", "g"]),
+    st.floats(-300, 300),
+)
+def test_any_accepted_robot_has_finite_derived_coefficients(name, exponent):
+    """Every value the constructor accepts gives finite (1.4), (2.2) and Delta0 > 0."""
+    try:
+        p = RobotParams(**{name: 10.0**exponent})
+    except ParameterError as err:
+        assert err.field == name
+        return
+    c = p.coefficients()
+    assert all(math.isfinite(v) for v in c.values())
+    assert c["Delta0"] > 0

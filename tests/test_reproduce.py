@@ -67,10 +67,9 @@ def test_zero_tolerance():
     assert consistent_with_print(1e-13, "0", zero_atol=1e-9)
 
 
-def test_other_robot_is_flagged():
+def test_other_robot_is_not_compared():
     rows = reproduce(dataclasses.replace(RobotParams(), M=4.0))
-    assert any(r.status == "erratum" for r in rows)
-    assert all("not the section 7 robot" in r.note for r in rows if r.status == "erratum")
+    assert all(r.status == "computed" and r.rel_diff is None for r in rows)
 
 
 def test_format_table_has_all_rows():
@@ -78,3 +77,43 @@ def test_format_table_has_all_rows():
     lines = text.splitlines()
     assert len(lines) == 2 + len(REQUIRED)
     assert lines[0].split()[:5] == ["name", "paper", "computed", "rel.diff", "status"]
+
+
+# ---------------------------------------------------------------- issue 10, item 4
+def test_another_robot_is_computed_not_called_an_erratum(tmp_path, capsys):
+    import dataclasses
+
+    from equilibrist.cli import main
+    from equilibrist.params import save_params
+    from equilibrist.reproduce import reproduce
+
+    p = dataclasses.replace(RobotParams(), M=2.5)
+    rows = reproduce(p)
+    assert {r.status for r in rows} == {"computed"} and all(r.paper is None for r in rows)
+    assert not any("erratum" in r.status for r in rows)
+    # the formula of (5.18) is still evaluated for this robot, beside the exact region
+    a_alpha = next(r for r in rows if r.name == "a_alpha")
+    assert "(5.18) as printed gives" in a_alpha.note
+    save_params(p, tmp_path / "m.toml")
+    assert main(["reproduce", "--params", str(tmp_path / "m.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "erratum" not in out.split("\n\n")[-1] and "0 match" not in out
+    assert "not the section 7 robot" in out
+
+
+def test_a_robot_failing_4_6_gets_the_rest_of_the_table(tmp_path, capsys):
+    import dataclasses
+    import json
+
+    from equilibrist.cli import main
+    from equilibrist.params import save_params
+
+    short = dataclasses.replace(RobotParams(), l=0.2, a=0.1)
+    save_params(short, tmp_path / "s.toml")
+    assert main(["reproduce", "--params", str(tmp_path / "s.toml"), "--json"]) == 0
+    rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
+    assert len(rows) == 16
+    assert rows["chi"]["computed"] != rows["chi"]["computed"]  # NaN: no k4 = 0 design
+    assert "criterion (4.6) fails" in rows["k1_fast"]["note"]
+    assert rows["k1_slow"]["computed"] == pytest.approx(-14.3187, rel=1e-4)
+    assert rows["mu2"]["computed"] > 0

@@ -56,65 +56,95 @@ def run_demo(
     alpha0_slow: float = 0.002,
     alpha0_fast: float = 0.0005,
     animations: bool = True,
+    robot_name: str | None = None,
 ) -> DemoResult:
     """Reproduce, design, simulate and write the report, plots and animations.
+
+    Everything is computed first and written at the end, all files together
+    (:func:`equilibrist.fileio.write_files`): a refused robot or a failed step leaves
+    nothing on disk.
 
     Parameters
     ----------
     params
-        The robot (default: section 7).
+        The robot (default: section 7).  For another robot the table shows its values
+        without comparing them with the paper's printed ones; if it fails criterion
+        (4.6) the k4 = 0 design does not exist, and the demo shows the slow design only
+        and says why.
     out_dir
         Output folder (created if missing).
     alpha0_slow, alpha0_fast
         Initial tilt (rad) for the slow and the fast (k4 = 0) paper controller; both
-        start at rest.  The defaults lie inside each controller's region (see
-        ``equilibrist region table``).
+        start at rest.  The defaults lie inside each controller's region for the
+        section 7 robot (see ``equilibrist region table``).
     animations
         Also write ``slow.mp4`` and ``fast.gif``.
+    robot_name
+        How the report names a robot other than section 7's (e.g. its file).
+
+    Raises
+    ------
+    DesignError
+        If even the slow design cannot be realised for this robot.
     """
+    from .design.paper import criterion_46, z_c_bar
+    from .reproduce import is_section7
     from .viz import animation_bytes, report_html, trajectory_png
 
     params = params or RobotParams()
     rows = reproduce(params)
     slow_k = paper_slow_gains(params)
-    fast = k4_zero_design(params, PAPER_FAST_BASE_POLES)
+    fast = k4_zero_design(params, PAPER_FAST_BASE_POLES) if criterion_46(params) else None
     b_slow, t_s, x_s, u_s = _run(params, slow_k, alpha0_slow, 40.0)
-    b_fast, t_f, x_f, u_f = _run(params, fast.gains, alpha0_fast, 3.0)
     content: dict[str, bytes] = {}
+    trajectories = {"paper-slow": (t_s, x_s, u_s)}
     content["slow.png"] = trajectory_png(
         params, t_s, x_s, u_s, title=f"paper-slow from alpha0 = {alpha0_slow} rad"
     )
-    content["fast.png"] = trajectory_png(
-        params, t_f, x_f, u_f, title=f"paper-fast from alpha0 = {alpha0_fast} rad"
+    outcomes = {"paper-slow": b_slow.outcome_names[0]}
+    who = "Section 7 robot." if is_section7(params) else f"Robot {robot_name or '(given)'}."
+    desc = (
+        f"{who} paper-slow (poles -1 ... -1.04) from alpha0 = {alpha0_slow} rad: "
+        f"{outcomes['paper-slow']} at t = {b_slow.t_event[0]:.2f} s; "
     )
+    if fast is not None:
+        b_fast, t_f, x_f, u_f = _run(params, fast.gains, alpha0_fast, 3.0)
+        trajectories["paper-fast"] = (t_f, x_f, u_f)
+        content["fast.png"] = trajectory_png(
+            params, t_f, x_f, u_f, title=f"paper-fast from alpha0 = {alpha0_fast} rad"
+        )
+        outcomes["paper-fast"] = b_fast.outcome_names[0]
+        desc += (
+            f"paper-fast (k4 = 0, chi = {fast.chi:.4f}) from alpha0 = {alpha0_fast} rad: "
+            f"{outcomes['paper-fast']} at t = {b_fast.t_event[0]:.2f} s. "
+        )
+    else:
+        desc += (
+            f"no paper-fast: criterion (4.6) fails for this robot (z'_c = {params.z_c:.4g} m "
+            f"<= z-bar'_c = {z_c_bar(params):.4g} m), so no design with k4 = 0 exists. "
+        )
+    desc += "Nonlinear model (1.6), drive (4.1), saturated law (4.5), 1 kHz sampled control."
     if animations:
         content["slow.mp4"] = animation_bytes(
             ".mp4", params, t_s, x_s, u_s, fps=20, speed=2.0, title="paper-slow, 2x"
         )
-        content["fast.gif"] = animation_bytes(
-            ".gif",
-            params,
-            t_f,
-            x_f,
-            u_f,
-            fps=15,
-            speed=0.25,
-            size=(480, 360),
-            title="paper-fast, 4x slowed",
-        )
-    outcomes = {"paper-slow": b_slow.outcome_names[0], "paper-fast": b_fast.outcome_names[0]}
-    desc = (
-        f"Section 7 robot. paper-slow (poles -1 ... -1.04) from alpha0 = {alpha0_slow} rad: "
-        f"{outcomes['paper-slow']} at t = {b_slow.t_event[0]:.2f} s; paper-fast (k4 = 0, "
-        f"chi = {fast.chi:.4f}) from alpha0 = "
-        f"{alpha0_fast} rad: {outcomes['paper-fast']} at t = {b_fast.t_event[0]:.2f} s. "
-        "Nonlinear model (1.6), drive (4.1), saturated law (4.5), 1 kHz sampled control."
-    )
+        if fast is not None:
+            content["fast.gif"] = animation_bytes(
+                ".gif",
+                params,
+                t_f,
+                x_f,
+                u_f,
+                fps=15,
+                speed=0.25,
+                size=(480, 360),
+                title="paper-fast, 4x slowed",
+            )
     content["report.html"] = report_html(
         params,
         repro_rows=rows,
-        trajectories={"paper-slow": (t_s, x_s, u_s), "paper-fast": (t_f, x_f, u_f)},
-        plots={"paper-slow": content["slow.png"], "paper-fast": content["fast.png"]},
+        trajectories=trajectories,
+        plots={name: content[f"{name.split('-')[1]}.png"] for name in trajectories},
         description=desc,
     ).encode("utf-8")
     out = Path(out_dir)

@@ -39,6 +39,7 @@ from .fileio import atomic_write_bytes
 __all__ = [
     "GAMMA_STAR_RTOL",
     "PARAM_FIELDS",
+    "PARAM_RANGES",
     "REQUIRED_KEYS",
     "TABLES",
     "RobotParams",
@@ -73,6 +74,29 @@ _UNITS = {
 
 _POSITIVE = ("l", "a", "J_u", "J_m", "R", "M", "J", "m0", "u0", "J0", "m", "g")
 
+#: Range of |value| in which the model means something and its arithmetic stays far from
+#: overflow (products of four parameters, the determinants Delta, Delta0 and the gains of
+#: the designs are formed from them): a robot of micrograms or of a thousand tonnes, of
+#: nanometres or kilometres, is outside what (1.6) was written for.  c2 and gamma may
+#: also be 0.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "l": (1e-4, 1e3),
+    "a": (1e-4, 1e3),
+    "R": (1e-4, 1e3),
+    "M": (1e-6, 1e6),
+    "m": (1e-6, 1e6),
+    "m0": (1e-6, 1e6),
+    "J": (1e-12, 1e6),
+    "J_m": (1e-12, 1e6),
+    "J_u": (1e-12, 1e6),
+    "J0": (1e-12, 1e6),
+    "u0": (1e-3, 1e5),
+    "c1": (1e-9, 1e6),
+    "c2": (0.0, 1e6),
+    "gamma": (0.0, 1e6),
+    "g": (1e-3, 1e3),
+}
+
 
 @dataclass(frozen=True)
 class RobotParams:
@@ -86,8 +110,9 @@ class RobotParams:
     ------
     ParameterError
         If a value is not a finite real number, a mass, inertia, length, radius, ``u0``
-        or ``g`` is not positive, ``c2`` is negative, ``c1`` is zero, or ``gamma`` is at
-        or too near gamma* = -J_m/J_u (see :data:`GAMMA_STAR_RTOL`).
+        or ``g`` is not positive, ``c2`` is negative, ``c1`` is zero, a value is outside
+        its range of sense (:data:`PARAM_RANGES`), or ``gamma`` is at or too near
+        gamma* = -J_m/J_u (see :data:`GAMMA_STAR_RTOL`).
 
     References
     ----------
@@ -136,6 +161,16 @@ class RobotParams:
             raise ParameterError(
                 f"`c2` must be >= 0 (N m s): {self.c2!r}", field="c2", value=self.c2
             )
+        for name, (lo, hi) in PARAM_RANGES.items():
+            size = abs(getattr(self, name))
+            if size > hi or (0.0 < size < lo) or (size == 0.0 and lo > 0.0 and name != "c1"):
+                what = f"have |{name}| in" if name in ("c1", "gamma") else "be in"
+                raise ParameterError(
+                    f"`{name}` must {what} [{lo:g}, {hi:g}] ({_UNITS[name]}; the range in "
+                    f"which the model means something): {getattr(self, name)!r}",
+                    field=name,
+                    value=getattr(self, name),
+                )
         if self.c1 == 0.0:
             raise ParameterError(
                 "`c1` must be nonzero (N m/V; either sign is allowed): 0.0",

@@ -33,8 +33,15 @@ def run(args: argparse.Namespace) -> int:
 
     params = robot(args)
     Outputs(args.out, DEMO_FILES)  # checked before any work
-    res = run_demo(params, out_dir=args.out, animations=not args.no_animation)
-    print("Golubev (2002), section 7: printed values against equilibrist")
+    from ..reproduce import is_section7
+
+    res = run_demo(
+        params, out_dir=args.out, animations=not args.no_animation, robot_name=args.params
+    )
+    if is_section7(params):
+        print("Golubev (2002), section 7: printed values against equilibrist")
+    else:
+        print(f"The section 7 quantities for the robot of {args.params}")
     print(res.table)
     print()
     for name, outcome in res.outcomes.items():

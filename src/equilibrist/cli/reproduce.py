@@ -23,14 +23,17 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..reproduce import format_table, reproduce
+    from ..reproduce import format_table, is_section7, reproduce, summary_line
 
-    rows = reproduce(robot(args))
+    params = robot(args)
+    rows = reproduce(params)
     if args.json:
         print(json.dumps([r.to_dict() for r in rows], indent=2))
         return 0
-    print("Golubev (2002), section 7: printed values against equilibrist")
+    if is_section7(params):
+        print("Golubev (2002), section 7: printed values against equilibrist")
+    else:
+        print(f"The section 7 quantities for the robot of {args.params}")
     print(format_table(rows))
-    n_err = sum(r.status == "erratum" for r in rows)
-    print(f"\n{len(rows) - n_err} match, {n_err} erratum (see docs/errata.md)")
+    print(f"\n{summary_line(rows)}")
     return 0

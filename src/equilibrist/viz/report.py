@@ -112,7 +112,7 @@ def player_data(
 
 # ---------------------------------------------------------------------------- tables
 def _fmt(x: float | None, spec: str = ".6g") -> str:
-    if x is None:
+    if x is None or x != x:  # no value, or NaN: a quantity that does not exist
         return "n/a"
     return format(x, spec)
 
@@ -134,8 +134,9 @@ def _repro_table(rows: Sequence[ReproRow]) -> str:
             f'<td class="status">{html.escape(status)}</td><td>{html.escape(r.note)}</td></tr>'
         )
     out.append("</tbody></table>")
-    n_match = sum(r.status == "match" for r in rows)
-    out.append(f'<p class="meta">{n_match} of {len(rows)} printed values match.</p>')
+    from ..reproduce import summary_line
+
+    out.append(f'<p class="meta">{html.escape(summary_line(list(rows)))}</p>')
     return "\n".join(out)
 
 
@@ -281,9 +282,14 @@ def report_html(
             f"{_json_for_script(data)}</script></section>"
         )
     if repro_rows is not None:
+        rows = list(repro_rows)
+        heading = (
+            "Section 7, number by number"
+            if any(r.status != "computed" for r in rows)
+            else "The section 7 quantities for this robot"
+        )
         sections.append(
-            '<section id="reproduction"><h2>Section 7, number by number</h2>'
-            f"{_repro_table(list(repro_rows))}</section>"
+            f'<section id="reproduction"><h2>{heading}</h2>{_repro_table(rows)}</section>'
         )
     sections.append(
         '<section id="robot"><h2>Robot</h2><div class="tables">'
