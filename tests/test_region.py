@@ -204,13 +204,161 @@ def test_runs_with_other_options_share_one_folder(tmp_path):
     assert seen == [] and np.array_equal(a, again_a) and np.array_equal(b, again_b)
 
 
-def test_chunk_folder_with_a_foreign_manifest_is_refused(tmp_path):
+def test_chunk_folder_with_a_foreign_manifest_is_left_alone(tmp_path):
+    # two fingerprints sharing 12 hex digits: the second run uses its full fingerprint
     X = _states(20)
-    evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    ref = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
     (run,) = tmp_path.iterdir()
-    (run / "manifest.json").write_text('{"fingerprint": "' + run.name + 'ffff"}')
-    with pytest.raises(ParameterError, match="different run"):
+    foreign = '{"fingerprint": "' + run.name + 'ffff"}'
+    (run / "manifest.json").write_text(foreign)
+    again = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    np.testing.assert_array_equal(again, ref)
+    assert (run / "manifest.json").read_text() == foreign
+    assert sorted(len(p.name) for p in tmp_path.iterdir()) == [12, 64]
+
+
+# ------------------------------------------------- issue 10, items 6, 8, 10: faults
+def test_a_truncated_or_wrong_chunk_is_named_and_computed_again(tmp_path):
+    from equilibrist.errors import EquilibristWarning
+
+    X = _states(30)
+    ref = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    (run,) = tmp_path.iterdir()
+    good = (run / "chunk-000002.npy").stat().st_mtime_ns
+    data = (run / "chunk-000000.npy").read_bytes()
+    (run / "chunk-000000.npy").write_bytes(data[: len(data) // 2])  # a disk-full leftover
+    np.save(run / "chunk-000001.npy", np.zeros(3, dtype=np.int8))  # the wrong length
+    (run / "manifest.json").write_text("")  # an empty manifest is written again
+    with pytest.warns(EquilibristWarning) as seen:
+        again = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    np.testing.assert_array_equal(again, ref)
+    text = " ".join(str(w.message) for w in seen)
+    assert "chunk-000000.npy unreadable" in text and "chunk-000001.npy holds int8[3]" in text
+    assert (run / "chunk-000002.npy").stat().st_mtime_ns == good  # the valid one is kept
+    assert json.loads((run / "manifest.json").read_text())["n"] == 30
+
+
+def test_a_short_chunk_write_fails_the_run_and_the_resume_completes(tmp_path, monkeypatch):
+    import os
+
+    from equilibrist.errors import OutputError
+
+    X = _states(30)
+    ref = evaluate(CFG, X, chunk_size=10, progress=False)
+    real = os.fstat
+    calls = []
+
+    class Short:
+        def __init__(self, st):
+            self._st = st
+
+        def __getattr__(self, name):
+            return 100 if name == "st_size" else getattr(self._st, name)
+
+    def fstat(fd):
+        calls.append(fd)
+        return Short(real(fd)) if len(calls) == 3 else real(fd)  # the manifest, chunk 0, 1
+
+    monkeypatch.setattr(os, "fstat", fstat)
+    with pytest.raises(OutputError, match="bytes reached the disk"):
         evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    monkeypatch.setattr(os, "fstat", real)
+    (run,) = tmp_path.iterdir()
+    assert sorted(p.name for p in run.iterdir()) == ["chunk-000000.npy", "manifest.json"]
+    np.testing.assert_array_equal(
+        evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False), ref
+    )
+
+
+def _silent_server():
+    """A TCP server that accepts and never answers (an HTTP server, not Dask)."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    conns = []
+
+    def serve():
+        while True:
+            try:
+                conns.append(srv.accept()[0])
+            except OSError:
+                return
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv, conns
+
+
+def test_a_live_port_that_is_not_dask_is_refused_in_time(tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    import time
+
+    from equilibrist.errors import OutputError
+    from equilibrist.region import runner
+
+    monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT", 1.0)
+    srv, _ = _silent_server()
+    address = "tcp://127.0.0.1:%d" % srv.getsockname()[1]
+    t0 = time.perf_counter()
+    with pytest.raises(OutputError, match="no Dask scheduler answered within 1 s"):
+        evaluate(CFG, _states(4), scheduler=address, out_dir=tmp_path / "o", progress=False)
+    assert time.perf_counter() - t0 < 10
+    assert not (tmp_path / "o").exists()  # nothing created for a run that never started
+    srv.close()
+
+
+@pytest.mark.parametrize(
+    ("address", "fragment"),
+    [
+        ("tls://127.0.0.1:8786", "tls:// needs TLS certificates"),
+        ("http://127.0.0.1:8786", "must be a Dask scheduler address like tcp://host:8786"),
+        ("localhost", "must be a Dask scheduler address"),
+        ("tcp://host:99999", "must be a Dask scheduler address"),
+    ],
+)
+def test_scheduler_addresses_are_checked_first(address, fragment, tmp_path):
+    with pytest.raises(ParameterError, match=fragment):
+        evaluate(CFG, _states(4), scheduler=address, out_dir=tmp_path / "o", progress=False)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_cluster_without_workers_and_a_lost_scheduler_end_with_one_line(tmp_path, monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    from equilibrist.errors import OutputError
+    from equilibrist.region import runner
+
+    monkeypatch.setattr(runner, "NO_WORKER_LIMIT", 1.0)
+    monkeypatch.setattr(runner, "WORKER_POLL", 0.3)
+    with distributed.LocalCluster(
+        n_workers=0, processes=False, protocol="tcp", dashboard_address=None
+    ) as empty:
+        with pytest.raises(OutputError, match="has had no workers for 1 s"):
+            evaluate(CFG, _states(4), scheduler=empty.scheduler_address, progress=False)
+    cluster = distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp",
+        dashboard_address=None,
+    )
+
+    def lose(ci):
+        cluster.close()
+
+    with pytest.raises(OutputError, match="lost the Dask scheduler.*finished chunks are kept"):
+        evaluate(
+            CFG,
+            _states(40),
+            chunk_size=4,
+            scheduler=cluster.scheduler_address,
+            out_dir=tmp_path,
+            progress=False,
+            on_chunk=lose,
+        )
+    (run,) = tmp_path.iterdir()
+    assert len(list(run.glob("chunk-*.npy"))) >= 1  # the chunk that arrived is kept
 
 
 def test_manifest_is_written_atomically_with_the_fingerprint(tmp_path):
@@ -227,11 +375,21 @@ def test_manifest_is_written_atomically_with_the_fingerprint(tmp_path):
     ]
 
 
-def test_chunks_sized_for_about_a_second():
-    # 2000 steps per trajectory; 1 s at 1e7 steps/s/core is thousands of trajectories
-    X = _states(3)
-    labels = evaluate(CFG, X, progress=False, chunk_seconds=1.0)
-    assert labels.shape == (3,)
+def test_chunks_depend_on_the_work_only(tmp_path, monkeypatch):
+    # issue 10, item 9: the chunking (and so the chunk folder) once depended on
+    # os.cpu_count() and on Dask, so a run resumed elsewhere recomputed everything
+    from equilibrist.region.runner import CHUNK_STEPS, chunk_size_for
+
+    assert chunk_size_for(CFG) == CHUNK_STEPS // CFG.steps  # 2000 steps: 10000 per chunk
+    X = _states(30)
+    evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
+    first = sorted(tmp_path.iterdir())
+    monkeypatch.setattr("os.cpu_count", lambda: 64)
+    evaluate(CFG, X, out_dir=tmp_path / "b", progress=False)
+    evaluate(CFG, X, out_dir=tmp_path / "b", progress=False)
+    assert (
+        len(list((tmp_path / "b").iterdir())) == 1 and sorted(tmp_path.iterdir())[:1] == first[:1]
+    )
 
 
 def test_dask_local_cluster_equals_single_process(tmp_path):
@@ -494,7 +652,7 @@ def test_cli_unreachable_scheduler_is_one_line(tmp_path, capsys, monkeypatch):
         capsys,
         ["region", "montecarlo", "--n", "4", "--scheduler", "tcp://127.0.0.1:1", *_FAST],
     )
-    assert "`--scheduler` 'tcp://127.0.0.1:1': cannot reach a Dask scheduler" in line
+    assert "`--scheduler` 'tcp://127.0.0.1:1': no Dask scheduler answered within 0.5 s" in line
 
 
 def test_cli_help_texts(capsys):

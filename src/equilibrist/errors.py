@@ -12,6 +12,7 @@ import numpy as np
 __all__ = [
     "DesignError",
     "EquilibristError",
+    "EquilibristWarning",
     "OutputError",
     "ParameterError",
     "check_seed",
@@ -51,6 +52,11 @@ class DesignError(EquilibristError, ValueError):
 
 class OutputError(EquilibristError, OSError):
     """A result file cannot be written (missing folder, no permission, disk full)."""
+
+
+class EquilibristWarning(UserWarning):
+    """Something the user should know that does not stop the work (the CLI prints it as
+    one line ``equilibrist: warning: ...``)."""
 
 
 def _rebuild(cls, message, field, value):

@@ -8,11 +8,27 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
-from ..errors import EquilibristError
-from . import compare, demo, design, params, region, reproduce, simulate
-from ._common import Parser, UsageError
+from ..errors import EquilibristError, EquilibristWarning
+
+_show_warning = warnings.showwarning
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    """The package's warnings as one line on stderr; other warnings as Python shows them."""
+    if issubclass(category, EquilibristWarning):
+        print(f"equilibrist: warning: {message}", file=sys.stderr if file is None else file)
+    else:
+        _show_warning(message, category, filename, lineno, file, line)
+
+
+# installed before the commands are imported: importing the compiled core may warn
+warnings.showwarning = _one_line_warning
+
+from . import compare, demo, design, params, region, reproduce, simulate  # noqa: E402
+from ._common import Parser, UsageError  # noqa: E402
 
 __all__ = ["build_parser", "main"]
 
@@ -73,6 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``equilibrist`` command; returns the exit code."""
     parser = build_parser()
     argv = _join_list_values(sys.argv[1:] if argv is None else argv)
+    args = None
     try:
         args = parser.parse_args(argv)
         return args.func(args)
@@ -84,6 +101,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except BrokenPipeError:  # e.g. `equilibrist reproduce | head`
         return 0
+    except KeyboardInterrupt:
+        print(f"equilibrist: interrupted; {_kept(args)}", file=sys.stderr)
+        return 130
+
+
+def _kept(args: argparse.Namespace | None) -> str:
+    """What an interrupted command leaves: resumable work, or nothing."""
+    if args is not None and getattr(args, "resumable", False):
+        return (
+            f"the finished work in {args.out} is kept: run the same command again to resume "
+            "where it stopped"
+        )
+    return "nothing was written"
 
 
 if __name__ == "__main__":  # pragma: no cover

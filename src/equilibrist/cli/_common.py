@@ -294,4 +294,16 @@ class Outputs:
 
 def note(text: str) -> None:
     """One line of information on stderr (not part of a command's output)."""
-    print(f"equilibrist: {text}", file=sys.stderr)
+    print(f"equilibrist: {text}", file=sys.stderr, flush=True)
+
+
+def announce_compile(n_trajectories: int = 1) -> None:
+    """Say so before the first run compiles the simulation core (instead of 20 s of
+    silence)."""
+    from ..sim.core import compiled_ready
+
+    if not compiled_ready(n_trajectories):
+        note(
+            "compiling the simulation core (the first run after an install takes about 20 s; "
+            "later runs load it from numba's cache)"
+        )

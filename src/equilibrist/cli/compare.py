@@ -8,7 +8,7 @@ import json
 from dataclasses import replace
 
 from ..registry import controller_names
-from ._common import Outputs, count, name_list, robot
+from ._common import Outputs, announce_compile, count, name_list, robot
 
 __all__ = ["register"]
 
@@ -89,7 +89,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         f"(default ./{DEFAULT_OUT})",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, resumable=True)
 
 
 def _budget(base, option: str, **changes):
@@ -132,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
         duration=args.loop_duration,
     )
     out = Outputs(args.out, ("compare.md", "compare.json"))
+    announce_compile(n_trajectories=1000)
     rows = out.create() / "rows"
     res = compare(
         params,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import Outputs, robot
+from ._common import Outputs, announce_compile, robot
 
 __all__ = ["register"]
 
@@ -33,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
 
     params = robot(args)
     Outputs(args.out, DEMO_FILES)  # checked before any work
+    announce_compile()
     from ..reproduce import is_section7
 
     res = run_demo(

@@ -23,7 +23,16 @@ from ..region.runner import MAX_STATES, RunConfig
 from ..region.tasks import largest_recoverable, recoverable_fraction, region_slice
 from ..region.theory import COORDINATES, LIMITS, coordinate_index
 from ..registry import controller_names
-from ._common import Outputs, add_controller_option, controller_gains, count, name_list, robot
+from ._common import (
+    Outputs,
+    add_controller_option,
+    announce_compile,
+    controller_gains,
+    count,
+    name_list,
+    note,
+    robot,
+)
 from .simulate import SPELLING, add_run_options, limits_of, sampling_of
 
 __all__ = ["register"]
@@ -140,7 +149,7 @@ def register(
 ) -> argparse.ArgumentParser:
     """Add ``region`` with its sub-commands; returns the ``region`` parser."""
     sim = argparse.ArgumentParser(add_help=False)
-    add_run_options(sim, duration=10.0, rate=1000.0)
+    add_run_options(sim, duration=None, rate=1000.0)
     sim.add_argument(
         "--out", metavar="DIR", default=DEFAULT_OUT, help=f"output folder (default ./{DEFAULT_OUT})"
     )
@@ -241,30 +250,57 @@ def register(
         "replaces --controller/--gains",
     )
     p.set_defaults(region_func=_cmd_table)
-    region.set_defaults(func=lambda args: args.region_func(args, robot(args)))
+    region.set_defaults(func=_run, resumable=True)
     return region
+
+
+def _run(args: argparse.Namespace) -> int:
+    params = robot(args)
+    return args.region_func(args, params)
 
 
 def _config(args: argparse.Namespace, params: RobotParams, controller: str | None = None):
     """The :class:`~equilibrist.region.runner.RunConfig` of the run options, checked."""
-    from ..sim.options import plan_run
+    from ..region.theory import default_horizon
+    from ..sim.options import Convergence, plan_run
 
+    duration = args.duration
     for name, value, ok, allowed in (
-        ("--duration", args.duration, math.isfinite(args.duration) and args.duration > 0, "> 0 s"),
+        (
+            "--duration",
+            duration,
+            duration is None or (math.isfinite(duration) and duration > 0),
+            "> 0 s",
+        ),
         ("--workers", args.workers, args.workers is None or args.workers >= 1, ">= 1"),
     ):
         if not ok:
             raise ParameterError(f"`{name}` must be {allowed}: {value!r}", field=name, value=value)
     sampling = sampling_of(args, params)
     limits = limits_of(args)
-    plan_run(args.duration, sampling, spelling=SPELLING)
     if controller is not None:
         args = argparse.Namespace(**{**vars(args), "controller": controller, "gains": None})
-    _, gains = controller_gains(args, params, rate=sampling.rate)
+    label, gains = controller_gains(args, params, rate=sampling.rate)
+    if duration is None:
+        conv = Convergence()
+        horizon, settle = default_horizon(
+            params, gains, tol=conv.tol, tol_phi_dot=conv.tol_phi_dot, hold_time=conv.hold_time
+        )
+        # a whole number of steps
+        duration = max(sampling.dt, round(horizon / sampling.dt) * sampling.dt)
+        why = (
+            f"3 x the linear closed loop's settling time {settle:.3g} s from the "
+            "null-controllable limit"
+            if math.isfinite(settle)
+            else "the longest default: the linear closed loop does not settle"
+        )
+        note(f"{label}: horizon {duration:g} s ({why}); --duration sets it")
+    plan_run(duration, sampling, spelling=SPELLING)
+    announce_compile(n_trajectories=1000)
     return RunConfig(
         params=params,
         gains=tuple(float(g) for g in gains),
-        duration=args.duration,
+        duration=duration,
         sampling=sampling,
         limits=limits,
     )
@@ -360,6 +396,7 @@ def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
         f"{res.converged_fraction:.2%} converged; "
         + ", ".join(f"{k} {v}" for k, v in res.counts().items() if v)
     )
+    _horizon_hint(cfg, [k for k, v in res.counts().items() if v and k != "converged"])
     out.write(files)
     return 0
 
@@ -410,6 +447,17 @@ def _bracket_text(lo: float, hi: float | None) -> str:
 def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
     if args.s_max is not None and not (math.isfinite(args.s_max) and args.s_max > 0):
         raise ParameterError(f"`--s-max` must be > 0: {args.s_max!r}", field="--s-max")
+    dirs_given = args.direction or _default_directions()[0]
+    if args.s_max is not None:
+        for d in dirs_given:
+            if abs(d[0]) * args.s_max >= _ALPHA_LIMIT:
+                raise ParameterError(
+                    f"`--s-max` = {args.s_max:g} puts alpha at {abs(d[0]) * args.s_max:g} rad "
+                    f"along {_label(d)}; the robot lies on the floor at pi/2, so --s-max must "
+                    f"be < {_ALPHA_LIMIT / abs(d[0]):.6g} for it",
+                    field="--s-max",
+                    value=args.s_max,
+                )
     _check_tolerance(args.tolerance)
     cfg = _config(args, params)
     out = Outputs(args.out, ("bisect.json",))
@@ -428,6 +476,7 @@ def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
             f"null-controllable {r['limit_null_controllable']:.5g}, "
             f"(5.18) {r['limit_paper']:.5g}"
         )
+    _horizon_hint(cfg, [r["failure_outcome"] for r in rows])
     out.write(
         {
             "bisect.json": _json_bytes(
@@ -436,6 +485,17 @@ def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
         }
     )
     return 0
+
+
+def _horizon_hint(cfg: RunConfig, failures: list[str]) -> None:
+    """Say so when every failure is a timeout: the horizon, not the robot, set the limit."""
+    failed = [f for f in failures if f != "none up to s_max"]
+    if failed and all(f == "timeout" for f in failed):
+        note(
+            f"every failure is a timeout: the runs were still settling at the horizon "
+            f"({cfg.duration:g} s), so the horizon sets these limits, not the controller; "
+            f"try --duration {2 * cfg.duration:g}"
+        )
 
 
 def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
@@ -457,6 +517,7 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
         f"{res.confidence:.0%} CI [{res.ci_low:.4f}, {res.ci_high:.4f}]; "
         + ", ".join(f"{k} {v}" for k, v in res.counts.items() if v)
     )
+    _horizon_hint(cfg, [k for k, v in res.counts.items() if v and k != "converged"])
     data = {
         "box_low": lo.tolist(),
         "box_high": hi.tolist(),
@@ -478,6 +539,8 @@ def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
     configs = {ctl: _config(args, params, ctl) for ctl in controllers}  # all checked first
     out = Outputs(args.out, ("table.json",))
     results = {ctl: _bisect(cfg, dirs, None, args) for ctl, cfg in configs.items()}
+    for ctl, res in results.items():
+        _horizon_hint(configs[ctl], list(res.failure))
     first = results[controllers[0]]
     header = (
         "| direction | "
@@ -512,7 +575,12 @@ def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
     out.write(
         {
             "table.json": _json_bytes(
-                {"rows": table, "duration": args.duration, "rate": args.rate, "dt": args.dt}
+                {
+                    "rows": table,
+                    "duration": {c: configs[c].duration for c in controllers},
+                    "rate": args.rate,
+                    "dt": args.dt,
+                }
             )
         }
     )

@@ -23,7 +23,7 @@ from ..errors import ParameterError
 from ..errors import require as _require
 from ..params import RobotParams
 from ..registry import get_controller
-from ._common import Outputs, add_controller_option, controller_gains, robot
+from ._common import Outputs, add_controller_option, announce_compile, controller_gains, robot
 
 if TYPE_CHECKING:
     from ..sim.controllers import Controller
@@ -75,10 +75,22 @@ MAX_DURATION = 3600.0
 MAX_DT = 0.1
 
 
-def add_run_options(p: argparse.ArgumentParser, *, duration: float, rate: float | None) -> None:
-    """``--duration --dt --rate --delay --quantization`` and the limits group."""
+def add_run_options(
+    p: argparse.ArgumentParser, *, duration: float | None, rate: float | None
+) -> None:
+    """``--duration --dt --rate --delay --quantization`` and the limits group.
+
+    ``duration`` None: the default horizon follows the controller
+    (:func:`equilibrist.region.theory.default_horizon`).
+    """
+    what = (
+        f"{duration:g}"
+        if duration is not None
+        else "3 x the linear closed loop's settling time from the null-controllable limit, "
+        "10 to 600 s: 59 s for paper-slow, 36 s for lqr"
+    )
     p.add_argument(
-        "--duration", type=float, default=duration, help=f"simulated time, s (default {duration:g})"
+        "--duration", type=float, default=duration, help=f"simulated time, s (default {what})"
     )
     p.add_argument("--dt", type=float, default=1e-3, help="RK4 step, s (default 1e-3)")
     rate_help = "continuous control" if rate is None else f"{rate:g}"
@@ -285,6 +297,7 @@ def run(args: argparse.Namespace) -> int:
         _, gains = controller_gains(args, params, rate=sampling.rate)
     names = _OUTPUT_NAMES if not args.no_plot else _OUTPUT_NAMES[:-1]
     out = Outputs(args.out, names)
+    announce_compile()
     if loop:
         from ..sim.loop import simulate_loop
 

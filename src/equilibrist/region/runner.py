@@ -13,10 +13,15 @@ outcome labels (int8).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
+import re
+import threading
+import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,18 +31,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..analysis.camera import MeasurementErrors
-from ..errors import OutputError, ParameterError
-from ..fileio import atomic_write_bytes, make_folder, render
+from ..errors import EquilibristWarning, OutputError, ParameterError
+from ..fileio import atomic_write_bytes, make_folder, remove_folders, render
 from ..params import RobotParams
 from ..sim.options import Convergence, Limits, Sampling
+from ..sim.results import Outcome
 
 __all__ = [
     "MAX_STATES",
     "ProgressBar",
     "RunConfig",
+    "check_scheduler_address",
+    "chunk_size_for",
     "evaluate",
     "run_folder",
-    "steps_per_second_estimate",
 ]
 
 #: Most initial states one computation may ask for (the states alone take 48 bytes
@@ -48,17 +55,16 @@ SCHEDULER_TIMEOUT = 10.0
 #: Length of the fingerprint prefix naming a run's chunk sub-folder.
 _RUN_ID_LENGTH = 12
 
-#: Throughput assumed for sizing chunks before anything was measured: trajectory-steps
-#: per second per core of the compiled engine (measured ~1e7 on this project's 2-core
-#: reference machine; see benchmarks/bench_engine.py).  Only chunk sizes depend on it.
-_STEPS_PER_SECOND_PER_CORE = 1.0e7
+#: Trajectory-steps per chunk (about a second of one core of the compiled engine, which
+#: runs 3-4e7 a core: benchmarks/bench_engine.py).  A constant, so that the chunking -
+#: and a run's chunk folder - depends on the work only.
+CHUNK_STEPS = 2 * 10**7
+#: Seconds between checks that a Dask cluster still has workers.
+WORKER_POLL = 2.0
+#: Seconds without any worker after which a Dask run gives up (its chunks are kept).
+NO_WORKER_LIMIT = 30.0
 
 _MANIFEST = "manifest.json"
-
-
-def steps_per_second_estimate(cores: int) -> float:
-    """The engine throughput used to size chunks, trajectory-steps/s."""
-    return _STEPS_PER_SECOND_PER_CORE * max(1, cores)
 
 
 @dataclass(frozen=True)
@@ -126,26 +132,52 @@ def _run_chunk(config: RunConfig, states: NDArray[np.float64], threads: int | No
     return batch.outcome.astype(np.int8)
 
 
-def _atomic_save(path: Path, array: NDArray) -> None:
-    atomic_write_bytes(path, render(lambda fh: np.save(fh, array)))
+def _chunk_bytes(array: NDArray) -> bytes:
+    return render(lambda fh: np.save(fh, array))
 
 
-def _prepare_folder(folder: Path, fingerprint: str, meta: dict[str, Any]) -> None:
-    make_folder(folder)
-    manifest = folder / _MANIFEST
-    if manifest.exists():
-        try:
-            old = json.loads(manifest.read_text())
-        except (OSError, ValueError):
-            old = {}
-        if old.get("fingerprint") != fingerprint:
-            raise ParameterError(
-                f"`--out` chunk folder {str(folder)!r} holds chunks of a different run "
-                "with the same fingerprint prefix; delete that folder"
-            )
-        return
-    text = json.dumps({"fingerprint": fingerprint, **meta}, indent=2, default=repr) + "\n"
-    atomic_write_bytes(manifest, text.encode())
+def _read_chunk(path: Path, length: int) -> tuple[NDArray[np.int8] | None, str]:
+    """A stored chunk if it is whole and valid, else (None, why it is not)."""
+    if not path.exists():
+        return None, ""
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as err:
+        return None, f"unreadable ({str(err).splitlines()[0] if str(err) else type(err).__name__})"
+    if arr.dtype != np.int8 or arr.shape != (length,):
+        return None, f"holds {arr.dtype}{list(arr.shape)}, not {length} outcome codes"
+    if arr.size and (arr.min() < 0 or arr.max() >= len(Outcome)):
+        return None, "holds values that are no outcome codes"
+    return arr, ""
+
+
+def _manifest_fingerprint(folder: Path) -> str | None:
+    try:
+        data = json.loads((folder / _MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    return data.get("fingerprint") if isinstance(data, dict) else None
+
+
+def _prepare_folder(
+    out_dir: Path, fingerprint: str, meta: dict[str, Any]
+) -> tuple[Path, list[Path]]:
+    """The run's chunk folder (made if missing) and the folders this call created.
+
+    A manifest that cannot be read is written again (the chunks are checked one by one);
+    a folder whose manifest names another run (two fingerprints sharing their first 12
+    hex digits) is left alone and the run uses the folder of its full fingerprint.
+    """
+    folder = run_folder(out_dir, fingerprint)
+    old = _manifest_fingerprint(folder) if folder.exists() else None
+    if old is not None and old != fingerprint:
+        folder = Path(out_dir) / fingerprint
+        old = _manifest_fingerprint(folder) if folder.exists() else None
+    made = make_folder(folder)
+    if old != fingerprint:
+        text = json.dumps({"fingerprint": fingerprint, **meta}, indent=2, default=repr) + "\n"
+        atomic_write_bytes(folder / _MANIFEST, text.encode())
+    return folder, made
 
 
 def run_folder(out_dir: str | os.PathLike[str], fingerprint: str) -> Path:
@@ -153,12 +185,20 @@ def run_folder(out_dir: str | os.PathLike[str], fingerprint: str) -> Path:
     return Path(out_dir) / fingerprint[:_RUN_ID_LENGTH]
 
 
+def chunk_size_for(config: RunConfig) -> int:
+    """Trajectories per chunk: :data:`CHUNK_STEPS` trajectory-steps, from the work only.
+
+    It does not depend on the machine, the number of cores or Dask, so a run resumes
+    where it stopped on any machine, with or without a cluster.
+    """
+    return max(1, math.ceil(CHUNK_STEPS / config.steps))
+
+
 def evaluate(
     config: RunConfig,
     states: NDArray[np.float64],
     *,
     out_dir: str | os.PathLike[str] | None = None,
-    chunk_seconds: float = 1.0,
     chunk_size: int | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
@@ -178,11 +218,12 @@ def evaluate(
         Folder for the chunks; each run keeps its chunk files and manifest in the
         sub-folder :func:`run_folder` (``out_dir/<first 12 hex digits of the run's
         fingerprint>``), so a rerun of the same computation skips the finished chunks
-        and runs with other options coexist.  None: keep nothing.
-    chunk_seconds
-        Target work per chunk, s (sizes chunks from the engine's throughput).
+        and runs with other options coexist.  A stored chunk that cannot be read or has
+        the wrong length (a full disk, a killed writer) is named in a warning and
+        computed again.  None: keep nothing.
     chunk_size
-        Explicit chunk size (trajectories), overriding ``chunk_seconds``.
+        Trajectories per chunk (default :func:`chunk_size_for`, which depends on the
+        work only).
     scheduler
         Address of an existing Dask scheduler (``tcp://host:8786``).
     workers
@@ -197,6 +238,14 @@ def evaluate(
     -------
     ndarray of int8, shape (N,)
         :class:`equilibrist.sim.Outcome` codes.
+
+    Raises
+    ------
+    ParameterError
+        For bad states, a bad chunk size or a malformed scheduler address.
+    OutputError
+        If the chunk folder cannot be written, or the Dask scheduler cannot be reached,
+        is lost, or has no workers: finished chunks are kept, and the same call resumes.
     """
     states = np.ascontiguousarray(np.asarray(states, dtype=float))
     if states.ndim != 2 or states.shape[1] != 6:
@@ -204,51 +253,71 @@ def evaluate(
     n = states.shape[0]
     if n > MAX_STATES:
         raise ParameterError(f"`states` holds {n} initial states; at most {MAX_STATES:.0e}")
-    distributed = scheduler is not None or workers is not None
     if chunk_size is None:
-        cores = 1 if distributed else (os.cpu_count() or 1)
-        per_traj = config.steps / steps_per_second_estimate(cores)
-        chunk_size = max(1, math.ceil(chunk_seconds / per_traj))
-    if chunk_size < 1:
-        raise ParameterError(f"`chunk_size` must be >= 1: {chunk_size}")
+        chunk_size = chunk_size_for(config)
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ParameterError(f"`chunk_size` must be an integer >= 1: {chunk_size!r}")
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
     bounds = [(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
     labels = np.full(n, -1, dtype=np.int8)
 
-    folder = None
-    todo: list[int] = []
-    if out_dir is not None:
-        fp = _fingerprint(config, states, chunk_size)
-        folder = run_folder(out_dir, fp)
-        _prepare_folder(folder, fp, {"n": n, "chunk_size": chunk_size, "config": config.to_json()})
-        for ci, (a, b) in enumerate(bounds):
-            f = folder / f"chunk-{ci:06d}.npy"
-            if f.exists():
-                labels[a:b] = np.load(f)
-            else:
+    # connect first: a scheduler that cannot be reached leaves nothing on disk
+    cluster = _connect(scheduler, workers) if (scheduler or workers) else None
+    folder: Path | None = None
+    made: list[Path] = []
+    stored = 0
+    try:
+        todo: list[int] = []
+        if out_dir is not None:
+            fp = _fingerprint(config, states, chunk_size)
+            meta = {"n": n, "chunk_size": chunk_size, "config": config.to_json()}
+            folder, made = _prepare_folder(Path(out_dir), fp, meta)
+            for ci, (a, b) in enumerate(bounds):
+                path = folder / f"chunk-{ci:06d}.npy"
+                arr, why = _read_chunk(path, b - a)
+                if arr is not None:
+                    labels[a:b] = arr
+                    continue
+                if why:
+                    warnings.warn(
+                        f"{path} {why}: computing it again", EquilibristWarning, stacklevel=2
+                    )
                 todo.append(ci)
-    else:
-        todo = list(range(len(bounds)))
-
-    def store(ci: int, out: NDArray) -> None:
-        a, b = bounds[ci]
-        labels[a:b] = out
-        if folder is not None:
-            _atomic_save(folder / f"chunk-{ci:06d}.npy", out)
-        if on_chunk is not None:
-            on_chunk(ci)
-
-    with ProgressBar(
-        progress, description, total=n, done=n - sum(_len(bounds, c) for c in todo)
-    ) as bar:
-        if not todo:
-            pass
-        elif distributed:
-            _run_dask(config, states, bounds, todo, scheduler, workers, store, bar)
         else:
-            for ci in todo:
-                a, b = bounds[ci]
-                store(ci, _run_chunk(config, states[a:b], None))
-                bar.advance(b - a)
+            todo = list(range(len(bounds)))
+
+        def store(ci: int, out: NDArray) -> None:
+            nonlocal stored
+            a, b = bounds[ci]
+            labels[a:b] = out
+            if folder is not None:
+                atomic_write_bytes(folder / f"chunk-{ci:06d}.npy", _chunk_bytes(out))
+            stored += 1
+            if on_chunk is not None:
+                on_chunk(ci)
+
+        done = n - sum(_len(bounds, c) for c in todo)
+        with ProgressBar(progress, description, total=n, done=done) as bar:
+            if not todo:
+                pass
+            elif cluster is not None:
+                _run_dask(cluster, config, states, bounds, todo, store, bar, folder)
+            else:
+                for ci in todo:
+                    a, b = bounds[ci]
+                    store(ci, _run_chunk(config, states[a:b], None))
+                    bar.advance(b - a)
+    except BaseException:
+        if folder is not None and stored == 0 and made:
+            # a run that stored nothing leaves no folder behind
+            with contextlib.suppress(OSError):
+                (folder / _MANIFEST).unlink()
+            remove_folders(made)
+        raise
+    finally:
+        if cluster is not None:
+            cluster.close()
     return labels
 
 
@@ -257,42 +326,148 @@ def _len(bounds: Sequence[tuple[int, int]], ci: int) -> int:
     return b - a
 
 
-def _run_dask(config, states, bounds, todo, scheduler, workers, store, bar) -> None:
+_ADDRESS = re.compile(
+    r"^(?:(?P<scheme>[a-z]+)://)?(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9._-]+):(?P<port>[0-9]{1,5})$"
+)
+
+
+def check_scheduler_address(address: str) -> None:
+    """Refuse what cannot be a Dask scheduler address we can use (before any work).
+
+    Accepted: ``tcp://host:port`` or ``host:port``.  ``tls://`` needs certificates that
+    equilibrist does not configure.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``--scheduler``, the value and what is allowed.
+    """
+    m = _ADDRESS.match(address.strip()) if isinstance(address, str) else None
+    scheme = m.group("scheme") if m else None
+    if m is None or int(m.group("port")) > 65535 or scheme not in (None, "tcp", "tls"):
+        raise ParameterError(
+            f"`--scheduler` must be a Dask scheduler address like tcp://host:8786: {address!r}",
+            field="--scheduler",
+            value=address,
+        )
+    if scheme == "tls":
+        raise ParameterError(
+            f"`--scheduler` {address!r}: tls:// needs TLS certificates, which equilibrist "
+            "does not configure; connect over tcp:// (e.g. through an SSH tunnel)",
+            field="--scheduler",
+            value=address,
+        )
+
+
+class _Cluster:
+    """A Dask client (and the local cluster it may own), closed together."""
+
+    def __init__(self, client: Any, local: Any, address: str) -> None:
+        self.client = client
+        self.local = local
+        self.address = address
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.client.close(timeout=2)
+        if self.local is not None:
+            with contextlib.suppress(Exception):
+                self.local.close(timeout=5)
+
+
+def _connect(scheduler: str | None, workers: int | None) -> _Cluster:
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import Client, LocalCluster
     except ImportError:  # pragma: no cover - depends on the environment
         raise ParameterError(
             "`--scheduler`/`--workers` need Dask: pip install 'dask[distributed]'"
         ) from None
-    cluster = None
-    if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
-        except (OSError, TimeoutError, ValueError) as err:
-            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-            raise OutputError(
-                f"`--scheduler` {scheduler!r}: cannot reach a Dask scheduler within "
-                f"{SCHEDULER_TIMEOUT:g} s ({reason})"
-            ) from None
-    else:
-        cluster = LocalCluster(
+    if scheduler is None:
+        local = LocalCluster(
             n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None
         )
-        client = Client(cluster)
+        return _Cluster(Client(local), local, "a local cluster")
+    # The handshake with something that is not a scheduler (an HTTP server) can hang
+    # past Client's own timeout: connect in a thread and give up after the limit.
+    box: dict[str, Any] = {}
+
+    def attempt() -> None:
+        try:
+            box["client"] = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+        except BaseException as err:  # reported below, in the caller's thread
+            box["error"] = err
+
+    t = threading.Thread(target=attempt, name="equilibrist-dask-connect", daemon=True)
+    t.start()
+    t.join(SCHEDULER_TIMEOUT + 2.0)
+    if "client" in box:
+        return _Cluster(box["client"], None, scheduler)
+    err = box.get("error")
+    reason = (
+        "no answer"
+        if err is None
+        else (str(err).splitlines()[0] if str(err) else type(err).__name__)
+    )
+    raise OutputError(
+        f"`--scheduler` {scheduler!r}: no Dask scheduler answered within "
+        f"{SCHEDULER_TIMEOUT:g} s ({reason}); is a scheduler running there?"
+    )
+
+
+def _run_dask(cluster, config, states, bounds, todo, store, bar, folder) -> None:
+    from concurrent.futures import CancelledError
+
+    from dask.distributed import wait
+
+    client = cluster.client
+    kept = f"; the finished chunks are kept in {folder}, rerun to resume" if folder else ""
+    futures = {}
     try:
-        futures = {}
         for ci in todo:
             a, b = bounds[ci]
             fut = client.submit(_run_chunk, config, states[a:b], 1, pure=False)
             futures[fut] = ci
-        for fut in as_completed(futures):
-            ci = futures[fut]
-            store(ci, np.asarray(fut.result(), dtype=np.int8))
-            bar.advance(_len(bounds, ci))
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        pending = set(futures)
+        idle_since: float | None = None
+        while pending:
+            try:
+                res = wait(pending, timeout=WORKER_POLL, return_when="FIRST_COMPLETED")
+                done, pending = set(res.done), set(res.not_done)
+            except TimeoutError:  # dask's wait raises when nothing finished in time
+                done = set()
+            for fut in done:
+                ci = futures[fut]
+                store(ci, np.asarray(fut.result(), dtype=np.int8))
+                bar.advance(_len(bounds, ci))
+            if done or not pending:
+                idle_since = None
+                continue
+            n_workers = len(client.scheduler_info().get("workers", {}))
+            now = time.monotonic()
+            if n_workers:
+                idle_since = None
+            elif idle_since is None:
+                idle_since = now
+            elif now - idle_since > NO_WORKER_LIMIT:
+                raise OutputError(
+                    f"the Dask cluster at {cluster.address} has had no workers for "
+                    f"{NO_WORKER_LIMIT:g} s{kept}"
+                )
+    except (CancelledError, OSError, TimeoutError) as err:
+        if isinstance(err, OutputError):
+            raise
+        raise OutputError(
+            f"lost the Dask scheduler at {cluster.address} ({type(err).__name__}){kept}"
+        ) from None
+    except Exception as err:
+        # distributed's comm errors (CommClosedError, FutureCancelledError) are not
+        # OSErrors in every version; a worker's own failure is re-raised as it is
+        name = type(err).__name__
+        if "Cancelled" in name or "Comm" in name or "Closed" in name:
+            raise OutputError(
+                f"lost the Dask scheduler at {cluster.address} ({name}){kept}"
+            ) from None
+        raise
 
 
 class ProgressBar:

@@ -25,7 +25,9 @@ from .runner import MAX_STATES, RunConfig, evaluate
 from .theory import COORDINATES, LIMITS, coordinate_index, limit_along
 
 __all__ = [
+    "ALPHA_LIMIT",
     "MAX_BISECTION_STEPS",
+    "SCALE_FLOOR",
     "BisectionResult",
     "FractionResult",
     "SliceResult",
@@ -45,9 +47,15 @@ MAX_BISECTION_STEPS = 60
 #: The geometric part of the scan starts at this fraction of s_max (finds limits a
 #: thousand times smaller than the scan range with a bracket of a few per cent).
 _SCAN_LOG_LOW = 1e-3
-#: Below this fraction of s_max a direction counts as not recoverable at all (the
-#: bisection stops instead of halving towards zero for ever).
-_SCALE_FLOOR = 1e-9
+#: Below this scale (times the direction's largest component: rad, rad/s) a direction
+#: counts as not recoverable at all and the bisection stops instead of halving towards
+#: zero for ever.  It is absolute, not a fraction of s_max: a bracket [0, hi] found by a
+#: scan of any range is bisected down to the boundary (a start of 1e-12 rad is deep
+#: inside every convergence ball, so a controller that cannot recover it cannot
+#: recover anything).
+SCALE_FLOOR = 1e-12
+#: |alpha| must stay below this: at pi/2 the robot lies on the floor beside the board.
+ALPHA_LIMIT = math.pi / 2
 
 
 @dataclass(frozen=True)
@@ -219,7 +227,17 @@ def _bisection_inputs(directions, s_max, n_scan, n_scan_log, tolerance, max_iter
             f"`s_max` must be a scalar or one value per direction: {s_max!r}"
         ) from None
     if not np.all(np.isfinite(smax) & (smax > 0)):
-        raise ParameterError(f"`s_max` must be finite and > 0: {smax.tolist()}")
+        raise ParameterError(f"`s_max` must be finite and > 0: {smax.tolist()}", field="s_max")
+    reach = smax * np.abs(dirs[:, 0])
+    if np.any(reach >= ALPHA_LIMIT):
+        d = int(np.argmax(reach >= ALPHA_LIMIT))
+        raise ParameterError(
+            f"`s_max` = {smax[d]:g} puts alpha at {reach[d]:g} rad along direction {d}; the "
+            f"robot lies on the floor at pi/2, so s_max must be < "
+            f"{ALPHA_LIMIT / abs(dirs[d, 0]):.6g} there",
+            field="s_max",
+            value=float(smax[d]),
+        )
     if not (isinstance(tolerance, (int, float)) and 0 < tolerance < 1):
         raise ParameterError(
             f"`tolerance` must be in (0, 1) (relative width of the bracket): {tolerance!r}",
@@ -266,10 +284,12 @@ def bracket_boundary(
     lo, hi, failure_code, iterations
         The bracket [lo, hi] (hi = inf: no failure up to s_max), the outcome code at
         ``hi`` and the number of bisection steps taken.  A direction also stops when
-        the midpoint equals an end (adjacent floats) or hi < 1e-9 s_max.
+        the midpoint equals an end (adjacent floats) or hi times the direction's largest
+        component is below :data:`SCALE_FLOOR`.
     """
     dirs, smax = _bisection_inputs(directions, s_max, n_scan, n_scan_log, tolerance, max_iterations)
     D = dirs.shape[0]
+    size = np.abs(dirs).max(axis=1)
     grid = scan_grid(n_scan, n_scan_log)
     scales = smax[:, None] * grid[None, :]
     labels = np.asarray(labels_of((scales[..., None] * dirs[:, None, :]).reshape(-1, 6)))
@@ -289,7 +309,7 @@ def bracket_boundary(
     done = ~np.isfinite(hi)
     steps = 0
     while steps < max_iterations:
-        open_ = ~done & (hi - lo > tolerance * hi) & (hi > _SCALE_FLOOR * smax)
+        open_ = ~done & (hi - lo > tolerance * hi) & (hi * size > SCALE_FLOOR)
         if not open_.any():
             break
         idx = np.flatnonzero(open_)

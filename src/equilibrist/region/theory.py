@@ -28,9 +28,13 @@ from ..params import RobotParams
 
 __all__ = [
     "COORDINATES",
+    "HORIZON_FACTOR",
+    "HORIZON_RANGE",
     "LIMITS",
     "coordinate_index",
+    "default_horizon",
     "limit_along",
+    "linear_settling_time",
     "reduced",
     "slab_coefficients",
     "slab_lines",
@@ -95,3 +99,81 @@ def slab_lines(
     b[list(axes)] = 0.0
     rest = float(c @ b)
     return c[list(axes)], -1.0 - rest, 1.0 - rest
+
+
+#: Longest linear settling time looked for, s.
+_SETTLING_SEARCH = 600.0
+#: Time step of the search, s.
+_SETTLING_STEP = 0.01
+
+
+def linear_settling_time(
+    params: RobotParams,
+    gains: ArrayLike,
+    x0: ArrayLike,
+    *,
+    tol: float,
+    tol_phi_dot: float,
+) -> float:
+    """When the *linear* closed loop from the reduced state ``x0`` enters the ball for good.
+
+    The response x(t) = exp((A_u + B_u k) t) x0 of the unsaturated loop (3.1), (4.2),
+    (4.3) is followed in steps of 10 ms up to 600 s; the result is the last time it is
+    outside the convergence ball |alpha|, |beta|, |alpha'|, |beta'| <= ``tol``,
+    |phi'| <= ``tol_phi_dot`` (0 if it never leaves, inf if it has not settled by 600 s
+    or the loop is unstable).  The saturated nonlinear loop is slower still; horizons
+    are chosen from this with a margin.
+    """
+    from scipy.linalg import expm
+
+    from ..model.linear import closed_loop_matrix
+
+    A = closed_loop_matrix(params, np.asarray(gains, dtype=float))
+    if np.max(np.linalg.eigvals(A).real) >= 0:
+        return float("inf")
+    phi = expm(A * _SETTLING_STEP)
+    ball = np.array([tol, tol, tol, tol, tol_phi_dot])
+    x = np.asarray(x0, dtype=float).copy()
+    last_out = 0.0
+    n = round(_SETTLING_SEARCH / _SETTLING_STEP)
+    for j in range(1, n + 1):
+        x = phi @ x
+        if np.any(np.abs(x) > ball):
+            last_out = j * _SETTLING_STEP
+        elif j * _SETTLING_STEP - last_out > 5.0 and np.all(np.abs(x) < 1e-3 * ball):
+            break  # deep inside and decaying: it stays
+    if last_out >= _SETTLING_SEARCH - _SETTLING_STEP:
+        return float("inf")
+    return last_out
+
+
+#: Shortest and longest default horizon, s.
+HORIZON_RANGE = (10.0, 600.0)
+#: Default horizon as a multiple of the linear settling time.
+HORIZON_FACTOR = 3.0
+
+
+def default_horizon(
+    params: RobotParams, gains: ArrayLike, *, tol: float, tol_phi_dot: float, hold_time: float
+) -> tuple[float, float]:
+    """A horizon long enough for the controller: (horizon, linear settling time), s.
+
+    :data:`HORIZON_FACTOR` times the :func:`linear_settling_time` from the
+    null-controllable limit along alpha and along beta (the largest starts any
+    controller can recover), plus the hold time, rounded up to whole seconds and kept
+    within :data:`HORIZON_RANGE`.  For the section 7 robot: paper-slow 59 s (settling
+    19.3 s), LQR 36 s, the saturation-aware law 27 s, paper-fast 10 s.
+    """
+    times = []
+    for j in (0, 1):
+        d = np.zeros(5)
+        d[j] = 1.0
+        full = np.zeros(6)
+        full[j] = 1.0
+        s = limit_along(params, "null_controllable", full)
+        times.append(linear_settling_time(params, gains, s * d, tol=tol, tol_phi_dot=tol_phi_dot))
+    t = max(times)
+    lo, hi = HORIZON_RANGE
+    if not np.isfinite(t):
+        return hi, t
+    return float(min(hi, max(lo, np.ceil(HORIZON_FACTOR * t + hold_time)))), float(t)

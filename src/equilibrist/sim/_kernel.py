@@ -229,7 +229,48 @@ C4 = -2.75573143513906633035e-07
 C5 = 2.08757232129817482790e-09
 C6 = -1.13596475577881948265e-11
 
-_JIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
+
+def _probe():  # pragma: no cover - never called, only decorated
+    return 0
+
+
+def _cache_setting() -> bool:
+    """Whether numba can cache the kernels on disk; arranges a place if it can.
+
+    numba keeps compiled code beside this file (``__pycache__``) or in the user's cache
+    folder.  With neither writable (a read-only install and no writable home: a service
+    account, a read-only container) it refuses to decorate at all ("no locator"); then
+    a private temporary folder is used, or, if even that fails, no cache: the kernels
+    are compiled in every process.  Either way one warning says so.
+    """
+    import tempfile
+    import warnings
+
+    from ..errors import EquilibristWarning
+
+    try:
+        njit(cache=True)(_probe)
+        return True
+    except RuntimeError as err:
+        reason = str(err).splitlines()[0]
+    folder = tempfile.mkdtemp(prefix="equilibrist-numba-")
+    numba.config.CACHE_DIR = folder
+    try:
+        njit(cache=True)(_probe)
+        ok = True
+        where = f"in the temporary folder {folder} (set NUMBA_CACHE_DIR to keep it)"
+    except RuntimeError:
+        ok = False
+        where = "nowhere: the kernels are compiled in every process (about 20 s)"
+    warnings.warn(
+        f"numba cannot cache beside the package or in the home folder ({reason}); caching {where}",
+        EquilibristWarning,
+        stacklevel=2,
+    )
+    return ok
+
+
+_JIT = {"cache": _cache_setting(), "fastmath": False, "error_model": "numpy"}
 
 
 @njit(**_JIT)

@@ -26,6 +26,7 @@ __all__ = [
     "advance",
     "compiled_contact_forces",
     "compiled_events",
+    "compiled_ready",
     "compiled_rhs",
     "limit_voltage",
     "params_matrix",
@@ -33,6 +34,25 @@ __all__ = [
 
 #: How the voltage is made in :func:`advance`.
 CONTINUOUS, SAMPLED, HELD = kn.MODE_CONTINUOUS, kn.MODE_SAMPLED, kn.MODE_HELD
+
+
+def compiled_ready(n_trajectories: int = 1) -> bool:
+    """Whether the core that advances ``n_trajectories`` is compiled already (in this
+    process or in numba's disk cache).
+
+    False before the first run after an install (or an edit of the kernel): the first
+    call then compiles for some 20 s, and a command says so instead of sitting silent.
+    """
+    import os
+
+    dispatcher = kn.run_serial if n_trajectories < kn.SERIAL_BELOW else kn.run_workers
+    if dispatcher.signatures:
+        return True
+    try:
+        index = dispatcher._cache._cache_file._index_path  # numba's cache layout
+    except AttributeError:
+        return True  # no disk cache, or numba changed its layout: cannot tell
+    return os.path.exists(index)
 
 
 def params_matrix(
