@@ -300,7 +300,7 @@ def test_a_live_port_that_is_not_dask_is_refused_in_time(tmp_path, monkeypatch):
 
     monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT", 1.0)
     srv, _ = _silent_server()
-    address = "tcp://127.0.0.1:%d" % srv.getsockname()[1]
+    address = f"tcp://127.0.0.1:{srv.getsockname()[1]}"
     t0 = time.perf_counter()
     with pytest.raises(OutputError, match="no Dask scheduler answered within 1 s"):
         evaluate(CFG, _states(4), scheduler=address, out_dir=tmp_path / "o", progress=False)
@@ -347,7 +347,7 @@ def test_a_cluster_without_workers_and_a_lost_scheduler_end_with_one_line(tmp_pa
     def lose(ci):
         cluster.close()
 
-    with pytest.raises(OutputError, match="lost the Dask scheduler.*finished chunks are kept"):
+    with pytest.raises(OutputError, match=r"lost the Dask scheduler.*finished chunks are kept"):
         evaluate(
             CFG,
             _states(40),

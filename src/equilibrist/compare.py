@@ -66,6 +66,7 @@ __all__ = [
     "Comparison",
     "compare",
     "default_camera",
+    "estimate",
 ]
 
 #: Controllers compared by default, in table order (names of the registry).
@@ -414,6 +415,42 @@ def _names(kind: str, names: Sequence[str], allowed: Sequence[str]) -> list[str]
                 f"`{kind}` must be names from {', '.join(allowed)}: {name!r}", field=kind
             )
     return names
+
+
+def estimate(
+    controllers: Sequence[str],
+    scenarios: Sequence[str],
+    *,
+    rate: float = 1000.0,
+    mpc_rate: float = 200.0,
+    engine_budget: Budget = ENGINE_BUDGET,
+    loop_budget: Budget = LOOP_BUDGET,
+):
+    """What :func:`compare` will cost on this machine (:class:`equilibrist.budget.Estimate`).
+
+    Per row: the scan (uniform and geometric points along two directions), the bisection
+    steps (60 at most), the box samples and the push; on the engine in trajectory-steps,
+    in the loop in control samples times the Python cost of a sample.
+    """
+    from .budget import ENGINE_STEPS_PER_CORE, LOOP_SECONDS_PER_SAMPLE, Estimate, _cores
+
+    seconds, memory = 0.0, 0
+    for scenario in scenarios:
+        for name in controllers:
+            linear = get_controller(name).linear
+            engine = linear and scenario != "camera"
+            b = engine_budget if engine else loop_budget
+            scan = b.n_scan + (b.n_scan if b.n_scan_log is None else b.n_scan_log)
+            runs = 2 * scan + 2 * (60 if b.bisect_steps is None else b.bisect_steps)
+            runs += b.n_box + 1
+            if engine:
+                seconds += runs * b.duration / DT / (ENGINE_STEPS_PER_CORE * _cores())
+            else:
+                r = (rate if linear else mpc_rate) if scenario == "ideal" else 100.0
+                kind = "linear" if linear else "mpc"
+                seconds += runs * b.duration * r * LOOP_SECONDS_PER_SAMPLE[kind]
+            memory = max(memory, 200 * b.n_box)
+    return Estimate(seconds=seconds, memory=memory)
 
 
 # ---------------------------------------------------------------------------- result

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from dataclasses import replace
 
 from ..registry import controller_names
@@ -89,6 +90,12 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         f"(default ./{DEFAULT_OUT})",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--max-hours",
+        type=float,
+        default=12.0,
+        help="refuse a comparison estimated to take longer on this machine, hours (default 12)",
+    )
     p.set_defaults(func=run, resumable=True)
 
 
@@ -111,8 +118,9 @@ def run(args: argparse.Namespace) -> int:
 
     Every option and the output folder are checked before anything is simulated.
     """
-    from ..compare import ENGINE_BUDGET, LOOP_BUDGET, check_rate, compare
-    from ..errors import check_seed
+    from ..budget import check as budget_check
+    from ..compare import ENGINE_BUDGET, LOOP_BUDGET, check_rate, compare, estimate
+    from ..errors import ParameterError, check_seed
     from ..rowcache import json_default
 
     params = robot(args)
@@ -131,6 +139,21 @@ def run(args: argparse.Namespace) -> int:
         n_box=args.n_box_loop,
         duration=args.loop_duration,
     )
+    if not (math.isfinite(args.max_hours) and args.max_hours > 0):
+        raise ParameterError(
+            f"`--max-hours` must be > 0: {args.max_hours!r}",
+            field="--max-hours",
+            value=args.max_hours,
+        )
+    cost = estimate(
+        args.controllers,
+        args.scenarios,
+        rate=args.rate,
+        mpc_rate=args.mpc_rate,
+        engine_budget=engine,
+        loop_budget=loop,
+    )
+    budget_check(cost, option="--n-box-loop", value=args.n_box_loop, max_hours=args.max_hours)
     out = Outputs(args.out, ("compare.md", "compare.json"))
     announce_compile(n_trajectories=1000)
     rows = out.create() / "rows"

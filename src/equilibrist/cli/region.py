@@ -12,11 +12,14 @@ import csv
 import io
 import json
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..budget import Estimate, engine_estimate
+from ..budget import check as budget_check
 from ..errors import ParameterError
 from ..params import RobotParams
 from ..region.runner import MAX_STATES, RunConfig
@@ -156,6 +159,13 @@ def register(
     sim.add_argument("--workers", type=int, default=None, help="start a local Dask cluster")
     sim.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sim.add_argument(
+        "--max-hours",
+        type=float,
+        default=12.0,
+        help="refuse a run estimated to take longer on this machine, hours (default 12; "
+        "not checked with --scheduler)",
+    )
 
     region = subparsers.add_parser(
         "region",
@@ -278,6 +288,11 @@ def _config(args: argparse.Namespace, params: RobotParams, controller: str | Non
             raise ParameterError(f"`{name}` must be {allowed}: {value!r}", field=name, value=value)
     sampling = sampling_of(args, params)
     limits = limits_of(args)
+    if args.scheduler is not None:
+        from ..region.runner import check_scheduler_address
+
+        check_scheduler_address(args.scheduler)
+    given = args
     if controller is not None:
         args = argparse.Namespace(**{**vars(args), "controller": controller, "gains": None})
     label, gains = controller_gains(args, params, rate=sampling.rate)
@@ -294,9 +309,12 @@ def _config(args: argparse.Namespace, params: RobotParams, controller: str | Non
             if math.isfinite(settle)
             else "the longest default: the linear closed loop does not settle"
         )
-        note(f"{label}: horizon {duration:g} s ({why}); --duration sets it")
+        # said once every option is checked (a refused run prints one line only)
+        given.pending_notes = [
+            *getattr(given, "pending_notes", []),
+            f"{label}: horizon {duration:g} s ({why}); --duration sets it",
+        ]
     plan_run(duration, sampling, spelling=SPELLING)
-    announce_compile(n_trajectories=1000)
     return RunConfig(
         params=params,
         gains=tuple(float(g) for g in gains),
@@ -319,12 +337,25 @@ def _json_bytes(data: Any) -> bytes:
     return (json.dumps(data, indent=2, default=float) + "\n").encode()
 
 
-def _csv_bytes(header: list[str], rows: list[list[Any]]) -> bytes:
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(header)
-    w.writerows(rows)
-    return buf.getvalue().encode()
+def _slice_csv(res: Any, names: dict[int, str]) -> Iterator[bytes]:
+    """The slice as CSV, streamed in blocks of rows (a large grid never sits in memory
+    as text)."""
+    yield f"{res.axes[0]},{res.axes[1]},outcome\r\n".encode()
+    xs, ys = res.x_values, res.y_values
+    block = max(1, 200_000 // len(ys))
+    for i0 in range(0, len(xs), block):
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        for i in range(i0, min(i0 + block, len(xs))):
+            a = f"{xs[i]:.10g}"
+            w.writerows(
+                [a, f"{b:.10g}", names[int(c)]] for b, c in zip(ys, res.outcome[i], strict=True)
+            )
+        yield buf.getvalue().encode()
+
+
+#: Bytes of CSV a slice point takes at most (two %.10g numbers, an outcome name).
+_CSV_BYTES_PER_POINT = 48
 
 
 def _slice_base(args: argparse.Namespace) -> np.ndarray:
@@ -362,10 +393,18 @@ def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
     base = _slice_base(args)
     cfg = _config(args, params)
     out = Outputs(args.out, ("slice.csv", "slice.json", "slice.png"))
+    cost = engine_estimate(n, cfg.steps, bytes_per_trajectory=160)
+    budget_check(
+        Estimate(cost.seconds, cost.memory, disk=_CSV_BYTES_PER_POINT * n),
+        option="--x` x `--y",
+        value=n,
+        max_hours=_max_hours(args),
+        out=args.out,
+    )
+    _start(args, n)
     chunks = out.create() / "chunks"
     res = region_slice(cfg, x=args.x, y=args.y, base=base, **_run_options(args, chunks))
     names = {int(o): o.name.lower() for o in Outcome}
-    X, Y = np.meshgrid(res.x_values, res.y_values, indexing="ij")
     axes = (coordinate_index(res.axes[0]), coordinate_index(res.axes[1]))
     theory = {}
     for kind in LIMITS:
@@ -373,13 +412,7 @@ def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
         theory[kind] = {"line_coefficients": c2.tolist(), "bounds": [lo, hi]}
     label = args.controller if args.gains is None else "gains"
     files = {
-        "slice.csv": _csv_bytes(
-            [res.axes[0], res.axes[1], "outcome"],
-            [
-                [f"{a:.10g}", f"{b:.10g}", names[int(c)]]
-                for a, b, c in zip(X.ravel(), Y.ravel(), res.outcome.ravel(), strict=True)
-            ],
-        ),
+        "slice.csv": _slice_csv(res, names),
         "slice.json": _json_bytes(
             {
                 "axes": list(res.axes),
@@ -461,6 +494,7 @@ def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
     _check_tolerance(args.tolerance)
     cfg = _config(args, params)
     out = Outputs(args.out, ("bisect.json",))
+    _start(args, 1000)
     dirs, labels = (
         (args.direction, [_label(d) for d in args.direction])
         if args.direction
@@ -487,6 +521,24 @@ def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
     return 0
 
 
+def _start(args: argparse.Namespace, n_trajectories: int) -> None:
+    """Every option is checked: say what was chosen, and that the core compiles if so."""
+    for text in getattr(args, "pending_notes", []):
+        note(text)
+    announce_compile(n_trajectories=n_trajectories)
+
+
+def _max_hours(args: argparse.Namespace) -> float | None:
+    """The time limit of the run: none on a Dask cluster (its size is unknown here)."""
+    if args.max_hours is not None and not (math.isfinite(args.max_hours) and args.max_hours > 0):
+        raise ParameterError(
+            f"`--max-hours` must be > 0: {args.max_hours!r}",
+            field="--max-hours",
+            value=args.max_hours,
+        )
+    return None if args.scheduler is not None else args.max_hours
+
+
 def _horizon_hint(cfg: RunConfig, failures: list[str]) -> None:
     """Say so when every failure is a timeout: the horizon, not the robot, set the limit."""
     failed = [f for f in failures if f != "none up to s_max"]
@@ -507,6 +559,13 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
         raise ParameterError(f"`--seed` must be >= 0: {args.seed}", field="--seed", value=args.seed)
     cfg = _config(args, params)
     out = Outputs(args.out, ("montecarlo.json",))
+    budget_check(
+        engine_estimate(args.n, cfg.steps, bytes_per_trajectory=120),
+        option="--n",
+        value=args.n,
+        max_hours=_max_hours(args),
+    )
+    _start(args, args.n)
     chunks = out.create() / "chunks"
     lo, hi = args.box
     res = recoverable_fraction(
@@ -538,6 +597,7 @@ def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
     controllers = args.controllers
     configs = {ctl: _config(args, params, ctl) for ctl in controllers}  # all checked first
     out = Outputs(args.out, ("table.json",))
+    _start(args, 1000)
     results = {ctl: _bisect(cfg, dirs, None, args) for ctl, cfg in configs.items()}
     for ctl, res in results.items():
         _horizon_hint(configs[ctl], list(res.failure))

@@ -14,6 +14,9 @@ from ..sim.results import Outcome
 
 __all__ = ["OUTCOME_COLORS", "plot_slice", "slice_png"]
 
+#: Largest number of grid points drawn along a side of the picture.
+MAX_IMAGE_SIDE = 1500
+
 #: One colour per outcome class (colour-blind friendly where possible).
 OUTCOME_COLORS: dict[str, str] = {
     "timeout": "#bbbbbb",
@@ -47,8 +50,10 @@ def slice_png(result: SliceResult, *, title: str = "") -> bytes:
 
     names = [o.name.lower() for o in Outcome]
     codes = [int(o) for o in Outcome]
-    lut = {c: i for i, c in enumerate(codes)}
-    img = np.vectorize(lut.get)(result.outcome).astype(float)
+    # codes are 0..7 in Outcome order: the image indexes the colour map by code; a grid
+    # larger than the picture's pixels is thinned to every k-th point (the CSV has all)
+    k = max(1, -(-max(result.outcome.shape) // MAX_IMAGE_SIDE))
+    img = np.asarray(result.outcome[::k, ::k], dtype=np.float32)
     cmap = ListedColormap([OUTCOME_COLORS[n] for n in names])
     fig = Figure(figsize=(7.5, 6.0), dpi=110)
     ax = fig.add_subplot()
