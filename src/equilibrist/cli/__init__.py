@@ -27,13 +27,13 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 # installed before the commands are imported: importing the compiled core may warn
 warnings.showwarning = _one_line_warning
 
-from . import compare, demo, design, params, region, reproduce, simulate  # noqa: E402
+from . import compare, demo, design, manoeuvre, params, region, reproduce, simulate  # noqa: E402
 from ._common import Parser, UsageError  # noqa: E402
 
 __all__ = ["build_parser", "main"]
 
 #: The commands in the order ``--help`` lists them.
-COMMANDS = (demo, reproduce, params, design, simulate, region, compare)
+COMMANDS = (demo, reproduce, params, design, simulate, manoeuvre, region, compare)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -26,7 +26,7 @@ from ..registry import get_controller
 from ._common import Outputs, add_controller_option, announce_compile, controller_gains, robot
 
 if TYPE_CHECKING:
-    from ..sim.controllers import Controller
+    from ..sim.controllers import Controller, Reference
     from ..sim.measurement import Measurement
     from ..sim.options import Limits, Sampling
 
@@ -163,30 +163,8 @@ def limits_of(args: argparse.Namespace) -> Limits:
     )
 
 
-def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
-    """Add the ``simulate`` sub-command."""
-    p = sub.add_parser(
-        "simulate",
-        parents=[common],
-        help="simulate the nonlinear saturated closed loop (1.6), (4.5)",
-        description=(
-            "Simulate the closed loop: nonlinear model (1.6) with the drive (4.1), "
-            "saturated voltage law (4.5), optionally sampled, delayed and quantized; "
-            "writes trajectory.csv, trajectory.npz, summary.json and trajectory.png."
-        ),
-    )
-    add_controller_option(p, linear_only=False)
-    for name, helptext in (
-        ("--alpha0", "initial board angle, rad (default 0.002)"),
-        ("--beta0", "initial rolling angle, rad (default 0)"),
-        ("--alpha-dot0", "initial alpha', rad/s (default 0)"),
-        ("--beta-dot0", "initial beta', rad/s (default 0)"),
-        ("--phi-dot0", "initial flywheel speed phi', rad/s (default 0)"),
-    ):
-        p.add_argument(
-            name, type=float, default=0.002 if name == "--alpha0" else 0.0, help=helptext
-        )
-    add_run_options(p, duration=20.0, rate=None)
+def add_measurement_options(p: argparse.ArgumentParser) -> None:
+    """The measurement group: ideal sensors or the section 6 camera, the estimator."""
     g = p.add_argument_group(
         "measurement (runs the sampled loop; needs --rate)",
         "Lists whose first value is negative need '=': --camera-deltas=-1e-3,0,0.",
@@ -241,6 +219,33 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="proportional errors dp_alpha, dp_beta of the angle estimates (each > -1)",
     )
     g.add_argument("--seed", type=int, default=None, help="seed of the noise (default 0)")
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """Add the ``simulate`` sub-command."""
+    p = sub.add_parser(
+        "simulate",
+        parents=[common],
+        help="simulate the nonlinear saturated closed loop (1.6), (4.5)",
+        description=(
+            "Simulate the closed loop: nonlinear model (1.6) with the drive (4.1), "
+            "saturated voltage law (4.5), optionally sampled, delayed and quantized; "
+            "writes trajectory.csv, trajectory.npz, summary.json and trajectory.png."
+        ),
+    )
+    add_controller_option(p, linear_only=False)
+    for name, helptext in (
+        ("--alpha0", "initial board angle, rad (default 0.002)"),
+        ("--beta0", "initial rolling angle, rad (default 0)"),
+        ("--alpha-dot0", "initial alpha', rad/s (default 0)"),
+        ("--beta-dot0", "initial beta', rad/s (default 0)"),
+        ("--phi-dot0", "initial flywheel speed phi', rad/s (default 0)"),
+    ):
+        p.add_argument(
+            name, type=float, default=0.002 if name == "--alpha0" else 0.0, help=helptext
+        )
+    add_run_options(p, duration=20.0, rate=None)
+    add_measurement_options(p)
     p.add_argument(
         "--save-every",
         type=int,
@@ -400,7 +405,11 @@ def _uses_loop(args: argparse.Namespace) -> bool:
 
 
 def loop_setup(
-    args: argparse.Namespace, params: RobotParams, sampling: Sampling
+    args: argparse.Namespace,
+    params: RobotParams,
+    sampling: Sampling,
+    *,
+    reference: Reference | None = None,
 ) -> tuple[Controller, Measurement]:
     """Controller and measurement for the sampled loop from the measurement options.
 
@@ -501,10 +510,12 @@ def loop_setup(
         )
         return controller, measurement
     _, gains = controller_gains(args, params, rate=rate)
+    lead = sampling.delay / rate
     if estimator is None:
-        return StateFeedback(gains), measurement
+        return StateFeedback(gains, reference=reference, lead=lead), measurement
     if estimator == "fd":
-        return FiniteDifferenceFeedback(gains, rate=rate), measurement
+        fd = FiniteDifferenceFeedback(gains, rate=rate, reference=reference, lead=lead)
+        return fd, measurement
     controller = ObserverFeedback(
         params,
         gains,
@@ -512,6 +523,7 @@ def loop_setup(
         delay=sampling.delay,
         quantization=sampling.quantization,
         measurement_std=std,
+        reference=reference,
     )
     return controller, measurement
 

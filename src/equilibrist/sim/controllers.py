@@ -42,6 +42,7 @@ __all__ = [
     "Controller",
     "FiniteDifferenceFeedback",
     "ObserverFeedback",
+    "Reference",
     "StateFeedback",
     "kalman_gain",
 ]
@@ -66,6 +67,28 @@ class Controller(Protocol):
     def __call__(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """Commanded voltages ``(n,)`` for the measurements ``y`` ``(n, m)`` at ``t``."""
         ...
+
+
+class Reference(Protocol):
+    """A trajectory to track: the reduced reference state and the feed-forward voltage.
+
+    ``at(t)`` returns ``(x_ref, u_ff)``: x_ref (5,) in the order (alpha, beta, alpha',
+    beta', phi'), u_ff in volts (see :class:`equilibrist.manoeuvre.Reference`).
+    """
+
+    def at(self, t: float) -> tuple[NDArray[np.float64], float]: ...
+
+
+def _tracking(
+    reference: Reference | None, t: float, lead: float
+) -> tuple[NDArray[np.float64] | float, float]:
+    """(x_ref, u_ff) for the law V = u_ff(t + lead) + k . (x - x_ref(t)); zeros without a
+    reference.  ``lead`` is the delay of the command (it acts ``lead`` seconds later)."""
+    if reference is None:
+        return 0.0, 0.0
+    x_ref, _ = reference.at(t)
+    _, u_ff = reference.at(t + lead)
+    return np.asarray(x_ref, dtype=float), float(u_ff)
 
 
 def _gains(gains: ArrayLike) -> NDArray[np.float64]:
@@ -160,6 +183,12 @@ class StateFeedback:
     gains
         k1..k5 (V per SI unit), shape (5,), or one row per trajectory, shape (n, 5),
         e.g. :func:`~equilibrist.design.paper.paper_slow_gains`.
+    reference
+        A trajectory to track (:class:`Reference`, e.g. a manoeuvre of section 1):
+        V = u_ff(t + lead) + k . (x - x_ref(t)).  None: regulate to the upright robot.
+    lead
+        Seconds between the measurement and the voltage taking effect (the loop's delay),
+        by which the feed-forward is taken ahead.
 
     Notes
     -----
@@ -169,17 +198,24 @@ class StateFeedback:
     :func:`~equilibrist.sim.simulate` with the same ``rate``.
     """
 
-    def __init__(self, gains: ArrayLike) -> None:
+    def __init__(
+        self, gains: ArrayLike, *, reference: Reference | None = None, lead: float = 0.0
+    ) -> None:
         self.gains = _gains(gains)
+        self.reference = reference
+        self.lead = float(lead)
 
     def reset(self, n: int, *, rng: np.random.Generator) -> None:
         """Check the number of gain rows; there is no other state."""
         _check_n(self.gains, n)
 
     def __call__(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        """V = k . y (4.3), shape ``(n,)``."""
+        """V = k . y (4.3), shape ``(n,)``; with a reference, u_ff + k . (y - x_ref)."""
         y = _check_y(y, 5, "the reduced state alpha, beta, alpha', beta', phi'")
-        return np.sum(y * self.gains, axis=1)
+        if self.reference is None:
+            return np.sum(y * self.gains, axis=1)
+        x_ref, u_ff = _tracking(self.reference, t, self.lead)
+        return u_ff + np.sum((y - x_ref) * self.gains, axis=1)
 
     def __repr__(self) -> str:
         return f"StateFeedback(gains={self.gains.tolist()!r})"
@@ -203,15 +239,25 @@ class FiniteDifferenceFeedback:
     outputs
         Names of the columns of ``y``; must contain alpha, beta and phi_dot (default
         :data:`~equilibrist.sim.measurement.CAMERA_OUTPUTS`).
+    reference, lead
+        A trajectory to track and the command's delay, s, as for :class:`StateFeedback`.
     """
 
     def __init__(
-        self, gains: ArrayLike, *, rate: float, outputs: Sequence[str] = CAMERA_OUTPUTS
+        self,
+        gains: ArrayLike,
+        *,
+        rate: float,
+        outputs: Sequence[str] = CAMERA_OUTPUTS,
+        reference: Reference | None = None,
+        lead: float = 0.0,
     ) -> None:
         self.gains = _gains(gains)
         self.rate = float(rate)
         self.period = _period(rate)
         self.outputs = _outputs(outputs)
+        self.reference = reference
+        self.lead = float(lead)
         missing = [o for o in ("alpha", "beta", "phi_dot") if o not in self.outputs]
         if missing:
             raise ParameterError(
@@ -236,8 +282,10 @@ class FiniteDifferenceFeedback:
         return np.column_stack([ang, vel, y[:, self._cols[2]]])
 
     def __call__(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        """V = k . x-hat (4.3) with differenced velocities, shape ``(n,)``."""
-        return np.sum(self.estimate(y) * self.gains, axis=1)
+        """V = k . x-hat (4.3) with differenced velocities, shape ``(n,)`` (with a
+        reference: u_ff + k . (x-hat - x_ref))."""
+        x_ref, u_ff = _tracking(self.reference, t, self.lead)
+        return u_ff + np.sum((self.estimate(y) - x_ref) * self.gains, axis=1)
 
     def __repr__(self) -> str:
         return f"FiniteDifferenceFeedback(gains={self.gains.tolist()!r}, rate={self.rate!r})"
@@ -291,6 +339,9 @@ class ObserverFeedback:
     poles
         Continuous-time observer exponents (5 numbers with negative real part, 1/s)
         for pole placement instead of the Kalman gain.
+    reference
+        A trajectory to track (as for :class:`StateFeedback`; the feed-forward is taken
+        ``delay`` samples ahead).
 
     Raises
     ------
@@ -310,6 +361,7 @@ class ObserverFeedback:
         measurement_std: ArrayLike | None = None,
         process_std: float = 0.3,
         poles: ArrayLike | None = None,
+        reference: Reference | None = None,
     ) -> None:
         if not isinstance(params, RobotParams):
             raise ParameterError(
@@ -317,6 +369,7 @@ class ObserverFeedback:
             )
         self.params = params
         self.gains = _gains(gains)
+        self.reference = reference
         self.rate = float(rate)
         self.period = _period(rate)
         if isinstance(delay, bool) or not isinstance(delay, int | np.integer) or delay < 0:
@@ -383,9 +436,11 @@ class ObserverFeedback:
         return self._xbar + (y - self._xbar @ self.C.T) @ self.M.T
 
     def __call__(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        """V_j = k . x-hat_j (4.3); advances the prior with the applied voltage."""
+        """V_j = k . x-hat_j (4.3) (with a reference: u_ff + k . (x-hat_j - x_ref));
+        advances the prior with the applied voltage."""
         xhat = self.estimate(y)
-        v = np.sum(xhat * self.gains, axis=1)
+        x_ref, u_ff = _tracking(self.reference, t, self.delay * self.period)
+        v = u_ff + np.sum((xhat - x_ref) * self.gains, axis=1)
         self._queue.append(limit_voltage(v, self.params.u0, self.quantization))
         u = self._queue.pop(0) if len(self._queue) > self.delay else np.zeros_like(v)
         self._xbar = xhat @ self.A_d.T + u[:, None] * self.B_d

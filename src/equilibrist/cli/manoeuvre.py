@@ -1,0 +1,252 @@
+"""``equilibrist manoeuvre``: the motions of section 1, tracked in closed loop under 12 V.
+
+Sub-commands ``transfer`` (the harmonic transfer (1.9)-(1.11)), ``tilt`` (alpha = const,
+case 1), ``slide`` (alpha = 0, case 2) and ``move`` (bring the robot's floor position to
+a target, hold it, come back).  Each builds the reference (:mod:`equilibrist.manoeuvre`),
+checks it against u0, the no-load speed, the floor, the board's ends and the
+recoverable region - refusing with the numbers and the timing that would fit - and runs
+it with the controller, sampling and sensors of ``simulate``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+
+from ..errors import ParameterError
+from ._common import Outputs, add_controller_option, announce_compile, robot
+from .simulate import (
+    _outputs,
+    add_measurement_options,
+    add_run_options,
+    limits_of,
+    loop_setup,
+    sampling_of,
+)
+
+__all__ = ["register"]
+
+#: ``--out`` when not given.
+DEFAULT_OUT = "manoeuvre-out"
+_NAMES = (
+    "trajectory.csv",
+    "trajectory.npz",
+    "summary.json",
+    "trajectory.png",
+    "reference.csv",
+    "manoeuvre.json",
+)
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    run_opts = argparse.ArgumentParser(add_help=False)
+    add_controller_option(run_opts, default="dlqr")
+    add_run_options(run_opts, duration=None, rate=200.0)
+    add_measurement_options(run_opts)
+    run_opts.add_argument(
+        "--settle",
+        type=_number,
+        default=15.0,
+        help="seconds the run continues after the motion (default 15)",
+    )
+    run_opts.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+    run_opts.add_argument(
+        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
+    )
+    m = sub.add_parser(
+        "manoeuvre",
+        help="the motions of section 1 in closed loop: transfer, tilt, slide, move",
+        description="A motion of section 1 as a reference trajectory of the nonlinear model "
+        "(computed torque), tracked by a registered controller plus the feed-forward, "
+        "saturated (4.5), sampled and measured as in simulate; checked against 12 V, "
+        "the motor's no-load speed, the floor and the board's ends before it runs.",
+    )
+    kinds = m.add_subparsers(dest="kind", required=True, parser_class=type(m))
+    p = kinds.add_parser("transfer", parents=[common, run_opts], help="(1.9): alpha0 -> -alpha0")
+    p.add_argument("--alpha0", type=_number, default=0.02, help="initial tilt, rad (default 0.02)")
+    p.add_argument(
+        "--omega", type=_number, default=6.5, help="frequency of (1.9), rad/s (default 6.5)"
+    )
+    p.add_argument("--beta0", type=_number, default=0.0, help="initial beta, rad")
+    p.add_argument("--beta-dot0", type=_number, default=0.0, help="initial beta', rad/s")
+    p = kinds.add_parser("tilt", parents=[common, run_opts], help="case 1: hold alpha = const")
+    p.add_argument("--alpha", type=_number, default=0.002, help="tilt to hold, rad (default 0.002)")
+    p.add_argument("--hold", type=_number, default=0.6, help="hold, s (default 0.6)")
+    p.add_argument("--ramp", type=_number, default=0.5, help="tilt and return ramps, s")
+    p = kinds.add_parser("slide", parents=[common, run_opts], help="case 2: alpha = 0, beta' const")
+    p.add_argument("--beta-dot", type=_number, default=0.05, help="sliding speed beta', rad/s")
+    p.add_argument("--slide", type=_number, default=0.8, help="sliding time, s (default 0.8)")
+    p.add_argument("--pulse", type=_number, default=0.4, help="start and stop pulses, s")
+    p = kinds.add_parser("move", parents=[common, run_opts], help="floor position to a target")
+    p.add_argument(
+        "--to", type=_number, default=0.005, help="floor position of O', m (default 0.005)"
+    )
+    p.add_argument("--hold", type=_number, default=None, help="hold, s (default half the longest)")
+    p.add_argument("--pulse", type=_number, default=0.45, help="acceleration pulses, s")
+    m.set_defaults(func=run_command)
+
+
+def _reference(args: argparse.Namespace, params):
+    from .. import manoeuvre as mv
+
+    if args.kind == "transfer":
+        return mv.transfer_reference(
+            params, alpha0=args.alpha0, omega=args.omega, beta0=args.beta0, beta_dot0=args.beta_dot0
+        )
+    if args.kind == "tilt":
+        return mv.tilt_reference(params, alpha=args.alpha, hold=args.hold, ramp=args.ramp)
+    if args.kind == "slide":
+        return mv.slide_reference(
+            params, beta_dot=args.beta_dot, slide=args.slide, pulse=args.pulse
+        )
+    return mv.move_reference(params, to=args.to, hold=args.hold, pulse=args.pulse)
+
+
+def _proposal(args: argparse.Namespace, params, board: float) -> str:
+    """The timing that would fit, searched when the asked one does not."""
+    from .. import manoeuvre as mv
+
+    if args.kind == "transfer":
+        span = mv.transfer_omega_range(
+            params, args.alpha0, beta0=args.beta0, beta_dot0=args.beta_dot0, board_half_length=board
+        )
+        return (
+            f"no omega of 1 to 40 rad/s fits for alpha0 = {args.alpha0:g} rad: "
+            "choose a smaller tilt"
+            if span is None
+            else f"omega in [{span[0]:.3g}, {span[1]:.3g}] rad/s fits"
+        )
+    if args.kind == "tilt":
+        h = mv.longest(
+            lambda v: mv.tilt_reference(params, alpha=args.alpha, hold=v, ramp=args.ramp),
+            0.05, 20.0, board_half_length=board,
+        )  # fmt: skip
+        return (
+            f"no hold fits at alpha = {args.alpha:g} rad: choose a smaller tilt"
+            if h is None
+            else f"the longest hold at alpha = {args.alpha:g} rad is about {h:.3g} s"
+        )
+    if args.kind == "slide":
+        T = mv.longest(
+            lambda v: mv.slide_reference(params, beta_dot=args.beta_dot, slide=v, pulse=args.pulse),
+            0.05, 20.0, board_half_length=board,
+        )  # fmt: skip
+        return (
+            f"no slide fits at beta' = {args.beta_dot:g} rad/s: choose a slower one"
+            if T is None
+            else f"the longest slide at beta' = {args.beta_dot:g} rad/s is about {T:.3g} s"
+        )
+    far = mv.largest_move(params)
+    sign = math.copysign(1.0, args.to)
+    d = mv.longest(
+        lambda v: mv.move_reference(params, to=sign * v, hold=0.1, pulse=args.pulse),
+        1e-4, far, board_half_length=board,
+    )  # fmt: skip
+    reach = "none" if d is None else f"about {d * 1e3:.3g} mm"
+    return (
+        f"the farthest move that fits with {args.pulse:g} s pulses is {reach} (the robot can be "
+        f"brought back from {far * 1e3:.3g} mm at most, the board would allow "
+        f"{2 * board * 1e3:.0f} mm, and no position but 0 can be kept: it is no equilibrium)"
+    )
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Build, check and run the manoeuvre; print its figures, write the outputs."""
+    from .. import manoeuvre as mv
+    from ..registry import get_controller
+
+    params = robot(args)
+    if args.gains is None and not get_controller(args.controller, option="--controller").linear:
+        raise ParameterError(
+            f"`--controller` {args.controller!r} cannot track a reference: a manoeuvre is "
+            "tracked by a linear law plus the feed-forward of section 1",
+            field="--controller",
+            value=args.controller,
+        )
+    if args.duration is not None:
+        raise ParameterError(
+            "`--duration` is set by the manoeuvre and --settle, not given", field="--duration"
+        )
+    if not (args.settle >= 0):
+        raise ParameterError(f"`--settle` must be >= 0 s: {args.settle!r}", field="--settle")
+    sampling = sampling_of(args, params)
+    if sampling.rate is None:
+        raise ParameterError(
+            "`--rate` must be > 0 Hz: a manoeuvre is tracked by a sampled controller",
+            field="--rate",
+        )
+    limits = limits_of(args)
+    out = Outputs(args.out, _NAMES if not args.no_plot else _NAMES[:3] + _NAMES[4:])
+    ref = _reference(args, params)
+    check = mv.feasibility(params, ref, board_half_length=limits.board_half_length)
+    if not check.ok:
+        raise ParameterError(
+            f"`{args.kind}` does not fit: it {'; it '.join(check.problems)}; "
+            f"{_proposal(args, params, limits.board_half_length)}",
+            field=args.kind,
+        )
+    if args.measurement == "camera" and args.estimator is None:
+        # differences lag T/2 and amplify the image noise: the reference's fast
+        # motion needs the observer (with fd the transfer ends on the floor)
+        args.estimator = "observer"
+    controller, measurement = loop_setup(args, params, sampling, reference=ref)
+    announce_compile()
+    res = mv.run(
+        ref,
+        controller,
+        sampling=sampling,
+        measurement=measurement,
+        limits=limits,
+        settle=args.settle,
+    )
+    f = res.figures
+    print(f"{args.kind}: {json.dumps(ref.summary)}")
+    print(
+        f"closed loop: {f['outcome']} at t = {f['t_event']:.3f} s; peak |u| "
+        f"{f['peak_u_motion']:.3g} V during the motion ({f['peak_u']:.3g} V in the run); "
+        f"tracking error {f['tracking_error']:.3g} rad; floor position up to "
+        f"{f['peak_floor_position'] * 1e3:.3g} mm"
+    )
+    for key in ("beta_increment", "beta_ddot_hold", "beta_dot_slide", "held_position"):
+        if key in f:
+            print(f"{key}: {f[key]:.6g}")
+    files = _outputs(res.batch, plot=not args.no_plot)
+    cols = np.column_stack([ref.t, ref.state, ref.u])
+    header = "t,alpha,beta,phi,alpha_dot,beta_dot,phi_dot,u_ff\n"
+    files["reference.csv"] = (
+        header + "\n".join(",".join(repr(float(v)) for v in row) for row in cols) + "\n"
+    ).encode()
+    files["manoeuvre.json"] = (
+        json.dumps(
+            {
+                "kind": args.kind,
+                "reference": ref.summary,
+                "phases": ref.phases,
+                "feasibility": {
+                    "u_peak": check.u_peak,
+                    "phi_dot_peak": check.phi_dot_peak,
+                    "clearance": check.clearance,
+                    "overhang": check.overhang,
+                    "recoverable": check.recoverable,
+                },
+                "closed_loop": f,
+            },
+            indent=2,
+        )
+        + "\n"
+    ).encode()
+    out.write(files)
+    return 0

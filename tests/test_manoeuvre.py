@@ -1,0 +1,151 @@
+"""The motions of section 1 as closed-loop commands: references, limits, tracking."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from equilibrist import RobotParams
+from equilibrist import manoeuvre as mv
+from equilibrist.analysis.stationary import (
+    alpha_const_beta_ddot,
+    beta_increment_approx,
+    beta_increment_nonlinear,
+    computed_torque,
+)
+from equilibrist.cli import main
+from equilibrist.registry import design_gains
+from equilibrist.sim import Sampling, StateFeedback
+
+P = RobotParams()
+S200 = Sampling(rate=200.0, delay=1)
+
+
+@pytest.fixture(scope="module")
+def transfer():
+    return mv.transfer_reference(P, alpha0=0.02, omega=6.5)
+
+
+def _track(ref, sampling=S200, name="dlqr"):
+    k = design_gains(name, P, rate=sampling.rate)
+    ctl = StateFeedback(k, reference=ref, lead=sampling.delay / sampling.rate)
+    return mv.run(ref, ctl, sampling=sampling)
+
+
+def test_reference_is_a_solution_of_the_full_model(transfer):
+    # RK4 with the closed computed torque against solve_ivp DOP853 (rtol 1e-10) of the
+    # same manoeuvre, analysis.stationary: the increments agree to 1e-6
+    # RK4 at 1 ms against DOP853: local error ~(omega h)^5, grown by the unstable beta
+    # mode over the 0.48 s: 1.2e-6 relative, measured
+    nonlinear = beta_increment_nonlinear(P, 0.02, 6.5)
+    assert transfer.summary["beta_increment"] == pytest.approx(nonlinear, rel=3e-6)
+    # (1.11) is right to O(alpha0^2) (0.3 alpha0^2 relative: 1.2e-4 here)
+    assert transfer.summary["beta_increment_1_11"] == pytest.approx(nonlinear, rel=3e-4)
+    assert transfer.state[-1, 0] == pytest.approx(-0.02, abs=1e-7)
+    # the feed-forward is the voltage that makes the model do it: u = (Q + c2 phi') / c1
+    j = 200
+    *_, u = computed_torque(P, transfer.state[j], -(6.5**2) * transfer.state[j, 0])
+    assert transfer.u[j] == pytest.approx(u, rel=1e-6, abs=1e-9)
+
+
+def test_closed_loop_transfer_within_12_v_at_200_hz_with_a_delay(transfer):
+    res = _track(transfer)
+    f = res.figures
+    # the target of issue 15: within 12 V, beta increment within 5 % of the full model
+    assert f["peak_u_motion"] <= P.u0
+    nonlinear = beta_increment_nonlinear(P, 0.02, 6.5)
+    assert f["beta_increment"] == pytest.approx(nonlinear, rel=0.05)
+    assert f["beta_increment"] == pytest.approx(nonlinear, rel=0.01)  # measured 0.4 %
+    assert f["tracking_error"] < 1e-3 and f["outcome"] == "converged"
+
+
+def test_tilt_holds_alpha_and_beta_accelerates_as_section_1_says():
+    ref = mv.tilt_reference(P, alpha=0.002, hold=0.6)
+    assert ref.summary["beta_ddot_section_1"] == pytest.approx(alpha_const_beta_ddot(P, 0.002))
+    # the reference itself: alpha is held, beta'' is the constant of section 1, item 1
+    a, b = ref.phases["hold"]
+    sel = (ref.t > a + 0.1) & (ref.t < b - 0.1)
+    # alpha held to 0.1 % (the PD of the computed torque absorbs the RK4 error at the
+    # ends of the ramps, where the third derivative of alpha jumps)
+    assert np.max(np.abs(ref.state[sel, 0] - 0.002)) < 2e-6
+    bdd = np.gradient(ref.state[sel, 4], ref.t[sel])
+    np.testing.assert_allclose(bdd, ref.summary["beta_ddot_section_1"], rtol=1e-4)
+    f = _track(ref).figures
+    assert f["beta_ddot_hold"] == pytest.approx(ref.summary["beta_ddot_section_1"], rel=0.02)
+    assert f["peak_u_motion"] <= P.u0 and f["outcome"] == "converged"
+
+
+def test_slide_keeps_beta_dot_with_alpha_zero():
+    ref = mv.slide_reference(P, beta_dot=0.05, slide=0.8)
+    a, b = ref.phases["slide"]
+    sel = (ref.t > a) & (ref.t < b)
+    assert np.max(np.abs(ref.state[sel, 0])) < 1e-9  # alpha = 0 (case 2)
+    assert np.ptp(ref.state[sel, 4]) < 1e-6 and ref.state[sel, 4].mean() == pytest.approx(
+        0.05, rel=2e-3
+    )
+    # case 2: phi'' = -g c beta / (R a_alphaphi) along the slide
+    pdd = np.gradient(ref.state[sel, 5], ref.t[sel])[5:-5]
+    want = -P.g * P.c * ref.state[sel, 1][5:-5] / (P.R * P.a_alphaphi)
+    np.testing.assert_allclose(pdd, want, rtol=1e-3, atol=1e-4)
+    f = _track(ref).figures
+    assert f["beta_dot_slide"] == pytest.approx(0.05, rel=0.02)
+
+
+def test_a_position_can_be_reached_and_held_but_not_kept():
+    ref = mv.move_reference(P, to=0.005, hold=0.1, pulse=0.45)
+    assert mv.feasibility(P, ref).ok
+    f = _track(ref).figures
+    assert f["held_position"] == pytest.approx(0.005, rel=0.02)
+    # the only equilibrium is beta = 0: holding alpha = 0 at beta* makes the flywheel
+    # accelerate at -g c beta* / (R a_alphaphi), so the voltage grows linearly
+    beta = 0.005 / (2 * P.R)
+    x = np.array([0.0, beta, 0.0, 0.0, 0.0, 0.0])
+    bdd, pdd, _, _ = computed_torque(P, x, 0.0)
+    assert bdd == 0.0 and pdd == pytest.approx(-P.g * P.c * beta / (P.R * P.a_alphaphi))
+    T = mv.hold_time(P, beta)
+    u_end = (P.a_phiphi * pdd + P.c2 * pdd * T) / P.c1
+    assert abs(u_end) == pytest.approx(mv.VOLTAGE_SHARE * P.u0, rel=1e-12)
+    assert mv.hold_time(P, 0.0) == math.inf
+    # and the farthest the robot can be brought back from is 2 R times the beta limit
+    assert mv.largest_move(P) == pytest.approx(2 * P.R * 0.4285982, rel=1e-6)
+
+
+def test_limits_name_the_binding_one_and_the_proposal_fits(capsys, tmp_path):
+    assert main(["manoeuvre", "transfer", "--omega", "12", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "more than 85% of u0 = 12 V" in err
+    lo, hi = (float(v) for v in err.split("omega in [")[1].split("]")[0].split(","))
+    assert 5.5 < lo < 6.5 < hi < 9.0
+    for w in (lo, hi):
+        assert mv.feasibility(P, mv.transfer_reference(P, alpha0=0.02, omega=w)).ok
+    for w in (0.95 * lo, 1.05 * hi):
+        assert not mv.feasibility(P, mv.transfer_reference(P, alpha0=0.02, omega=w)).ok
+    assert not tmp_path.exists() or list(tmp_path.iterdir()) == []
+    assert main(["manoeuvre", "move", "--to", "0.5", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "no position but 0 can be kept" in err and "the board would allow 1000 mm" in err
+
+
+def test_the_command_writes_the_run_and_the_reference(tmp_path, capsys):
+    out = tmp_path / "o"
+    argv = ["manoeuvre", "transfer", "--measurement", "camera", "--noise", "1e-4", "--no-plot"]
+    assert main([*argv, "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "beta_increment:" in text and f"wrote {out / 'manoeuvre.json'}" in text
+    data = json.loads((out / "manoeuvre.json").read_text())
+    assert data["kind"] == "transfer" and data["closed_loop"]["peak_u_motion"] <= 12.0
+    # with the camera the observer tracks it (measured 1 % off the full model's increment)
+    nonlinear = beta_increment_nonlinear(P, 0.02, 6.5)
+    assert data["closed_loop"]["beta_increment"] == pytest.approx(nonlinear, rel=0.05)
+    assert data["closed_loop"]["tracking_error"] < 1e-3
+    ref = np.loadtxt(out / "reference.csv", delimiter=",", skiprows=1)
+    assert ref.shape[1] == 8 and ref[0, 1] == 0.02
+
+
+def test_11_is_the_linear_increment():
+    assert beta_increment_approx(P, 0.02, 6.5) == pytest.approx(
+        mv.transfer_reference(P, alpha0=0.02, omega=6.5).summary["beta_increment_1_11"]
+    )
