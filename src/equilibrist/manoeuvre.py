@@ -650,7 +650,7 @@ def run(
     )
     tr = batch.trajectory(0)
     t = tr["t"]
-    motion = t <= reference.duration
+    motion = t < reference.duration  # at its end the feedback alone takes over
     alpha_ref = np.interp(t[motion], reference.t, reference.state[:, 0])
     x_o = points(p, tr["alpha"], tr["beta"])["O_prime"][:, 0]
     figures: dict[str, float | str] = {

@@ -94,8 +94,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument(
         "--to", type=_number, default=0.005, help="floor position of O', m (default 0.005)"
     )
-    p.add_argument("--hold", type=_number, default=None, help="hold, s (default half the longest)")
-    p.add_argument("--pulse", type=_number, default=0.45, help="acceleration pulses, s")
+    p.add_argument("--hold", type=_number, default=0.3, help="hold, s (default 0.3)")
+    p.add_argument("--pulse", type=_number, default=0.55, help="acceleration pulses, s (default 0.55)")
     m.set_defaults(func=run_command)
 
 
