@@ -4,8 +4,11 @@ held against the Python controller it was generated from over 10,000 closed-loop
 The plant (the compiled stepping core through :class:`Stepper`) is driven by the C
 controller's voltage; the Python controller sees the same noisy measurements.  Both are
 stable discrete systems fed the same inputs, so their voltages differ only by rounding:
-1e-12 V in double precision, 1e-4 V in single precision (float's 6e-8 relative rounding
-of states ~1e-2 rad and gains ~64 V/rad gives ~1e-6 V; 1e-4 leaves a margin of 100).
+1e-12 V in double precision (measured: 0 to 7e-14 V), 1e-4 V in single precision.  In
+float the measurements themselves are rounded (6e-8 relative); the backward difference
+multiplies that by 1/T, so the error is about 2 eps |k3| |alpha| / T = 5e-5 V for dlqr
+(k3 = -422 V s/rad) at 200 Hz from alpha = 0.005 rad (measured: 7.3e-5 V fd, 6.5e-5 V
+observer, 3.9e-6 V full state).
 """
 
 from __future__ import annotations
