@@ -11,13 +11,35 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import EquilibristError
-from . import compare, demo, design, export_c, export_mjcf, params, region, reproduce, simulate
+from . import (
+    compare,
+    demo,
+    design,
+    export_c,
+    export_mjcf,
+    hil,
+    params,
+    region,
+    reproduce,
+    simulate,
+)
 from ._common import Parser, UsageError
 
 __all__ = ["build_parser", "main"]
 
 #: The commands in the order ``--help`` lists them.
-COMMANDS = (demo, reproduce, params, design, simulate, region, compare, export_c, export_mjcf)
+COMMANDS = (
+    demo,
+    reproduce,
+    params,
+    design,
+    simulate,
+    region,
+    compare,
+    export_c,
+    export_mjcf,
+    hil,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

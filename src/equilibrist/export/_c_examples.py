@@ -76,6 +76,7 @@ def hil_client_c() -> str:
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
+#include <sys/select.h>
 #include <sys/socket.h>
 #include <sys/time.h>
 #include <sys/types.h>
@@ -134,6 +135,14 @@ static void voltage_packet(unsigned char *p, uint32_t kind, uint64_t seq, double
     put_u64(p + 16, bits, 8);
 }
 
+static void pause_us(long usec)
+{
+    struct timeval tv;
+    tv.tv_sec = usec / 1000000L;
+    tv.tv_usec = usec % 1000000L;
+    select(0, NULL, NULL, NULL, &tv);
+}
+
 static void set_timeout(int fd, long usec)
 {
     struct timeval tv;
@@ -183,6 +192,9 @@ int main(int argc, char **argv)
         }
         n = recv(fd, buf, sizeof buf, 0);
         if (n < 0) {
+            if (!started && errno != EAGAIN && errno != EWOULDBLOCK) {
+                pause_us(200000L); /* refused at once: the server is not up yet */
+            }
             if (!started || errno == EINTR) {
                 continue;
             }
