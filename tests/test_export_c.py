@@ -196,7 +196,7 @@ def test_voltage_rule_is_the_cores(tmp_path, single):
 
 @needs_cc
 def test_example_main_reads_stdin(tmp_path):
-    params, py = _export(tmp_path, "observer", quantization=0.0)
+    _, py = _export(tmp_path, "observer", quantization=0.0)
     compile_library(tmp_path, single=False)
     y = np.array([[0.01, 0.0, 0.0], [0.0099, 1e-4, -0.2], [0.0097, 3e-4, -0.5]])
     text = "\n".join(" ".join(repr(float(v)) for v in row) for row in y) + "\n"
@@ -211,7 +211,7 @@ def test_example_main_reads_stdin(tmp_path):
 
 def test_mpc_is_refused_in_one_line(tmp_path, capsys):
     code = main(["export-c", "--controller", "mpc", "--rate", "200", "--out", str(tmp_path / "c")])
-    out, err = capsys.readouterr()
+    _, err = capsys.readouterr()
     assert code == 2 and err.count("\n") == 1
     assert "'mpc' cannot be exported to C" in err and "dlqr" in err
     assert not (tmp_path / "c").exists()

@@ -129,7 +129,7 @@ def test_cylinder_collision_is_worse_but_close(engine):
 def test_too_little_friction_slips(engine):
     """With mu_board below the engine's largest |T_b| / N_b (0.048) the board slips by
     millimetres: the slip measure sees slip when there is some."""
-    states, slips = run(MjcfOptions(mu_board=0.03))
+    _, slips = run(MjcfOptions(mu_board=0.03))
     assert np.abs(slips[:, 1]).max() > 1e-3  # measured 4.9 mm
     assert np.abs(slips[:, 0]).max() < 3e-7  # the floor still holds
 

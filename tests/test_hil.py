@@ -87,8 +87,22 @@ def replay(result, sampling: Sampling) -> np.ndarray:
 def test_exported_c_controller_balances_the_robot_in_real_time(tmp_path, capsys):
     """10 s at 200 Hz on loopback with the exported C controller (dlqr, observer with a
     one-sample delay) compiled into hil_client.c."""
-    assert main(["export-c", "--controller", "dlqr", "--rate", "200", "--delay", "1",
-                 "--out", str(tmp_path)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "export-c",
+                "--controller",
+                "dlqr",
+                "--rate",
+                "200",
+                "--delay",
+                "1",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     flags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"]
     build = [CC, *flags, "hil_client.c", "eq_controller.c", "-o", "hil_client", "-lm"]
@@ -262,8 +276,21 @@ def test_command_with_image_points_writes_a_log_identification_reads(tmp_path, c
     th.start()
     out = tmp_path / "hil"
     code = main(
-        ["hil", "--listen", f"127.0.0.1:{port}", "--rate", "100", "--duration", "0.6",
-         "--sensors", "images", "--alpha0", "0.01", "--out", str(out)]  # fmt: skip
+        [
+            "hil",
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--rate",
+            "100",
+            "--duration",
+            "0.6",
+            "--sensors",
+            "images",
+            "--alpha0",
+            "0.01",
+            "--out",
+            str(out),
+        ]
     )
     th.join(timeout=10)
     printed, err = capsys.readouterr()
@@ -306,7 +333,8 @@ def test_mistakes_are_one_line(tmp_path, capsys, argv, fragment):
 
 def test_a_busy_port_is_one_line(tmp_path, capsys):
     with bound_socket() as s:
-        code = main(["hil", "--listen", f"127.0.0.1:{s.getsockname()[1]}", "--out",
-                     str(tmp_path / "h")])  # fmt: skip
+        code = main(
+            ["hil", "--listen", f"127.0.0.1:{s.getsockname()[1]}", "--out", str(tmp_path / "h")]
+        )
     _, err = capsys.readouterr()
     assert code == 2 and "cannot bind" in err and err.count("\n") == 1

@@ -64,8 +64,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         type=float_list(3, "noise levels of alpha, beta (rad), phi' (rad/s)"),
         default=None,
         metavar="SA,SB,SP",
-        help="observer: noise standard deviations of alpha, beta, phi' "
-        "(default 1e-4,1e-3,1e-2)",
+        help="observer: noise standard deviations of alpha, beta, phi' (default 1e-4,1e-3,1e-2)",
     )
     p.add_argument(
         "--process-std",
@@ -100,7 +99,9 @@ def run(args: argparse.Namespace) -> int:
 
     params = robot(args)
     rate = args.rate
-    require("--rate", rate, math.isfinite(rate) and 0 < rate <= MAX_RATE, f"in (0, {MAX_RATE:g}] Hz")
+    require(
+        "--rate", rate, math.isfinite(rate) and 0 < rate <= MAX_RATE, f"in (0, {MAX_RATE:g}] Hz"
+    )
     est = args.estimator
     require("--estimator", est, est in ESTIMATORS, f"one of {', '.join(ESTIMATORS)}")
     require("--delay", args.delay, args.delay >= 0, "an integer >= 0 (samples)")
@@ -119,7 +120,12 @@ def run(args: argparse.Namespace) -> int:
             "used with --estimator observer only",
         )
     q = args.quantization
-    require("--quantization", q, math.isfinite(q) and 0 <= q <= params.u0, f"in [0, u0 = {params.u0:g}] V")
+    require(
+        "--quantization",
+        q,
+        math.isfinite(q) and 0 <= q <= params.u0,
+        f"in [0, u0 = {params.u0:g}] V",
+    )
     ps = args.process_std
     require("--process-std", ps, math.isfinite(ps) and ps > 0, "> 0 (V)")
     if args.measurement_std is not None:

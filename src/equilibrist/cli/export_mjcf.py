@@ -46,7 +46,10 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         ),
     )
     p.add_argument(
-        "--timestep", type=float, default=d.timestep, help=f"MuJoCo step, s (default {d.timestep:g})"
+        "--timestep",
+        type=float,
+        default=d.timestep,
+        help=f"MuJoCo step, s (default {d.timestep:g})",
     )
     p.add_argument(
         "--collision",
@@ -61,13 +64,23 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help=f"half-length of the board, m (default {d.board_half_length:g})",
     )
     p.add_argument(
-        "--mu-board", type=float, default=d.mu_board, help=f"friction board-cylinder (default {d.mu_board:g})"
+        "--mu-board",
+        type=float,
+        default=d.mu_board,
+        help=f"friction board-cylinder (default {d.mu_board:g})",
     )
     p.add_argument(
-        "--mu-floor", type=float, default=d.mu_floor, help=f"friction cylinder-floor (default {d.mu_floor:g})"
+        "--mu-floor",
+        type=float,
+        default=d.mu_floor,
+        help=f"friction cylinder-floor (default {d.mu_floor:g})",
     )
-    p.add_argument("--alpha0", type=float, default=0.0, help="keyframe 'initial': alpha, rad (default 0)")
-    p.add_argument("--beta0", type=float, default=0.0, help="keyframe 'initial': beta, rad (default 0)")
+    p.add_argument(
+        "--alpha0", type=float, default=0.0, help="keyframe 'initial': alpha, rad (default 0)"
+    )
+    p.add_argument(
+        "--beta0", type=float, default=0.0, help="keyframe 'initial': beta, rad (default 0)"
+    )
     p.add_argument(
         "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
     )

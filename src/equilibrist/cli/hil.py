@@ -87,7 +87,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         ("--beta-dot0", 0.0),
         ("--phi-dot0", 0.0),
     ):
-        p.add_argument(name, type=float, default=default, help=f"initial state (default {default:g})")
+        p.add_argument(
+            name, type=float, default=default, help=f"initial state (default {default:g})"
+        )
     g = p.add_argument_group("sensors")
     g.add_argument(
         "--sensors",
@@ -142,7 +144,9 @@ def run(args: argparse.Namespace) -> int:
     params = robot(args)
     host, port = parse_listen(args.listen)
     d = args.duration
-    require("--duration", d, math.isfinite(d) and 0 < d <= MAX_DURATION, f"in (0, {MAX_DURATION:g}] s")
+    require(
+        "--duration", d, math.isfinite(d) and 0 < d <= MAX_DURATION, f"in (0, {MAX_DURATION:g}] s"
+    )
     require("--rate", args.rate, args.rate is not None and args.rate > 0, "> 0 Hz")
     require("--delay", args.delay, args.delay >= 1, "an integer >= 1 (samples) in real time")
     sampling = sampling_of(args, params)

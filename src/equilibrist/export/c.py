@@ -507,9 +507,7 @@ def c_sources(tables: ControllerTables, *, label: str) -> dict[str, bytes]:
 
     t = tables
     label = " ".join(str(label).split()).replace("*/", "* /")
-    columns = "".join(
-        f"#define EQ_Y_{name.upper()} {i}\n" for i, name in enumerate(t.outputs)
-    )
+    columns = "".join(f"#define EQ_Y_{name.upper()} {i}\n" for i, name in enumerate(t.outputs))
     q = t.quantization
     common = {
         "version": __version__,

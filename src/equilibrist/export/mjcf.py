@@ -260,7 +260,10 @@ def mjcf(
            solref="{solref}" solimp="{solimp}"/>
   </equality>
   <tendon>
-    <fixed name="beta"><joint joint="alpha" coef="1"/><joint joint="cylinder_psi" coef="-1"/></fixed>
+    <fixed name="beta">
+      <joint joint="alpha" coef="1"/>
+      <joint joint="cylinder_psi" coef="-1"/>
+    </fixed>
   </tendon>
   <actuator>
     <motor name="drive" joint="phi" gear="{_f(p.c1)}" ctrlrange="{_v(-p.u0, p.u0)}"/>
@@ -282,7 +285,9 @@ def mjcf(
 def _state(state: ArrayLike) -> NDArray[np.float64]:
     x = np.asarray(state, dtype=float)
     if x.shape[-1:] != (6,):
-        raise ParameterError(f"`state` must have last axis of length 6, got {x.shape}", field="state")
+        raise ParameterError(
+            f"`state` must have last axis of length 6, got {x.shape}", field="state"
+        )
     return x
 
 
@@ -323,7 +328,10 @@ def reduced_state(qpos: ArrayLike, qvel: ArrayLike) -> NDArray[np.float64]:
     """
     q = np.asarray(qpos, dtype=float)
     v = np.asarray(qvel, dtype=float)
-    return np.stack([q[..., 5], q[..., 5] - q[..., 2], q[..., 6], v[..., 5], v[..., 5] - v[..., 2], v[..., 6]], -1)
+    return np.stack(
+        [q[..., 5], q[..., 5] - q[..., 2], q[..., 6], v[..., 5], v[..., 5] - v[..., 2], v[..., 6]],
+        -1,
+    )
 
 
 def slip(params: RobotParams, qpos: ArrayLike) -> dict[str, NDArray[np.float64]]:

@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError
 from ..params import RobotParams
-from ..runlog import MIN_SAMPLES, RunLog
+from ..runlog import RunLog
 from ..sim.core import HELD, Carry, advance, limit_voltage, params_matrix
 from ..sim.engine import validated_x0
 from ..sim.measurement import CameraMeasurement
@@ -481,8 +481,14 @@ def _warm_up(P, X0, sampling, limits, convergence, every, measurement, images) -
     first call of a numba function reads its cache: a stall of ~0.2 s)."""
     carry = Carry.start(X0)
     advance(
-        carry, P, mode=HELD, sampling=sampling, limits=limits, convergence=convergence,
-        n_end=every, pause_at=None,
+        carry,
+        P,
+        mode=HELD,
+        sampling=sampling,
+        limits=limits,
+        convergence=convergence,
+        n_end=every,
+        pause_at=None,
     )
     _sensors(measurement, 0.0, X0, images)
     measurement.reset(1)
