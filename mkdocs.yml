@@ -17,6 +17,8 @@ nav:
       - Gymnasium: howto/gymnasium.md
   - Regions of attraction: regions.md
   - Better controllers: controllers.md
+  - C controllers and MuJoCo: export.md
+  - Hardware in the loop: hil.md
   - Errata: errata.md
   - Architecture: architecture.md
   - API reference:
@@ -29,6 +31,7 @@ nav:
       - region: api/region.md
       - viz: api/viz.md
       - interop: api/interop.md
+      - export and hil: api/export.md
       - experiments: api/experiments.md
       - reproduce: api/reproduce.md
 

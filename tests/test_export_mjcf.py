@@ -153,6 +153,35 @@ def test_drive_torque_and_back_emf(u):
     assert np.abs(slips[:, :2]).max() < 1.5e-6
 
 
+def test_a_controller_in_mujoco_behaves_as_in_the_engine():
+    """dlqr at 200 Hz through 12 V saturation: MuJoCo's closed loop is the engine's."""
+    from equilibrist.registry import design_gains
+
+    k = design_gains("dlqr", P, rate=200.0)
+    model, data = load()
+    every = round(0.005 / model.opt.timestep)
+    states, slips = [], []
+    for step in range(4001):
+        if step % every == 0:
+            x = reduced_state(data.qpos, data.qvel)
+            states.append(x)
+            slips.append(list(slip(P, data.qpos).values()))
+            data.ctrl[0] = k @ x[[0, 1, 3, 4, 5]]
+        mujoco.mj_step(model, data)
+    states, slips = np.array(states), np.array(slips)
+    b = simulate(
+        P, X0, gains=k, duration=2.0, sampling=Sampling(dt=5e-4, rate=200.0), save_every=10
+    )
+    r = b.records[0]
+    assert np.abs(r[:, 7]).max() == P.u0  # it saturated
+    assert abs(states[-1, 0]) < 1e-3  # and balanced
+    # measured: 1.9e-6 rad, 4.9e-5 rad, 2.8e-3 rad/s, slip 1.7e-6 m
+    assert np.abs(states[:, 0] - r[:, 1]).max() < 1e-5
+    assert np.abs(states[:, 1] - r[:, 2]).max() < 2e-4
+    assert np.abs(states[:, 5] - r[:, 6]).max() < 1e-2
+    assert np.abs(slips[:, :2]).max() < 5e-6
+
+
 def test_drive_is_saturated_at_u0():
     model, _ = load()
     np.testing.assert_array_equal(model.actuator_ctrlrange[0], [-P.u0, P.u0])
