@@ -138,22 +138,25 @@ def test_exported_c_controller_balances_the_robot_in_real_time(tmp_path, capsys)
     c = result.counts
     assert c.on_time + c.late + c.lost == c.expected == 1999
     assert c.malformed == c.oversized == c.out_of_order == c.future == c.foreign == 0
-    # the same loop offline: the Python observer the C was written from, delay 1 sample
-    py = controller_for_export("dlqr", P, rate=200.0, estimator="observer", delay=1)
+    # the delay the loop realized: ticks from a sample to the tick that applied it
+    ticks = np.arange(result.t.shape[0])
+    measured = int(np.median(ticks[1:-1] - result.applied_seq[1:-1]))
+    assert measured == 1
+    # the same loop offline: the Python observer the C was written from, that delay
+    py = controller_for_export("dlqr", P, rate=200.0, estimator="observer", delay=measured)
     offline = simulate_loop(
         P,
         x0,
         py,
         measurement=CameraMeasurement(P, CAMERA),
         duration=10.0,
-        sampling=sampling,
+        sampling=Sampling(dt=1e-3, rate=200.0, delay=measured),
         convergence=Convergence(tol=0.0),  # run to the end, as the server did
         save_every=5,
     ).trajectory(0)
     diff = np.abs(result.states[:, 0] - offline["alpha"]).max()
     assert diff < 1e-3, f"{diff:.3g} rad from the offline loop ({c.late} late, {c.lost} lost)"
     # applied voltages are the answers of the sample before, through the rule (4.5)
-    ticks = np.arange(result.t.shape[0])
     assert np.count_nonzero(result.applied_seq[1:-1] == ticks[1:-1] - 1) == c.on_time
     assert np.all(result.applied_seq[1:] <= ticks[1:] - 1)
     assert np.all(result.u == limit_voltage(result.u_command, P.u0))

@@ -53,6 +53,7 @@ __all__ = [
     "FILE_NAMES",
     "ControllerTables",
     "c_sources",
+    "controller_for_export",
     "exportable",
     "tables_of",
 ]
