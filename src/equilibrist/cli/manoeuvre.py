@@ -95,7 +95,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--to", type=_number, default=0.005, help="floor position of O', m (default 0.005)"
     )
     p.add_argument("--hold", type=_number, default=0.3, help="hold, s (default 0.3)")
-    p.add_argument("--pulse", type=_number, default=0.55, help="acceleration pulses, s (default 0.55)")
+    p.add_argument(
+        "--pulse", type=_number, default=0.55, help="acceleration pulses, s (default 0.55)"
+    )
     m.set_defaults(func=run_command)
 
 
