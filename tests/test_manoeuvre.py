@@ -49,6 +49,17 @@ def test_reference_is_a_solution_of_the_full_model(transfer):
     j = 200
     *_, u = computed_torque(P, transfer.state[j], -(6.5**2) * transfer.state[j, 0])
     assert transfer.u[j] == pytest.approx(u, rel=1e-6, abs=1e-9)
+    # and the integrated accelerations are those of (1.6) under that voltage: the
+    # model's own right-hand side against central differences of the recorded rates
+    # (error (omega h)^2 / 6 ~ 7e-6 of the acceleration scale)
+    from equilibrist.model import dynamics
+
+    h = mv.REFERENCE_DT
+    x = transfer.state
+    for j in (50, 200, 400):
+        acc = dynamics.rhs(P, x[j], transfer.u[j])[3:]
+        diff = (x[j + 1, 3:] - x[j - 1, 3:]) / (2 * h)
+        np.testing.assert_allclose(acc, diff, rtol=1e-4, atol=1e-4 * np.abs(acc).max())
 
 
 def test_closed_loop_transfer_within_12_v_at_200_hz_with_a_delay(transfer):

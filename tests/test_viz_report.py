@@ -108,7 +108,8 @@ def test_embedded_frames_are_the_kinematics(report):
     _, html = report
     data = _data(html)
     assert data["order"] == ["slow", "slow, first second"]
-    tr = data["trajectories"]["slow"]
+    tr = data["scenes"]["slow"]
+    assert tr["exaggeration"] == 1.0 and len(tr["panels"]) == 1
     t, x, u = slow_run()
     assert tr["n"] == 181 and tr["fps"] == 30  # 6 s at 30 frames per second
     tq = np.asarray(tr["t"])
@@ -117,9 +118,11 @@ def test_embedded_frames_are_the_kinematics(report):
     beta = np.interp(tq, t, x[:, 1])
     kin = points(P, alpha, beta)
     for name in ("O_prime", "B", "C", "G"):
-        np.testing.assert_allclose(np.reshape(tr["points"][name], (-1, 2)), kin[name], atol=1e-6)
-    np.testing.assert_allclose(tr["u"], np.interp(tq, t, u), atol=1e-6)
-    assert data["trajectories"]["slow, first second"]["n"] == 31
+        np.testing.assert_allclose(
+            np.reshape(tr["panels"][0]["points"][name], (-1, 2)), kin[name], atol=1e-6
+        )
+    np.testing.assert_allclose(tr["panels"][0]["u"], np.interp(tq, t, u), atol=1e-6)
+    assert data["scenes"]["slow, first second"]["n"] == 31
 
 
 def test_player_data_caps_frames_and_rejects_nan():
@@ -164,10 +167,10 @@ def test_report_artifact(tmp_path):
     data = _data(html)
     # the falling run is kept to its end (3 s at the default 60 frames per second), the
     # balancing one to 10 s, and the fall is visible in the stored tilt
-    falls = data["trajectories"]["slow design, alpha0 = 0.01 (falls)"]
-    holds = data["trajectories"]["slow design, alpha0 = 0.003 (balances)"]
+    falls = data["scenes"]["slow design, alpha0 = 0.01 (falls)"]
+    holds = data["scenes"]["slow design, alpha0 = 0.003 (balances)"]
     assert (holds["n"], falls["n"]) == (601, 181)
     assert falls["t"][-1] == pytest.approx(3.0) and holds["t"][-1] == pytest.approx(10.0)
-    np.testing.assert_allclose(falls["u"][-1], np.interp(3.0, tf, uf), atol=1e-6)
+    np.testing.assert_allclose(falls["panels"][0]["u"][-1], np.interp(3.0, tf, uf), atol=1e-6)
     # all 16 printed numbers of section 7 are tabled
     assert sum(html.count(f'data-name="{r.name}"') for r in reproduce(P)) == 16

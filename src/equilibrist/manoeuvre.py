@@ -40,7 +40,6 @@ from numpy.typing import NDArray
 from .analysis.null_controllable import largest_along
 from .analysis.stationary import beta_gain, computed_torque
 from .errors import ParameterError
-from .model import dynamics
 from .params import RobotParams
 
 __all__ = [
@@ -213,7 +212,14 @@ def _track(
         return computed_torque(params, x, dda + kp * (a - x[0]) + kd * (da - x[3]))[3]
 
     def f(t: float, x: NDArray) -> NDArray:
-        return dynamics.rhs(params, x, voltage(t, x))
+        # (1.6) under the computed voltage: alpha'' is the commanded one and beta'',
+        # phi'' those computed_torque solved (1.7) for - the same numbers
+        # dynamics.rhs(x, voltage(t, x)) returns to rounding (tested), without the
+        # second solve, which made the reference four times slower
+        a, da, dda = profile(t)
+        cmd = dda + kp * (a - x[0]) + kd * (da - x[3])
+        ddb, ddp, _, _ = computed_torque(params, x, cmd)
+        return np.array([x[3], x[4], x[5], cmd, ddb, ddp])
 
     n = max(2, round(profile.end / REFERENCE_DT) + 1)
     h = REFERENCE_DT

@@ -85,7 +85,9 @@ def _coeffs(params: RobotParams, alpha: ArrayLike, beta: ArrayLike) -> tuple[NDA
 
 
 def _voltage(params: RobotParams, Q: ArrayLike, phi_dot: ArrayLike) -> NDArray:
-    """Invert the drive law (4.1): u = (Q + c2 phi') / c1."""
+    """Invert the drive law (4.1): u = (Q + c2 phi') / c1 (floats stay floats)."""
+    if isinstance(Q, float) and isinstance(phi_dot, float):
+        return (Q + params.c2 * phi_dot) / params.c1
     return (np.asarray(Q, dtype=float) + params.c2 * np.asarray(phi_dot, dtype=float)) / params.c1
 
 

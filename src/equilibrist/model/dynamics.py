@@ -9,6 +9,8 @@ rotation (sect. 1).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -44,11 +46,18 @@ def configuration_coefficients(
 
     The only place the configuration-dependent coefficients of (1.3)-(1.6) are written
     in numpy; the mass matrix, the force vector and the stationary motions of section 1
-    all use it.  Broadcast to the common shape of ``alpha`` and ``beta``.
+    all use it.  Broadcast to the common shape of ``alpha`` and ``beta``; two floats give
+    floats (the scalar path of the reference integrators, ten times faster than numpy's
+    0-d arrays).
     """
     p = params
-    alpha, beta = np.broadcast_arrays(np.asarray(alpha, dtype=float), np.asarray(beta, dtype=float))
-    ca, sa = np.cos(alpha), np.sin(alpha)
+    if isinstance(alpha, float) and isinstance(beta, float):
+        ca, sa = math.cos(alpha), math.sin(alpha)
+    else:
+        alpha, beta = np.broadcast_arrays(
+            np.asarray(alpha, dtype=float), np.asarray(beta, dtype=float)
+        )
+        ca, sa = np.cos(alpha), np.sin(alpha)
     a_aa = 2.0 * p.b * (1.0 + ca) + p.c * (beta**2 + 2.0 * beta * sa) + p.d
     a_ab = p.k * (1.0 + ca) + p.c * beta * sa + p.e
     a_bb = 2.0 * p.c * (1.0 + ca) + p.e

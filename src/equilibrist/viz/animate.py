@@ -11,7 +11,8 @@ canvas, so no display and no pyplot state are involved.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,12 +23,17 @@ from ..fileio import atomic_write_bytes
 from ..params import RobotParams
 from ._common import VizError, check_trajectory, require
 from .drawing import COLORS, RobotArtist
-from .geometry import robot_geometry, view_windows
+from .geometry import exaggerate, robot_geometry, view_windows
 
 __all__ = [
     "ANIMATION_FORMATS",
+    "EXAGGERATION_COLOR",
     "SATURATED_COLOR",
+    "Panel",
+    "comparison_bytes",
     "frame_times",
+    "panel_frames",
+    "render_comparison",
     "render_frames",
     "resample",
     "write_animation",
@@ -38,6 +44,8 @@ ANIMATION_FORMATS: tuple[str, ...] = (".gif", ".mp4")
 #: Colour of the voltage bar while the drive is saturated, |u| = u0 (4.5).
 SATURATED_COLOR = "#d62728"
 _BAR_COLOR = "#2b7bba"
+#: Colour of the label that says the angles are drawn larger than they are.
+EXAGGERATION_COLOR = "#c25e00"
 #: |u| >= (1 - this) u0 counts as saturated (the clip of (4.5) is exact, interpolation
 #: between two clipped samples too; this only absorbs rounding).
 _SATURATION_RTOL = 1e-9
@@ -87,6 +95,63 @@ def resample(
     return xq, uq, {k: np.interp(tq, tt, v) for k, v in cols.items()}
 
 
+@dataclass(frozen=True, eq=False)
+class Panel:
+    """One recording of a side-by-side animation or of a scene of the HTML player.
+
+    Attributes
+    ----------
+    title
+        What the panel shows, e.g. ``"paper-slow"``.
+    t, states, u
+        The recording: times (n,), states (n, 6) of (1.6) and voltages (n,).
+    note
+        Shown once the recording has ended while another panel goes on, e.g.
+        ``"board on the floor at t = 1.35 s"``; the panel keeps its last state.
+    """
+
+    title: str
+    t: ArrayLike
+    states: ArrayLike
+    u: ArrayLike
+    note: str = ""
+
+
+def panel_frames(
+    panels: Sequence[Panel], times: ArrayLike
+) -> list[tuple[NDArray, NDArray, NDArray[np.bool_]]]:
+    """Each panel resampled to the common ``times``: ``(states, u, ended)`` per panel.
+
+    A panel is held at its last recorded state after it ends (``ended`` is True there);
+    ``times`` before a panel's start are rejected, as by :func:`resample`.
+    """
+    out = []
+    tq = np.asarray(times, dtype=float)
+    for k, panel in enumerate(panels):
+        tt, xs, uu, _ = check_trajectory(
+            panel.t, panel.states, panel.u, finite=True, name=f"panel {k} ({panel.title!r})"
+        )
+        ended = tq > tt[-1] * (1.0 + 1e-12) + 1e-12
+        xq, uq, _ = resample(tt, xs, uu, np.minimum(tq, tt[-1]))
+        out.append((xq, uq, ended))
+    return out
+
+
+def _common_times(panels: Sequence[Panel], *, fps: float, speed: float) -> NDArray[np.float64]:
+    if not panels:
+        raise VizError("`panels` must hold at least one recording")
+    spans = []
+    for k, p in enumerate(panels):
+        name = "trajectory" if len(panels) == 1 else f"panel {k} ({p.title!r})"
+        tt = check_trajectory(p.t, p.states, p.u, finite=True, name=name)[0]
+        spans.append((float(tt[0]), float(tt[-1])))
+    starts = [s for s, _ in spans]
+    ends = [e for _, e in spans]
+    if max(starts) - min(starts) > 1e-9 * max(1.0, abs(max(starts))):
+        raise VizError(f"the panels must start at the same time, got t0 = {starts}")
+    return frame_times(np.array([starts[0], max(ends)]), fps=fps, speed=speed)
+
+
 def _even(n: int) -> int:
     return n + (n % 2)
 
@@ -107,6 +172,7 @@ class _FrameRenderer:
         flywheel_radius: float | None,
         title: str | None,
         speed: float,
+        exaggeration: float = 1.0,
     ) -> None:
         require("matplotlib")
         from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -120,7 +186,8 @@ class _FrameRenderer:
         self.size = (int(w), int(h))
         self.fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi, facecolor="white")
         self.canvas = FigureCanvasAgg(self.fig)
-        top = 0.89 if title else 0.95  # the title takes the top line, the clock the next
+        # the title (and the exaggeration label) take the top line, the clock the next
+        top = 0.89 if title or exaggeration != 1.0 else 0.95
         box = self.ROBOT_BOX
         self.ax = self.fig.add_axes((box[0], box[1], box[2], box[3] - (0.95 - top)))
         self.ax.set_axis_off()
@@ -135,6 +202,20 @@ class _FrameRenderer:
         self.fig.text(0.97, 0.95, rate, fontsize=9, ha="right", va="top", color="#666666")
         if title:
             self.fig.text(0.5, 0.95, title, fontsize=11, ha="center", va="top")
+        if exaggeration != 1.0:
+            self.fig.text(
+                0.97,
+                0.905,
+                f"angles drawn x{exaggeration:g}",
+                fontsize=9,
+                ha="right",
+                va="top",
+                color=EXAGGERATION_COLOR,
+                weight="bold",
+            )
+        self.status = self.fig.text(
+            0.5, 0.22, "", fontsize=11, ha="center", va="center", color=SATURATED_COLOR
+        )
         bar = self.fig.add_axes(self.BAR_BOX)
         bar.set_xlim(-1.0, 1.0)
         bar.set_ylim(0.0, 1.0)
@@ -154,7 +235,10 @@ class _FrameRenderer:
         )
         self.fig.text(self.BAR_BOX[0] - 0.015, 0.07, "u/u0", fontsize=9, ha="right", va="center")
 
-    def frame(self, time: float, state: NDArray, u: float, window: NDArray) -> NDArray:
+    def frame(
+        self, time: float, state: NDArray, u: float, window: NDArray, status: str = ""
+    ) -> NDArray:
+        self.status.set_text(status)
         self.robot.update(state)
         self.robot.set_window(window)
         self.clock.set_text(f"t = {time:7.3f} s")
@@ -187,35 +271,111 @@ def render_frames(
     flywheel_radius: float | None = None,
     follow: bool | None = None,
     title: str | None = None,
+    exaggeration: float = 1.0,
 ) -> Iterator[NDArray[np.uint8]]:
     """Yield the RGB frames (h, w, 3) of the animation; see :func:`write_animation`."""
-    tt, xs, uu, _ = check_trajectory(t, states, u, finite=True)
-    if len(size) != 2 or min(size) < 16:
-        raise VizError(f"`size` must be (width, height) in pixels, each >= 16: {size!r}")
-    times = frame_times(tt, fps=fps, speed=speed)
-    xq, uq, _ = resample(tt, xs, uu, times)
-    renderer = _FrameRenderer(
+    panel = Panel(title or "", t, states, u)
+    yield from _render(
         params,
+        [panel],
+        fps=fps,
+        speed=speed,
         size=size,
         dpi=dpi,
         board_half_length=board_half_length,
         flywheel_radius=flywheel_radius,
-        title=title,
-        speed=speed,
+        follow=follow,
+        titles=[title],
+        exaggeration=exaggeration,
     )
-    geom = robot_geometry(
-        params, xq, board_half_length=board_half_length, flywheel_radius=flywheel_radius
-    )
-    windows = view_windows(
+
+
+def render_comparison(
+    params: RobotParams,
+    panels: Sequence[Panel],
+    *,
+    fps: float = 25.0,
+    speed: float = 1.0,
+    size: tuple[int, int] = (640, 480),
+    dpi: float | None = None,
+    board_half_length: float = 0.5,
+    flywheel_radius: float | None = None,
+    follow: bool | None = None,
+    exaggeration: float = 1.0,
+) -> Iterator[NDArray[np.uint8]]:
+    """Yield frames with the panels side by side on one clock (each ``size`` pixels).
+
+    Every panel is drawn as by :func:`render_frames`, titled by its ``title``, with the
+    same exaggeration for all; a panel that has ended keeps its last state and shows
+    its ``note``.  The panels must start at the same time.
+    """
+    yield from _render(
         params,
-        geom,
+        list(panels),
+        fps=fps,
+        speed=speed,
+        size=size,
+        dpi=dpi,
         board_half_length=board_half_length,
         flywheel_radius=flywheel_radius,
         follow=follow,
-        aspect=renderer.aspect,
+        titles=[p.title for p in panels],
+        exaggeration=exaggeration,
     )
+
+
+def _render(
+    params: RobotParams,
+    panels: list[Panel],
+    *,
+    fps: float,
+    speed: float,
+    size: tuple[int, int],
+    dpi: float | None,
+    board_half_length: float,
+    flywheel_radius: float | None,
+    follow: bool | None,
+    titles: list[str | None],
+    exaggeration: float,
+) -> Iterator[NDArray[np.uint8]]:
+    if len(size) != 2 or min(size) < 16:
+        raise VizError(f"`size` must be (width, height) in pixels, each >= 16: {size!r}")
+    exaggerate(np.zeros(6), exaggeration)  # checks the factor before any drawing
+    times = _common_times(panels, fps=fps, speed=speed)
+    sampled = panel_frames(panels, times)
+    drawn = []
+    for (xq, uq, ended), panel, title in zip(sampled, panels, titles, strict=True):
+        renderer = _FrameRenderer(
+            params,
+            size=size,
+            dpi=dpi,
+            board_half_length=board_half_length,
+            flywheel_radius=flywheel_radius,
+            title=title,
+            speed=speed,
+            exaggeration=exaggeration,
+        )
+        geom = robot_geometry(
+            params,
+            exaggerate(xq, exaggeration),
+            board_half_length=board_half_length,
+            flywheel_radius=flywheel_radius,
+        )
+        windows = view_windows(
+            params,
+            geom,
+            board_half_length=board_half_length,
+            flywheel_radius=flywheel_radius,
+            follow=follow,
+            aspect=renderer.aspect,
+        )
+        drawn.append((renderer, exaggerate(xq, exaggeration), uq, ended, windows, panel.note))
     for i in range(times.size):
-        yield renderer.frame(float(times[i]), xq[i], float(uq[i]), windows[i])
+        images = [
+            r.frame(float(times[i]), x[i], float(u[i]), w[i], note if ended[i] else "")
+            for r, x, u, ended, w, note in drawn
+        ]
+        yield images[0] if len(images) == 1 else np.ascontiguousarray(np.hstack(images))
 
 
 def write_animation(
@@ -233,6 +393,7 @@ def write_animation(
     flywheel_radius: float | None = None,
     follow: bool | None = None,
     title: str | None = None,
+    exaggeration: float = 1.0,
 ) -> Path:
     """Write a GIF or MP4 (by the suffix of ``path``) of a recorded trajectory.
 
@@ -262,6 +423,12 @@ def write_animation(
         Camera mode of :func:`~equilibrist.viz.geometry.view_windows`.
     title
         Text at the top of every frame.
+    exaggeration
+        Draw alpha and beta this many times larger than they are
+        (:func:`~equilibrist.viz.geometry.exaggerate`; e.g. from
+        :func:`~equilibrist.viz.geometry.choose_exaggeration`), so a tilt of a few
+        milliradians is seen; every frame then says ``angles drawn xN``.  The clock,
+        the voltage and the flywheel are not scaled.
 
     Returns
     -------
@@ -293,6 +460,7 @@ def write_animation(
         flywheel_radius=flywheel_radius,
         follow=follow,
         title=title,
+        exaggeration=exaggeration,
     )
     return atomic_write_bytes(target, data)
 
@@ -311,12 +479,25 @@ def animation_bytes(
     The video is encoded in a private temporary folder (ffmpeg writes to a file) and
     read back, so that the caller can write it together with other outputs.
     """
-    import tempfile
-
     if suffix not in ANIMATION_FORMATS:
         raise VizError(f"`suffix` must be {' or '.join(ANIMATION_FORMATS)}: {suffix!r}")
-    frames = render_frames(params, t, states, u, **options)
-    fps = options.get("fps", 25.0)
+    return _encode(suffix, render_frames(params, t, states, u, **options), options.get("fps", 25.0))
+
+
+def comparison_bytes(
+    suffix: str, params: RobotParams, panels: Sequence[Panel], **options: Any
+) -> bytes:
+    """The bytes of a side-by-side animation (:func:`render_comparison`; ``options``
+    as there), ``.gif`` or ``.mp4``."""
+    if suffix not in ANIMATION_FORMATS:
+        raise VizError(f"`suffix` must be {' or '.join(ANIMATION_FORMATS)}: {suffix!r}")
+    frames = render_comparison(params, panels, **options)
+    return _encode(suffix, frames, options.get("fps", 25.0))
+
+
+def _encode(suffix: str, frames: Iterator[NDArray], fps: float) -> bytes:
+    import tempfile
+
     with tempfile.TemporaryDirectory(prefix="equilibrist-") as folder:
         tmp = Path(folder) / f"animation{suffix}"
         if suffix == ".gif":

@@ -25,7 +25,11 @@ from ..params import RobotParams
 from ._common import VizError
 
 __all__ = [
+    "EXAGGERATED_TILT",
+    "EXAGGERATION_STEPS",
     "GEOMETRY_POINTS",
+    "choose_exaggeration",
+    "exaggerate",
     "flywheel_display_radius",
     "robot_geometry",
     "view_windows",
@@ -44,6 +48,65 @@ GEOMETRY_POINTS: tuple[str, ...] = (
     "cylinder_mark",
     "spoke",
 )
+
+
+#: Factors :func:`choose_exaggeration` picks from (round numbers a reader can take in).
+EXAGGERATION_STEPS: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0)
+#: Largest drawn tilt |alpha| the automatic factor aims for, rad (about 11 degrees).
+EXAGGERATED_TILT = 0.2
+
+
+def exaggerate(states: ArrayLike, factor: float) -> NDArray[np.float64]:
+    """States with alpha, beta and their rates multiplied by ``factor`` (for drawing only).
+
+    A tilt of a few milliradians is invisible at the robot's scale; drawn ``factor``
+    times larger it shows how the board and the cylinder move.  The flywheel angle phi
+    is left alone (it turns by radians anyway).  The result is a picture, not a state of
+    the robot: the picture must say the factor (the animations and the player do).
+
+    Raises
+    ------
+    VizError
+        For a factor that is not a finite number >= 1.
+    """
+    f = float(factor)
+    if not (math.isfinite(f) and f >= 1.0):
+        raise VizError(f"`exaggerate` must be a finite number >= 1: {factor!r}")
+    x = np.array(states, dtype=float)
+    if x.shape[-1:] != (6,):
+        raise VizError(f"`states` must have last axis of length 6, got shape {x.shape}")
+    if f != 1.0:
+        x[..., [0, 1, 3, 4]] *= f
+    return x
+
+
+def choose_exaggeration(
+    params: RobotParams,
+    states: ArrayLike,
+    *,
+    board_half_length: float = 0.5,
+    target: float = EXAGGERATED_TILT,
+) -> float:
+    """The largest factor of :data:`EXAGGERATION_STEPS` that keeps the picture physical.
+
+    The factor ``f`` is accepted when the drawn tilt ``f max|alpha|`` stays within
+    ``target`` and the drawn robot stays possible: the board touches the cylinder
+    inside its middle 80 % and neither board end goes below the floor.  A recording
+    that already shows a large motion (a fall) gets 1.
+    """
+    x = np.asarray(states, dtype=float).reshape(-1, 6)
+    best = 1.0
+    peak = float(np.max(np.abs(x[:, 0]))) if x.size else 0.0
+    for f in EXAGGERATION_STEPS[1:]:
+        if f * peak > target:
+            break
+        geom = robot_geometry(params, exaggerate(x, f), board_half_length=board_half_length)
+        along = np.linalg.norm(geom["P_board"] - geom["O_prime"], axis=-1)
+        low = min(float(np.min(geom["D"][:, 1])), float(np.min(geom["E"][:, 1])))
+        if float(np.max(along)) > 0.8 * board_half_length or low <= 0.0:
+            break
+        best = f
+    return best
 
 
 def flywheel_display_radius(params: RobotParams) -> float:

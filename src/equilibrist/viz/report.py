@@ -16,6 +16,7 @@ import math
 import os
 import re
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -30,24 +31,130 @@ from ..params import PARAM_FIELDS, RobotParams
 from ..reproduce import ReproRow
 from ._common import VizError, check_trajectory
 from ._player import CSS, JS
-from .animate import SATURATED_COLOR, frame_times, resample
+from .animate import EXAGGERATION_COLOR, SATURATED_COLOR, Panel, frame_times, panel_frames
 from .drawing import COLORS
-from .geometry import GEOMETRY_POINTS, flywheel_display_radius, robot_geometry, view_windows
+from .geometry import (
+    GEOMETRY_POINTS,
+    exaggerate,
+    flywheel_display_radius,
+    robot_geometry,
+    view_windows,
+)
 
-__all__ = ["CANVAS_SIZE", "SPEEDS", "player_data", "report_html", "write_report"]
+__all__ = [
+    "CANVAS_SIZE",
+    "SPEEDS",
+    "Finding",
+    "Scene",
+    "player_data",
+    "report_html",
+    "scene_data",
+    "write_report",
+]
 
 #: Speeds offered by the player's selector.
 SPEEDS: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0)
 #: Canvas size of the player in pixels (width, height); the bottom 40 px hold the bar.
-CANVAS_SIZE: tuple[int, int] = (720, 520)
+CANVAS_SIZE: tuple[int, int] = (960, 520)
 _BAR_PX = 40
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 Trajectory = tuple[ArrayLike, ArrayLike, ArrayLike]
 
 
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """One entry of the player: one recording, or several side by side on one clock.
+
+    Attributes
+    ----------
+    panels
+        The recordings (:class:`~equilibrist.viz.animate.Panel`), drawn left to right;
+        a panel that ends early keeps its last state and shows its note.
+    exaggeration
+        Alpha and beta drawn this many times larger, for every panel
+        (:func:`~equilibrist.viz.geometry.exaggerate`); the canvas says so.
+    caption
+        One line under the player while the scene is selected.
+    """
+
+    panels: tuple[Panel, ...]
+    exaggeration: float = 1.0
+    caption: str = ""
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One thing a reader should learn, shown first in the report.
+
+    Attributes
+    ----------
+    title
+        A short heading, e.g. ``"The paper's region is six times too large"``.
+    text
+        The finding with its numbers (plain text).
+    plot
+        An optional PNG (bytes) shown with it.
+    scene
+        The name of a player scene that shows it; the report links to it.
+    """
+
+    title: str
+    text: str
+    plot: bytes | None = None
+    scene: str | None = None
+
+
 def _round(a: ArrayLike, digits: int = 6) -> list[float]:
     return np.round(np.asarray(a, dtype=float).ravel(), digits).tolist()
+
+
+def _frame_rate(duration: float, fps: float, max_frames: int) -> float:
+    if not (isinstance(max_frames, int) and max_frames >= 2):
+        raise VizError(f"`max_frames` must be an integer >= 2: {max_frames!r}")
+    fps = float(fps)
+    if duration * fps + 1 > max_frames:
+        fps = (max_frames - 1) / duration
+    return fps
+
+
+def _panel_json(
+    params: RobotParams,
+    xq: np.ndarray,
+    uq: np.ndarray,
+    *,
+    exaggeration: float,
+    aspect: float,
+    board_half_length: float,
+    flywheel_radius: float | None,
+    follow: bool | None,
+) -> dict[str, Any]:
+    """The drawn points and windows of one recording already resampled to the frames."""
+    r_fly = flywheel_display_radius(params) if flywheel_radius is None else flywheel_radius
+    geom = robot_geometry(
+        params,
+        exaggerate(xq, exaggeration),
+        board_half_length=board_half_length,
+        flywheel_radius=r_fly,
+    )
+    windows = view_windows(
+        params,
+        geom,
+        board_half_length=board_half_length,
+        flywheel_radius=r_fly,
+        follow=follow,
+        aspect=aspect,
+    )
+    return {
+        "u": _round(uq, 6),
+        "alpha": _round(xq[:, 0], 9),
+        "beta": _round(xq[:, 1], 9),
+        "phi": _round(xq[:, 2], 9),
+        "R": params.R,
+        "flywheel_radius": r_fly,
+        "points": {k: _round(geom[k]) for k in GEOMETRY_POINTS},
+        "windows": _round(windows),
+    }
 
 
 def player_data(
@@ -74,39 +181,82 @@ def player_data(
     z_hi, ...]``.
     """
     tt, xs, uu, _ = check_trajectory(t, states, u, finite=True, name=f"trajectory {name!r}")
-    if not (isinstance(max_frames, int) and max_frames >= 2):
-        raise VizError(f"`max_frames` must be an integer >= 2: {max_frames!r}")
-    duration = tt[-1] - tt[0]
-    fps = float(fps)
-    if duration * fps + 1 > max_frames:
-        fps = (max_frames - 1) / duration
+    fps = _frame_rate(tt[-1] - tt[0], fps, max_frames)
     times = frame_times(tt, fps=fps)
-    xq, uq, _ = resample(tt, xs, uu, times)
-    r_fly = flywheel_display_radius(params) if flywheel_radius is None else flywheel_radius
-    geom = robot_geometry(params, xq, board_half_length=board_half_length, flywheel_radius=r_fly)
+    ((xq, uq, _),) = panel_frames([Panel(name, tt, xs, uu)], times)
     w, h = CANVAS_SIZE
-    windows = view_windows(
-        params,
-        geom,
-        board_half_length=board_half_length,
-        flywheel_radius=r_fly,
-        follow=follow,
-        aspect=w / (h - _BAR_PX),
-    )
     return {
         "name": name,
         "fps": fps,
         "t0": float(times[0]),
         "n": int(times.size),
         "t": _round(times, 9),
-        "u": _round(uq, 6),
-        "alpha": _round(xq[:, 0], 9),
-        "beta": _round(xq[:, 1], 9),
-        "phi": _round(xq[:, 2], 9),
-        "R": params.R,
-        "flywheel_radius": r_fly,
-        "points": {k: _round(geom[k]) for k in GEOMETRY_POINTS},
-        "windows": _round(windows),
+        **_panel_json(
+            params,
+            xq,
+            uq,
+            exaggeration=1.0,
+            aspect=w / (h - _BAR_PX),
+            board_half_length=board_half_length,
+            flywheel_radius=flywheel_radius,
+            follow=follow,
+        ),
+    }
+
+
+def scene_data(
+    params: RobotParams,
+    scene: Scene,
+    *,
+    name: str = "scene",
+    fps: float = 60.0,
+    max_frames: int = 6000,
+    board_half_length: float = 0.5,
+    flywheel_radius: float | None = None,
+    follow: bool | None = None,
+) -> dict[str, Any]:
+    """The JSON-ready frames of a :class:`Scene` for the HTML player.
+
+    All panels are resampled to common frame times (as :func:`player_data` does for
+    one) from their common start to the latest end; each panel's drawn points and
+    camera windows are computed from the exaggerated states, its angles and voltage
+    are stored as they are.  Returns ``name, caption, exaggeration, fps, t0, n, t`` and
+    ``panels``, a list of ``{title, note, t_end, u, alpha, beta, phi, R,
+    flywheel_radius, points, windows}``.
+    """
+    from .animate import _common_times
+
+    panels = list(scene.panels)
+    exaggerate(np.zeros(6), scene.exaggeration)  # the factor is checked first
+    probe = _common_times(panels, fps=1.0, speed=1.0)  # validates every panel
+    t_end = max(float(np.asarray(p.t, dtype=float)[-1]) for p in panels)
+    fps = _frame_rate(t_end - float(probe[0]), fps, max_frames)
+    times = _common_times(panels, fps=fps, speed=1.0)
+    w, h = CANVAS_SIZE
+    aspect = w / len(panels) / (h - _BAR_PX)
+    out = []
+    for panel, (xq, uq, _) in zip(panels, panel_frames(panels, times), strict=True):
+        d = _panel_json(
+            params,
+            xq,
+            uq,
+            exaggeration=scene.exaggeration,
+            aspect=aspect,
+            board_half_length=board_half_length,
+            flywheel_radius=flywheel_radius,
+            follow=follow,
+        )
+        end = float(np.asarray(panel.t, dtype=float)[-1])
+        out.append({"title": panel.title, "note": panel.note, "t_end": end, **d})
+    return {
+        "name": name,
+        "caption": scene.caption,
+        "exaggeration": float(scene.exaggeration),
+        "fps": fps,
+        "t0": float(times[0]),
+        "n": int(times.size),
+        "t": _round(times, 9),
+        "panels": out,
     }
 
 
@@ -209,6 +359,35 @@ def _figures(plots: Mapping[str, str | os.PathLike[str] | bytes]) -> str:
     return "\n".join(out)
 
 
+def _findings(findings: Sequence[Finding], scenes: Iterable[str]) -> str:
+    known = set(scenes)
+    out = ['<section id="findings"><h2>What this report shows</h2><ol class="findings">']
+    for i, f in enumerate(findings):
+        if f.scene is not None and f.scene not in known:
+            raise VizError(
+                f"finding {f.title!r} names scene {f.scene!r}, which is not in the player"
+            )
+        link = (
+            f' <button type="button" class="show-scene" data-scene="{html.escape(f.scene)}">'
+            "show in the player</button>"
+            if f.scene is not None
+            else ""
+        )
+        fig = ""
+        if f.plot is not None:
+            b64 = base64.b64encode(_png_bytes(f.title, f.plot)).decode("ascii")
+            fig = (
+                f'<figure id="finding-{i}-plot"><img alt="{html.escape(f.title)}" '
+                f'src="data:image/png;base64,{b64}"></figure>'
+            )
+        out.append(
+            f'<li id="finding-{i}"><h3>{html.escape(f.title)}</h3>'
+            f"<p>{html.escape(f.text)}{link}</p>{fig}</li>"
+        )
+    out.append("</ol></section>")
+    return "\n".join(out)
+
+
 def _player(names: Iterable[str]) -> str:
     w, h = CANVAS_SIZE
     options = "".join(f'<option value="{html.escape(n)}">{html.escape(n)}</option>' for n in names)
@@ -222,8 +401,10 @@ def _player(names: Iterable[str]) -> str:
         '<input id="scrub" type="range" min="0" max="0" step="1" value="0" '
         'aria-label="time">'
         f'<label>speed <select id="speed">{speeds}</select></label>'
-        '<span id="clock">t = 0.000 s</span><span id="vtext"></span></div>'
-        f'<canvas id="canvas" width="{w}" height="{h}"></canvas></div>'
+        '<span id="clock">t = 0.000 s</span><span id="vtext"></span>'
+        '<span id="exaggeration"></span></div>'
+        f'<canvas id="canvas" width="{w}" height="{h}"></canvas>'
+        '<p id="caption" class="meta"></p></div>'
     )
 
 
@@ -238,6 +419,8 @@ def report_html(
     *,
     repro_rows: Sequence[ReproRow] | None = None,
     trajectories: Mapping[str, Trajectory] | None = None,
+    scenes: Mapping[str, Scene] | None = None,
+    findings: Sequence[Finding] | None = None,
     plots: Mapping[str, str | os.PathLike[str] | bytes] | None = None,
     title: str = "Robot-equilibrist",
     description: str | None = None,
@@ -248,19 +431,26 @@ def report_html(
     follow: bool | None = None,
 ) -> str:
     """The report as one HTML string; see :func:`write_report` for the arguments."""
-    trajectories = dict(trajectories or {})
+    all_scenes: dict[str, Scene] = dict(scenes or {})
+    for name, (t, x, u) in (trajectories or {}).items():
+        if str(name) in all_scenes:
+            raise VizError(f"{name!r} is both a trajectory and a scene: give it once")
+        all_scenes[str(name)] = Scene((Panel(str(name), t, x, u),))
     sections = []
-    if trajectories:
+    if findings:
+        sections.append(_findings(findings, all_scenes))
+    if all_scenes:
         data = {
             "u0": params.u0,
             "hatch": 0.05,
             "colors": COLORS,
             "saturated_color": SATURATED_COLOR,
-            "order": list(trajectories),
-            "trajectories": {
-                str(name): player_data(
+            "exaggeration_color": EXAGGERATION_COLOR,
+            "order": list(all_scenes),
+            "scenes": {
+                str(name): scene_data(
                     params,
-                    *traj,
+                    scene,
                     name=str(name),
                     fps=fps,
                     max_frames=max_frames,
@@ -268,7 +458,7 @@ def report_html(
                     flywheel_radius=flywheel_radius,
                     follow=follow,
                 )
-                for name, traj in trajectories.items()
+                for name, scene in all_scenes.items()
             },
         }
         sections.append(
@@ -276,7 +466,9 @@ def report_html(
             '<p class="meta">The robot drawn to scale from the kinematics (1.1): cylinder '
             "with a mark turning by psi = alpha - beta, board DE, rod O'B, flywheel with a "
             "spoke at its absolute angle alpha + phi; the bar is the voltage u/u0, red "
-            "while saturated (4.5). Space toggles play.</p>"
+            "while saturated (4.5). Where the angles are too small to see, a scene draws "
+            "alpha and beta larger and says so on the canvas (angles drawn xN); the "
+            "clock, the voltage and the numbers are not scaled. Space toggles play.</p>"
             f"{_player(data['order'])}"
             '<script type="application/json" id="equilibrist-data">'
             f"{_json_for_script(data)}</script></section>"
@@ -301,7 +493,7 @@ def report_html(
         sections.append(f'<section id="plots"><h2>Plots</h2>{_figures(plots)}</section>')
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     intro = f"<p>{html.escape(description)}</p>" if description else ""
-    script = f"<script>{JS}</script>" if trajectories else ""
+    script = f"<script>{JS}</script>" if all_scenes else ""
     return (
         "<!DOCTYPE html>\n"
         '<html lang="en"><head><meta charset="utf-8">'
@@ -320,6 +512,8 @@ def write_report(
     *,
     repro_rows: Sequence[ReproRow] | None = None,
     trajectories: Mapping[str, Trajectory] | None = None,
+    scenes: Mapping[str, Scene] | None = None,
+    findings: Sequence[Finding] | None = None,
     plots: Mapping[str, str | os.PathLike[str] | bytes] | None = None,
     title: str = "Robot-equilibrist",
     description: str | None = None,
@@ -341,7 +535,14 @@ def write_report(
         Rows of :func:`equilibrist.reproduce.reproduce`, tabled with the status coloured.
     trajectories
         ``{name: (t, states, u)}`` recordings (times (n,), states (n, 6), voltages (n,))
-        for the animation player; the first one is shown first.
+        for the animation player, each a scene of one panel drawn to scale.
+    scenes
+        ``{name: Scene}``: recordings side by side on one clock, optionally with
+        exaggerated angles (:class:`Scene`).  The player lists the scenes first, then
+        the trajectories; the first is shown first.
+    findings
+        What a reader should learn (:class:`Finding`), shown first, each with its
+        numbers, an optional picture and a link to the scene that shows it.
     plots
         ``{caption: PNG path or PNG bytes}``, embedded as base64 (e.g. from
         :func:`~equilibrist.viz.plots.trajectory_png`).
@@ -361,11 +562,15 @@ def write_report(
     Notes
     -----
     The player exposes ``window.equilibristPlayer`` with ``frame``, ``nFrames``,
-    ``drawnFrames`` (incremented on every draw), ``playing``, ``speed``, ``state()``
-    (alpha, beta, phi, t, u of the drawn frame), ``play()``, ``pause()``,
-    ``setFrame(i)`` and ``select(name)``; its elements are ``#play``, ``#scrub``,
-    ``#speed``, ``#trajectory``, ``#canvas``, ``#clock`` and ``#vtext`` (the voltage); the
-    canvas carries the clock and the voltage bar too, so a screenshot shows them.
+    ``drawnFrames`` (incremented on every draw), ``playing``, ``speed``,
+    ``trajectory`` (the scene shown), ``exaggeration``, ``state()`` (alpha, beta, phi,
+    t, u of the drawn frame of the first panel, true values, and ``panels``: the same
+    and ``ended`` for each panel), ``play()``, ``pause()``, ``setFrame(i)`` and
+    ``select(name)``; its elements are ``#play``, ``#scrub``, ``#speed``,
+    ``#trajectory``, ``#canvas``, ``#clock``, ``#vtext`` (the voltage),
+    ``#exaggeration`` and ``#caption``; the canvas carries the clock, the voltage bars
+    and the exaggeration too, so a screenshot shows them.  Buttons
+    ``.show-scene[data-scene]`` of the findings select their scene.
     """
     target = Path(path)
     if target.suffix.lower() not in (".html", ".htm"):
@@ -376,6 +581,8 @@ def write_report(
         params,
         repro_rows=repro_rows,
         trajectories=trajectories,
+        scenes=scenes,
+        findings=findings,
         plots=plots,
         title=title,
         description=description,
