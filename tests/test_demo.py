@@ -1,32 +1,144 @@
-"""``equilibrist demo``: the main job writes its report, plots and animations."""
+"""``equilibrist demo``: the main job tells the story with numbers, and writes it.
+
+One demo run (no animations) is shared by the module; its findings are checked
+against the README's measured figures, against each other (slice against bisection)
+and against the physics (no controller beats the null-controllable limit).
+"""
 
 from __future__ import annotations
 
+import json
+import re
+
+import numpy as np
 import pytest
 
+from equilibrist import RobotParams
+from equilibrist import manoeuvre as mv
 from equilibrist.cli import main
 from equilibrist.demo import run_demo
+from equilibrist.sim.results import Outcome
+
+P = RobotParams()
 
 
-def test_run_demo_writes_everything(tmp_path):
-    res = run_demo(out_dir=tmp_path / "out", animations=False)
-    assert res.outcomes == {"paper-slow": "converged", "paper-fast": "converged"}
-    assert sorted(res.files) == ["fast.png", "report.html", "slow.png"]
-    for path in res.files.values():
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    return run_demo(out_dir=tmp_path_factory.mktemp("demo") / "out", animations=False)
+
+
+def _data(html: str) -> dict:
+    m = re.search(r'<script type="application/json" id="equilibrist-data">(.*?)</script>', html)
+    assert m
+    return json.loads(m.group(1))
+
+
+def test_writes_everything_and_leads_with_the_findings(demo):
+    assert demo.outcomes == {"paper-slow": "converged", "paper-fast": "converged"}
+    names = ["report.html", "regions.png", "transfer.png", "slow.png", "fast.png"]
+    assert list(demo.files) == names
+    for path in demo.files.values():
         assert path.stat().st_size > 1000
-    html = res.files["report.html"].read_text()
+    html = demo.files["report.html"].read_text()
     assert "k2_slow" in html and "erratum" in html
     assert "http://" not in html and "https://" not in html
+    # the findings come first, before the player and the section 7 table
+    assert (
+        html.index('id="findings"') < html.index('id="animation"') < html.index('id="reproduction"')
+    )
+    titles = [t for t, _ in demo.findings]
+    assert titles[0] == "The paper's region (5.18) is 6.3 times too large"
+    assert titles[1] == "Our designs recover 11.6 times further than the paper's"
+    assert len(titles) == 6 and html.count('<li id="finding-') == 6
+    # every "show in the player" names a scene that is there
+    data = _data(html)
+    for name in re.findall(r'class="show-scene" data-scene="([^"]*)"', html):
+        assert name.replace("&gt;", ">") in data["scenes"]
+
+
+def test_the_claim_against_the_limit_and_the_measured_basins(demo):
+    r = demo.region
+    # (5.18) as printed and the exact null-controllable limit (docs/regions.md)
+    assert r.limits["paper"] == pytest.approx((0.2046, 2.697), rel=2e-4)
+    assert r.limits["null_controllable"] == pytest.approx((0.03244, 0.4286), rel=2e-4)
+    # the bisection of README's table: paper-slow [0.002788, 0.00279], paper-fast
+    # [0.0012237, 0.0012247] (to the bisection's 1e-3)
+    assert r.largest["paper-slow"][0] == pytest.approx(0.002788, rel=2e-3)
+    assert r.largest["paper-fast"][0] == pytest.approx(0.001224, rel=2e-3)
+    na, nb = r.limits["null_controllable"]
+    for name in ("dlqr", "saturation-aware"):
+        a, b = r.largest[name]
+        # no controller beats the limit (physics), and ours reach 99.5 % of it
+        assert 0.995 * na <= a <= na and 0.995 * nb <= b <= nb
+    assert r.ours_best == "saturation-aware"  # tie with dlqr, settles faster
+    # the slices agree with the bisection along the alpha axis (beta0 = 0 row)
+    for name, s in r.slices.items():
+        j = int(np.argmin(np.abs(s.y_values)))
+        assert s.y_values[j] == 0.0
+        row = np.asarray(s.outcome)[:, j] == int(Outcome.CONVERGED)
+        a = np.abs(s.x_values)
+        lim = r.largest[name][0]
+        assert row[a < 0.97 * lim].all() and not row[a > 1.03 * lim].any(), name
+
+
+def test_the_duel_the_transfer_and_the_move(demo):
+    d = demo.duel
+    assert d.start[0] == 0.02 and d.paper.name == "paper-slow"
+    assert d.paper.outcome == "floor" and d.ours.outcome == "converged"
+    assert d.paper.t_event == pytest.approx(1.35, abs=0.01)
+    t = demo.transfer
+    assert (t.alpha0, t.omega, t.rate, t.delay) == (0.02, 6.5, 200.0, 1)
+    # the issue's target is 5 %; measured 0.6 % (the feedback's correction of the
+    # sampled, delayed loop), and (1.11) is right to O(alpha0^2)
+    assert t.error < 0.01 and t.peak_u_motion < 0.85 * P.u0
+    assert t.increment_1_11 == pytest.approx(t.increment_nonlinear, rel=3e-4)
+    assert t.run.outcome == "converged"
+    m = demo.move
+    assert m.outcome == "converged" and m.held == pytest.approx(m.target, rel=0.01)
+    # the farthest move: 5 % more does not fit 12 V, and the limits quoted are right
+    more = mv.move_reference(P, to=1.05 * m.target, hold=m.hold, pulse=m.pulse)
+    assert not mv.feasibility(P, more).ok
+    assert m.recoverable == pytest.approx(2 * P.R * 0.4285982, rel=1e-6) and m.board == 1.0
+
+
+def test_scenes_side_by_side_and_exaggerated(demo):
+    data = _data(demo.files["report.html"].read_text())
+    duel = data["scenes"][data["order"][0]]
+    assert [p["title"] for p in duel["panels"]] == ["paper-slow", "saturation-aware"]
+    paper, ours = duel["panels"]
+    assert paper["t_end"] == pytest.approx(1.34, abs=0.01) and "board on the floor" in paper["note"]
+    assert duel["t"][-1] == pytest.approx(ours["t_end"], abs=1e-9)
+    # held at its last state after its end
+    assert paper["alpha"][-1] == paper["alpha"][-20]
+    assert duel["exaggeration"] == 1.0  # a fall is drawn as it is
+    small = data["scenes"]["paper-slow from alpha0 = 0.002 rad"]
+    assert small["exaggeration"] >= 10  # 2 mrad drawn visibly
+
+
+def test_demo_cli_bad_exaggeration_writes_nothing(tmp_path, capsys):
+    code = main(["demo", "--out", str(tmp_path / "o"), "--exaggerate", "0.5"])
+    _, err = capsys.readouterr()
+    assert code == 2 and "--exaggerate" in err and "0.5" in err
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.slow
 def test_demo_cli_with_animations(tmp_path, capsys):
-    code = main(["demo", "--out", str(tmp_path / "o")])
+    code = main(["demo", "--out", str(tmp_path / "o"), "--exaggerate", "5"])
     out, _ = capsys.readouterr()
     assert code == 0
-    for name in ("report.html", "slow.png", "fast.png", "slow.mp4", "fast.gif"):
+    names = ["report.html", "regions.png", "transfer.png", "slow.png", "fast.png"]
+    names += ["compare.mp4", "transfer.mp4", "slow.mp4", "fast.gif"]
+    for name in names:
         assert str(tmp_path / "o" / name) in out
         assert (tmp_path / "o" / name).stat().st_size > 1000
+    assert "1. The paper's region (5.18) is 6.3 times too large" in out
+    import imageio.v3 as iio
+
+    frame = iio.imread(tmp_path / "o" / "compare.mp4", index=0)
+    assert frame.shape == (420, 1120, 3)  # two 560 x 420 panels side by side
+    data = _data((tmp_path / "o" / "report.html").read_text())
+    assert {s["exaggeration"] for s in data["scenes"].values()} == {5.0}
 
 
 def test_demo_cli_bad_output_folder(tmp_path, capsys):
@@ -41,7 +153,6 @@ def test_demo_cli_bad_output_folder(tmp_path, capsys):
 def test_demo_of_another_robot_is_not_labelled_section_7(tmp_path, capsys):
     import dataclasses
 
-    from equilibrist import RobotParams
     from equilibrist.params import save_params
 
     short = dataclasses.replace(RobotParams(), l=0.2, a=0.1)  # fails criterion (4.6)
@@ -55,4 +166,7 @@ def test_demo_of_another_robot_is_not_labelled_section_7(tmp_path, capsys):
     html = (out / "report.html").read_text()
     assert "Section 7 robot." not in html and 'class="status-erratum"' not in html
     assert "criterion (4.6) fails for this robot" in html
-    assert sorted(p.name for p in out.iterdir()) == ["report.html", "slow.png"]
+    assert "The region (5.18) for this robot" in html and "The paper&#x27;s region" not in html
+    # the missing design is named with the reason, in the region finding
+    assert "paper-fast: criterion (4.6) fails: z&#x27;_c = 0.16 m must exceed" in html
+    assert "fast.png" not in [p.name for p in out.iterdir()]

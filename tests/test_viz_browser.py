@@ -75,7 +75,9 @@ def browser(tmp_path_factory):
             pg.on("request", lambda r: requests.append(r.url))
             pg.goto(report.as_uri())
             pg.wait_for_function("window.equilibristPlayer !== undefined")
-            yield SimpleNamespace(page=pg, errors=errors, requests=requests)
+            yield SimpleNamespace(
+                page=pg, errors=errors, requests=requests, context=ctx, folder=folder
+            )
         finally:
             ctx.close()
 
@@ -150,3 +152,77 @@ def test_speed_selector(page):
     fast = page.evaluate("equilibristPlayer.state().t")
     assert 0.0 <= slow < 0.35 and fast > 3 * slow  # 0.25x vs 2x over the same wall time
     page.select_option("#speed", "1")
+
+
+@pytest.fixture(scope="module")
+def scenes(browser):
+    """A report whose first scene is two recordings side by side, angles drawn x5, with
+    a finding that links to the second scene."""
+    from equilibrist.viz.animate import Panel
+    from equilibrist.viz.report import Finding, Scene
+
+    t, x, u = slow_run()
+    tf, xf, uf = slow_run(0.01, 3.0, 301)
+    pair = Scene(
+        (Panel("balances", t, x, u), Panel("falls", tf, xf, uf, note="fell at 3 s")),
+        exaggeration=5.0,
+        caption="same design, two starts",
+    )
+    report = write_report(
+        browser.folder / "scenes.html",
+        P,
+        scenes={"pair": pair},
+        trajectories={"alone": (t, x, u)},
+        findings=[Finding("Alone", "the balancing run by itself", scene="alone")],
+        fps=30,
+    )
+    pg = browser.context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(report.as_uri())
+    pg.wait_for_function("window.equilibristPlayer !== undefined")
+    yield SimpleNamespace(page=pg, errors=errors)
+    pg.close()
+
+
+def test_a_scene_draws_its_panels_side_by_side_on_one_clock(scenes):
+    pg = scenes.page
+    assert scenes.errors == []
+    assert pg.evaluate("[equilibristPlayer.trajectory, equilibristPlayer.exaggeration]") == [
+        "pair",
+        5,
+    ]
+    assert pg.text_content("#exaggeration") == "angles drawn x5"
+    assert pg.text_content("#caption") == "same design, two starts"
+    pg.evaluate("equilibristPlayer.setFrame(60)")  # t = 2 s: both running
+    s = pg.evaluate("equilibristPlayer.state()")
+    assert s["t"] == pytest.approx(2.0) and [p["ended"] for p in s["panels"]] == [False, False]
+    t, x, _ = slow_run()
+    tf, xf, _ = slow_run(0.01, 3.0, 301)
+    # the true angles, not the exaggerated ones
+    assert s["panels"][0]["alpha"] == pytest.approx(np.interp(2.0, t, x[:, 0]), abs=1e-8)
+    assert s["panels"][1]["alpha"] == pytest.approx(np.interp(2.0, tf, xf[:, 0]), abs=1e-8)
+    pg.evaluate("equilibristPlayer.setFrame(150)")  # t = 5 s: the fall ended at 3 s
+    s = pg.evaluate("equilibristPlayer.state()")
+    assert [p["ended"] for p in s["panels"]] == [False, True]
+    assert s["panels"][1]["alpha"] == pytest.approx(xf[-1, 0], abs=1e-8)
+    # the two halves of the canvas show different robots
+    halves = pg.evaluate(
+        """() => { const c = document.getElementById('canvas'), g = c.getContext('2d');
+                   const w = c.width / 2, h = c.height - 40;
+                   const a = g.getImageData(0, 60, w, h - 60).data;
+                   const b = g.getImageData(w, 60, w, h - 60).data;
+                   let d = 0; for (let i = 0; i < a.length; i++) d += a[i] !== b[i];
+                   return d; }"""
+    )
+    assert halves > 1000
+
+
+def test_a_finding_button_selects_its_scene(scenes):
+    pg = scenes.page
+    pg.click("button.show-scene[data-scene='alone']")
+    assert pg.evaluate("equilibristPlayer.trajectory") == "alone"
+    assert pg.evaluate("equilibristPlayer.exaggeration") == 1
+    assert pg.text_content("#exaggeration") == ""
+    assert len(pg.evaluate("equilibristPlayer.state().panels")) == 1
+    assert scenes.errors == []

@@ -1,8 +1,12 @@
-"""The main job on one robot: reproduce, design, simulate, and show the result.
+"""The main job on one robot: what the paper claims, what is true, and the robot moving.
 
-:func:`run_demo` reproduces section 7, designs both paper controllers, simulates a
-recovery from a small push on the nonlinear saturated model (1 kHz sampled control),
-and writes the HTML report, plots and animations to one folder.
+:func:`run_demo` reproduces section 7, measures each controller's region against the
+paper's claim (5.18) and the null-controllable limit
+(:func:`~equilibrist.findings.region_finding`), runs the paper's design against ours
+from a start only ours recovers from, carries out the transfer (1.9) and a move of the
+floor position in closed loop under 12 V, and simulates the paper's two designs from a
+small push.  Everything is computed first; then the report (one self-contained HTML
+file that leads with the findings), the plots and the animations are written together.
 """
 
 from __future__ import annotations
@@ -18,21 +22,53 @@ from .fileio import output_folder, write_files
 from .params import RobotParams
 from .reproduce import format_table, reproduce
 
-__all__ = ["DemoResult", "run_demo"]
+__all__ = ["DEMO_FILES", "DemoResult", "run_demo"]
 
 
 @dataclass(frozen=True)
 class DemoResult:
-    """Paths written by :func:`run_demo` and the simulated outcomes."""
+    """What :func:`run_demo` wrote and found.
+
+    Attributes
+    ----------
+    out_dir, files
+        The folder and ``{name: path}`` of every file written.
+    outcomes
+        Outcome of the small-push run of each paper design.
+    table
+        The section 7 table as printed.
+    findings
+        ``(title, text)`` of each finding, in the report's order.
+    region, duel, transfer, move
+        The computed findings (:mod:`equilibrist.findings`); None where one does not
+        exist for the robot.
+    """
 
     out_dir: Path
     files: dict[str, Path] = field(default_factory=dict)
     outcomes: dict[str, str] = field(default_factory=dict)
     table: str = ""
+    findings: tuple[tuple[str, str], ...] = ()
+    region: object | None = None
+    duel: object | None = None
+    transfer: object | None = None
+    move: object | None = None
 
 
-#: The files the demo writes, in this order.
-DEMO_FILES: tuple[str, ...] = ("slow.png", "fast.png", "slow.mp4", "fast.gif", "report.html")
+#: The files the demo may write, in this order (``compare.mp4``, ``transfer.mp4``,
+#: ``slow.mp4`` and ``fast.gif`` only with animations; the fast design and the duel only
+#: where they exist for the robot).
+DEMO_FILES: tuple[str, ...] = (
+    "report.html",
+    "regions.png",
+    "transfer.png",
+    "slow.png",
+    "fast.png",
+    "compare.mp4",
+    "transfer.mp4",
+    "slow.mp4",
+    "fast.gif",
+)
 
 
 def _run(params: RobotParams, gains, alpha0: float, duration: float):
@@ -49,6 +85,67 @@ def _run(params: RobotParams, gains, alpha0: float, duration: float):
     return batch, tr["t"], states, tr["u"]
 
 
+def _factor(params: RobotParams, exaggeration: float | None, *states) -> float:
+    """The given factor, or the automatic one that fits every recording of a scene."""
+    from .viz.geometry import choose_exaggeration
+
+    if exaggeration is not None:
+        return float(exaggeration)
+    return min(choose_exaggeration(params, x) for x in states)
+
+
+def _panel(run, title: str | None = None):
+    """A recording of :mod:`equilibrist.findings` as a panel that says how it ended."""
+    from .viz.animate import Panel
+
+    return Panel(title or run.name, run.t, run.states, run.u, note=run.ending)
+
+
+def _ratio_text(claim: float, limit: float) -> str:
+    r = claim / limit
+    return f"{r:.1f} times"
+
+
+def _region_texts(region, section7: bool) -> list[tuple[str, str]]:
+    lim = region.limits
+    (pa, pb), (ea, eb), (na, nb) = lim["paper"], lim["paper_exact"], lim["null_controllable"]
+    whose = "The paper's region (5.18)" if section7 else "The region (5.18) for this robot"
+    big = _ratio_text(pa, na)
+    out = [
+        (
+            f"{whose} is {big} too large",
+            f"(5.18) with the coefficients as printed admits |alpha0| < {pa:.4g} rad and "
+            f"|beta0| < {pb:.4g} rad (with exact coefficients {ea:.4g} and {eb:.4g}). No "
+            f"controller at all brings the robot back from beyond the null-controllable "
+            f"limit of the plant with its motor, |alpha0| < {na:.4g} rad, |beta0| < "
+            f"{nb:.4g} rad (others zero): (5.18) ignores the motor's back-EMF, which "
+            f"caps the flywheel's speed at |c1| u0 / c2 = "
+            f"{abs(region.params.c1) * region.params.u0 / region.params.c2:.3g} rad/s.",
+        )
+    ]
+    names = ", ".join(
+        f"{n} {a:.4g} rad ({a / na:.1%} of the limit)" for n, (a, _) in region.largest.items()
+    )
+    best_p, best_o = region.paper_best, region.ours_best
+    if best_p is not None and best_o is not None:
+        gain = region.largest[best_o][0] / region.largest[best_p][0]
+        head = f"Our designs recover {gain:.1f} times further than the paper's"
+    else:
+        head = "Measured regions"
+    missing = "".join(f" {n}: {why}." for n, why in region.missing.items())
+    horizons = ", ".join(f"{n} {h:g} s" for n, h in region.horizons.items())
+    out.append(
+        (
+            head,
+            f"Largest |alpha0| (others zero) each controller brings back to rest on the "
+            f"nonlinear model, saturated at {region.params.u0:g} V, sampled at 1 kHz "
+            f"(bisection to 1e-3): {names}. Horizons, three linear settling times: "
+            f"{horizons}.{missing}",
+        )
+    )
+    return out
+
+
 def run_demo(
     params: RobotParams | None = None,
     *,
@@ -57,8 +154,9 @@ def run_demo(
     alpha0_fast: float = 0.0005,
     animations: bool = True,
     robot_name: str | None = None,
+    exaggeration: float | None = None,
 ) -> DemoResult:
-    """Reproduce, design, simulate and write the report, plots and animations.
+    """Compute the findings, run the robot, and write the report, plots and animations.
 
     Everything is computed first and written at the end, all files together
     (:func:`equilibrist.fileio.write_files`): a refused robot or a failed step leaves
@@ -68,52 +166,192 @@ def run_demo(
     ----------
     params
         The robot (default: section 7).  For another robot the table shows its values
-        without comparing them with the paper's printed ones; if it fails criterion
-        (4.6) the k4 = 0 design does not exist, and the demo shows the slow design only
-        and says why.
+        without comparing them with the paper's printed ones, and the findings are
+        that robot's; if it fails criterion (4.6) the k4 = 0 design does not exist,
+        and the report says why.
     out_dir
         Output folder (created if missing).
     alpha0_slow, alpha0_fast
-        Initial tilt (rad) for the slow and the fast (k4 = 0) paper controller; both
-        start at rest.  The defaults lie inside each controller's region for the
-        section 7 robot (see ``equilibrist region table``).
+        Initial tilt (rad) of the small-push runs of the slow and the fast (k4 = 0)
+        paper controller; both start at rest inside each controller's region for the
+        section 7 robot.
     animations
-        Also write ``slow.mp4`` and ``fast.gif``.
+        Also write the MP4/GIF files (the report's player has every scene anyway).
     robot_name
         How the report names a robot other than section 7's (e.g. its file).
+    exaggeration
+        Draw alpha and beta this many times larger in the player and the animations,
+        labelled on every frame; None (default) chooses per scene the largest round
+        factor that keeps the picture physical
+        (:func:`~equilibrist.viz.geometry.choose_exaggeration`), 1 for a fall.
 
     Raises
     ------
     DesignError
         If even the slow design cannot be realised for this robot.
     """
+    from . import findings as fnd
     from .design.paper import criterion_46, z_c_bar
     from .reproduce import is_section7
-    from .viz import animation_bytes, report_html, trajectory_png
+    from .viz import trajectory_png
+    from .viz.animate import Panel, animation_bytes, comparison_bytes
+    from .viz.geometry import exaggerate
+    from .viz.region_plot import basins_png
+    from .viz.report import Finding, Scene, report_html
 
     params = params or RobotParams()
+    if exaggeration is not None:
+        exaggerate(np.zeros(6), exaggeration)  # refused before any work
+    section7 = is_section7(params)
     rows = reproduce(params)
     slow_k = paper_slow_gains(params)
     fast = k4_zero_design(params, PAPER_FAST_BASE_POLES) if criterion_46(params) else None
-    b_slow, t_s, x_s, u_s = _run(params, slow_k, alpha0_slow, 40.0)
+
+    # ---- the findings
+    region = fnd.region_finding(params)
+    duel = fnd.duel(params, region)
+    transfer = fnd.transfer_finding(params, region)
+    move = fnd.move_finding(params)
+
     content: dict[str, bytes] = {}
-    trajectories = {"paper-slow": (t_s, x_s, u_s)}
+    scenes: dict[str, Scene] = {}
+    findings: list[Finding] = []
+    texts = _region_texts(region, section7)
+    content["regions.png"] = basins_png(region)
+    findings.append(Finding(*texts[0], plot=content["regions.png"]))
+    if duel is not None:
+        name = f"{duel.paper.name} vs {duel.ours.name} from alpha0 = {duel.start[0]:g} rad"
+        k = _factor(params, exaggeration, duel.paper.states, duel.ours.states)
+        scenes[name] = Scene(
+            (_panel(duel.paper), _panel(duel.ours)),
+            exaggeration=k,
+            caption=f"Same start, same 12 V: {duel.paper.name} {duel.paper.ending}; "
+            f"{duel.ours.name} {duel.ours.ending}.",
+        )
+        findings.append(Finding(*texts[1], scene=name))
+        findings.append(
+            Finding(
+                f"From alpha0 = {duel.start[0]:g} rad the paper's design fails, ours recovers",
+                f"Both start at rest tilted by {duel.start[0]:g} rad "
+                f"({np.degrees(duel.start[0]):.2f} degrees), "
+                f"{duel.start[0] / region.limits['null_controllable'][0]:.0%} of the "
+                f"limit. {duel.paper.name}: {duel.paper.ending} (peak |u| "
+                f"{duel.paper.peak_u:.3g} V). {duel.ours.name}: {duel.ours.ending} (peak "
+                f"|u| {duel.ours.peak_u:.3g} V).",
+                scene=name,
+            )
+        )
+        if animations:
+            content["compare.mp4"] = comparison_bytes(
+                ".mp4",
+                params,
+                list(scenes[name].panels),
+                fps=15,
+                speed=1.0,
+                size=(560, 420),
+                exaggeration=k,
+            )
+    else:
+        findings.append(Finding(*texts[1]))
+    if transfer is not None:
+        tr = transfer.run
+        name = f"transfer alpha0 = {transfer.alpha0:g} -> {-transfer.alpha0:g} rad"
+        k = _factor(params, exaggeration, tr.states)
+        scenes[name] = Scene(
+            (_panel(tr, f"transfer, {transfer.controller} at {transfer.rate:g} Hz"),),
+            exaggeration=k,
+            caption=f"The harmonic transfer (1.9) at omega = {transfer.omega:g} rad/s, then "
+            "the feedback alone brings the robot to rest.",
+        )
+        content["transfer.png"] = trajectory_png(
+            params, tr.t, tr.states, tr.u, title=f"{name}, omega = {transfer.omega:g} rad/s"
+        )
+        findings.append(
+            Finding(
+                f"The transfer (1.9) in closed loop within {params.u0:g} V",
+                f"alpha0 = {transfer.alpha0:g} -> {-transfer.alpha0:g} rad at omega = "
+                f"{transfer.omega:g} rad/s (omega from {transfer.omega_range[0]:.3g} to "
+                f"{transfer.omega_range[1]:.3g} rad/s fits 85 % of u0 and of the no-load "
+                f"speed), tracked by {transfer.controller} at {transfer.rate:g} Hz with "
+                f"{transfer.delay} sample of delay on the nonlinear model: beta increment "
+                f"{transfer.increment_closed_loop:.4f} rad against "
+                f"{transfer.increment_nonlinear:.4f} for the exact solution of the full "
+                f"model ({transfer.error:.1%}) and {transfer.increment_1_11:.4f} by (1.11); "
+                f"peak |u| {transfer.peak_u_motion:.3g} V during the motion; {tr.ending}.",
+                plot=content["transfer.png"],
+                scene=name,
+            )
+        )
+        if animations:  # the motion and two seconds of the hand-over to the feedback
+            cut = tr.t <= 1.0 / transfer.omega * np.pi + 2.0
+            content["transfer.mp4"] = animation_bytes(
+                ".mp4",
+                params,
+                tr.t[cut],
+                tr.states[cut],
+                tr.u[cut],
+                fps=20,
+                speed=0.5,
+                title="transfer (1.9), half speed",
+                exaggeration=k,
+            )
+    if move is not None:
+        mr = move.run
+        name = f"move the floor position to {move.target * 1e3:.3g} mm"
+        k = _factor(params, exaggeration, mr.states)
+        scenes[name] = Scene(
+            (_panel(mr, f"move, {fnd.TRANSFER_LOOP[0]} at {fnd.TRANSFER_LOOP[1]:g} Hz"),),
+            exaggeration=k,
+            caption=f"O' goes to {move.target * 1e3:.3g} mm, stays {move.hold:g} s and comes "
+            "back: no other position can be kept.",
+        )
+        findings.append(
+            Finding(
+                "The robot moves on the floor, but cannot stay away from 0",
+                f"O' is brought to {move.target * 1e3:.3g} mm and held there (mean "
+                f"{move.held * 1e3:.4g} mm over {move.hold:g} s), then brought back: "
+                f"{mr.ending}. Farther does not fit 85 % of u0 and of the no-load speed "
+                f"with {move.pulse:g} s pulses; the robot can be brought back from "
+                f"{move.recoverable * 1e3:.3g} mm at most (2 R times the beta limit); the "
+                f"board alone would allow {move.board * 1e3:.0f} mm. No position but 0 can "
+                "be kept: the floor position is a function of alpha and beta (1.1) and "
+                "the only equilibrium is alpha = beta = 0, so holding O' elsewhere needs "
+                "the flywheel to keep accelerating; at this target it reaches 85 % of its "
+                f"no-load speed after {move.longest_hold:.2g} s.",
+                scene=name,
+            )
+        )
+
+    # ---- the paper's two designs from a small push
+    b_slow, t_s, x_s, u_s = _run(params, slow_k, alpha0_slow, 40.0)
     content["slow.png"] = trajectory_png(
         params, t_s, x_s, u_s, title=f"paper-slow from alpha0 = {alpha0_slow} rad"
     )
     outcomes = {"paper-slow": b_slow.outcome_names[0]}
-    who = "Section 7 robot." if is_section7(params) else f"Robot {robot_name or '(given)'}."
+    k_s = _factor(params, exaggeration, x_s)
+    scenes[f"paper-slow from alpha0 = {alpha0_slow} rad"] = Scene(
+        (Panel("paper-slow", t_s, x_s, u_s),), exaggeration=k_s
+    )
+    who = "Section 7 robot." if section7 else f"Robot {robot_name or '(given)'}."
+    intro = (
+        f"{who} What the paper claims, what is true, and the robot moving: every number "
+        "below was computed by this run, on the nonlinear model (1.6) with the drive "
+        "(4.1) and the saturated law (4.5)."
+    )
     desc = (
-        f"{who} paper-slow (poles -1 ... -1.04) from alpha0 = {alpha0_slow} rad: "
+        f"paper-slow (poles -1 ... -1.04) from alpha0 = {alpha0_slow} rad: "
         f"{outcomes['paper-slow']} at t = {b_slow.t_event[0]:.2f} s; "
     )
     if fast is not None:
         b_fast, t_f, x_f, u_f = _run(params, fast.gains, alpha0_fast, 3.0)
-        trajectories["paper-fast"] = (t_f, x_f, u_f)
         content["fast.png"] = trajectory_png(
             params, t_f, x_f, u_f, title=f"paper-fast from alpha0 = {alpha0_fast} rad"
         )
         outcomes["paper-fast"] = b_fast.outcome_names[0]
+        k_f = _factor(params, exaggeration, x_f)
+        scenes[f"paper-fast from alpha0 = {alpha0_fast} rad"] = Scene(
+            (Panel("paper-fast", t_f, x_f, u_f),), exaggeration=k_f
+        )
         desc += (
             f"paper-fast (k4 = 0, chi = {fast.chi:.4f}) from alpha0 = {alpha0_fast} rad: "
             f"{outcomes['paper-fast']} at t = {b_fast.t_event[0]:.2f} s. "
@@ -126,7 +364,15 @@ def run_demo(
     desc += "Nonlinear model (1.6), drive (4.1), saturated law (4.5), 1 kHz sampled control."
     if animations:
         content["slow.mp4"] = animation_bytes(
-            ".mp4", params, t_s, x_s, u_s, fps=20, speed=2.0, title="paper-slow, 2x"
+            ".mp4",
+            params,
+            t_s,
+            x_s,
+            u_s,
+            fps=15,
+            speed=2.0,
+            title="paper-slow, 2x",
+            exaggeration=k_s,
         )
         if fast is not None:
             content["fast.gif"] = animation_bytes(
@@ -135,20 +381,42 @@ def run_demo(
                 t_f,
                 x_f,
                 u_f,
-                fps=15,
-                speed=0.25,
+                fps=10,
+                speed=0.5,
                 size=(480, 360),
-                title="paper-fast, 4x slowed",
+                title="paper-fast, half speed",
+                exaggeration=k_f,
             )
+    pngs = (("paper-slow", "slow.png"), ("paper-fast", "fast.png"))
+    plots = {f"{n} from a small push": content[f] for n, f in pngs if f in content}
+    findings.append(
+        Finding(
+            "The paper's two designs from a small push",
+            desc,
+            scene=f"paper-slow from alpha0 = {alpha0_slow} rad",
+        )
+    )
     content["report.html"] = report_html(
         params,
         repro_rows=rows,
-        trajectories=trajectories,
-        plots={name: content[f"{name.split('-')[1]}.png"] for name in trajectories},
-        description=desc,
+        scenes=scenes,
+        findings=findings,
+        plots=plots,
+        description=intro,
     ).encode("utf-8")
+    order = [n for n in DEMO_FILES if n in content]
     out = Path(out_dir)
     with output_folder(out):
-        written = write_files({out / name: data for name, data in content.items()})
-    files = dict(zip(content, written, strict=True))
-    return DemoResult(out_dir=out, files=files, outcomes=outcomes, table=format_table(rows))
+        written = write_files({out / n: content[n] for n in order})
+    files = dict(zip(order, written, strict=True))
+    return DemoResult(
+        out_dir=out,
+        files=files,
+        outcomes=outcomes,
+        table=format_table(rows),
+        findings=tuple((f.title, f.text) for f in findings),
+        region=region,
+        duel=duel,
+        transfer=transfer,
+        move=move,
+    )

@@ -467,6 +467,8 @@ class Feasibility:
         takes over (< 1: the robot can be brought back from it, sect. 5).
     problems
         One line per violated limit, with the numbers; empty if feasible.
+    u_limit, phi_dot_limit
+        The voltage and flywheel speed allowed, V and rad/s.
     """
 
     u_peak: float
@@ -475,10 +477,26 @@ class Feasibility:
     overhang: float
     recoverable: float
     problems: tuple[str, ...]
+    u_limit: float = math.inf
+    phi_dot_limit: float = math.inf
 
     @property
     def ok(self) -> bool:
         return not self.problems
+
+    @property
+    def load(self) -> float:
+        """The largest share of a limit the reference uses (about 1 at the edge of the
+        feasible): peak voltage, flywheel speed and null-controllable value against
+        their limits; 2 for a board end through the floor or off the board."""
+        shares = [
+            self.u_peak / self.u_limit,
+            self.phi_dot_peak / self.phi_dot_limit,
+            self.recoverable / RECOVERY_SHARE,
+        ]
+        if self.clearance <= 0 or self.overhang <= 0:
+            shares.append(2.0)
+        return max(shares)
 
 
 def feasibility(
@@ -519,7 +537,55 @@ def feasibility(
             f"value {nc:.3g}; at most {RECOVERY_SHARE:g}, and 1 is the limit of any "
             "controller, sect. 5)"
         )
-    return Feasibility(u_peak, w_peak, clearance, overhang, nc, tuple(problems))
+    return Feasibility(
+        u_peak, w_peak, clearance, overhang, nc, tuple(problems), VOLTAGE_SHARE * p.u0, w_max
+    )
+
+
+def _edge(
+    check_of: Callable[[float], Feasibility],
+    inside: float,
+    outside: float,
+    load_in: float,
+    load_out: float,
+    *,
+    rtol: float,
+    max_steps: int = 30,
+) -> float:
+    """The feasible end of a bracket [inside, outside] (either order) narrowed until the
+    two ends are within ``rtol`` of each other.
+
+    Regula falsi with the Illinois modification on log(load) against log(v): the loads
+    are nearly proportional to a power of the motion's size or frequency, so two or
+    three references find the edge where bisection needs six to reach 1.5 %; where the
+    loads do not straddle 1 (a geometric limit), the step is the geometric midpoint.
+    """
+    gi, go = math.log(max(load_in, 1e-300)), math.log(max(load_out, 1e-300))
+    side = 0
+    for _ in range(max_steps):
+        li, lo_ = math.log(inside), math.log(outside)
+        if abs(lo_ - li) <= math.log1p(rtol):
+            break
+        x = 0.5 * (li + lo_)
+        if gi < 0.0 < go:
+            x = li + (0.0 - gi) * (lo_ - li) / (go - gi)
+            # stay off the ends (a step onto an end would not narrow the bracket)
+            a, b = min(li, lo_), max(li, lo_)
+            x = min(max(x, a + 1e-3 * (b - a)), b - 1e-3 * (b - a))
+        v = math.exp(x)
+        check = check_of(v)
+        g = math.log(max(check.load, 1e-300))
+        if check.ok:
+            inside, gi = v, min(g, -1e-12)
+            if side == 1:
+                go *= 0.5
+            side = 1
+        else:
+            outside, go = v, max(g, 1e-12)
+            if side == -1:
+                gi *= 0.5
+            side = -1
+    return inside
 
 
 def transfer_omega_range(
@@ -534,24 +600,24 @@ def transfer_omega_range(
     """The frequencies omega of (1.9) whose transfer is feasible (:func:`feasibility`):
     (lowest, highest) of a scan, each edge bisected to about 1.5 % (None if none fits)."""
 
-    def fits(w: float) -> bool:
+    def check(w: float) -> Feasibility:
         ref = transfer_reference(params, alpha0=alpha0, omega=w, beta0=beta0, beta_dot0=beta_dot0)
-        return feasibility(params, ref, board_half_length=board_half_length).ok
+        return feasibility(params, ref, board_half_length=board_half_length)
 
     grid = np.geomspace(1.0, 40.0, 24) if omegas is None else np.asarray(omegas, float)
-    ok = [j for j, w in enumerate(grid) if fits(float(w))]
+    checks = [check(float(w)) for w in grid]
+    ok = [j for j, c in enumerate(checks) if c.ok]
     if not ok:
         return None
     lo, hi = ok[0], ok[-1]
 
-    def edge(inside: float, outside: float) -> float:
-        for _ in range(6):  # bisect the edge between grid points to ~1.5 % of their ratio
-            mid = math.sqrt(inside * outside)
-            inside, outside = (mid, outside) if fits(mid) else (inside, mid)
-        return inside
+    def edge(i: int, o: int) -> float:  # to 1 % between a fitting and a failing grid point
+        return _edge(
+            check, float(grid[i]), float(grid[o]), checks[i].load, checks[o].load, rtol=0.01
+        )
 
-    low = edge(float(grid[lo]), float(grid[lo - 1])) if lo > 0 else float(grid[lo])
-    high = edge(float(grid[hi]), float(grid[hi + 1])) if hi < grid.size - 1 else float(grid[hi])
+    low = edge(lo, lo - 1) if lo > 0 else float(grid[lo])
+    high = edge(hi, hi + 1) if hi < grid.size - 1 else float(grid[hi])
     return low, high
 
 
@@ -567,24 +633,23 @@ def longest(
     hi: float,
     *,
     board_half_length: float = 0.5,
-    steps: int = 6,
+    rtol: float = 0.01,
 ) -> float | None:
-    """The largest value v in [lo, hi] with ``build(v)`` feasible (geometric bisection to
-    a factor (hi/lo)^(2^-steps); feasibility is taken as monotone in v), or None if even
-    ``lo`` is not."""
+    """The largest value v in [lo, hi] with ``build(v)`` feasible, to ``rtol`` (the
+    feasible end of the final bracket; feasibility is taken as monotone in v), or None
+    if even ``lo`` is not.  The edge is found by :func:`_edge`."""
 
-    def ok(v: float) -> bool:
+    def check(v: float) -> Feasibility:
         ref = build(v)
-        return feasibility(ref.params, ref, board_half_length=board_half_length).ok
+        return feasibility(ref.params, ref, board_half_length=board_half_length)
 
-    if not ok(lo):
+    c_lo = check(lo)
+    if not c_lo.ok:
         return None
-    if ok(hi):
+    c_hi = check(hi)
+    if c_hi.ok:
         return hi
-    for _ in range(steps):
-        mid = math.sqrt(lo * hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return lo
+    return _edge(check, lo, hi, c_lo.load, c_hi.load, rtol=rtol)
 
 
 # ----------------------------------------------------------------- the closed loop

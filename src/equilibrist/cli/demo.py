@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 from ._common import Outputs, announce_compile, robot
 
@@ -12,19 +13,43 @@ __all__ = ["register"]
 DEFAULT_OUT = "equilibrist-out"
 
 
+def _factor(text: str) -> float | None:
+    """``auto`` or a number >= 1."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 1.0):
+        raise argparse.ArgumentTypeError(f"expected auto or a number >= 1, got {text!r}")
+    return value
+
+
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser(
         "demo",
         parents=[common],
-        help="reproduce, design, simulate a recovery, write report/plots/animation",
-        description="Reproduce section 7, design both paper controllers, simulate a "
-        "recovery from a small push on the nonlinear saturated model and write the HTML "
-        "report, plots and animations, all together.",
+        help="what the paper claims, what is true, the robot moving: report, plots, animations",
+        description="Reproduce section 7; measure each controller's region against the "
+        "paper's claim (5.18) and the null-controllable limit; run the paper's design "
+        "against ours from a start only ours recovers from; carry out the transfer (1.9) "
+        "and a move of the floor position in closed loop under 12 V; write the HTML "
+        "report (findings first), plots and animations, all together.",
     )
     p.add_argument(
         "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
     )
     p.add_argument("--no-animation", action="store_true", help="skip the MP4/GIF (faster)")
+    p.add_argument(
+        "--exaggerate",
+        type=_factor,
+        default=None,
+        metavar="auto|N",
+        help="draw alpha and beta N times larger in the player and the animations, labelled "
+        "on every frame (default auto: per scene the largest of 1, 2, 5, 10, ... that keeps "
+        "the picture physical; 1 for a fall)",
+    )
     p.set_defaults(func=run)
 
 
@@ -37,13 +62,20 @@ def run(args: argparse.Namespace) -> int:
     from ..reproduce import is_section7
 
     res = run_demo(
-        params, out_dir=args.out, animations=not args.no_animation, robot_name=args.params
+        params,
+        out_dir=args.out,
+        animations=not args.no_animation,
+        robot_name=args.params,
+        exaggeration=args.exaggerate,
     )
     if is_section7(params):
         print("Golubev (2002), section 7: printed values against equilibrist")
     else:
         print(f"The section 7 quantities for the robot of {args.params}")
     print(res.table)
+    print()
+    for n, (title, _) in enumerate(res.findings, start=1):
+        print(f"{n}. {title}")
     print()
     for name, outcome in res.outcomes.items():
         print(f"{name}: {outcome}")

@@ -117,6 +117,12 @@ def _reference(args: argparse.Namespace, params):
     return mv.move_reference(params, to=args.to, hold=args.hold, pulse=args.pulse)
 
 
+def _inward(x: float, *, up: bool) -> float:
+    """``x`` to three significant digits, rounded towards the inside of a range."""
+    scale = 10.0 ** (2 - math.floor(math.log10(abs(x))))
+    return (math.ceil(x * scale) if up else math.floor(x * scale)) / scale
+
+
 def _proposal(args: argparse.Namespace, params, board: float) -> str:
     """The timing that would fit, searched when the asked one does not."""
     from .. import manoeuvre as mv
@@ -129,7 +135,8 @@ def _proposal(args: argparse.Namespace, params, board: float) -> str:
             f"no omega of 1 to 40 rad/s fits for alpha0 = {args.alpha0:g} rad: "
             "choose a smaller tilt"
             if span is None
-            else f"omega in [{span[0]:.3g}, {span[1]:.3g}] rad/s fits"
+            else f"omega in [{_inward(span[0], up=True):g}, {_inward(span[1], up=False):g}] "
+            "rad/s fits"
         )
     if args.kind == "tilt":
         h = mv.longest(
@@ -139,7 +146,7 @@ def _proposal(args: argparse.Namespace, params, board: float) -> str:
         return (
             f"no hold fits at alpha = {args.alpha:g} rad: choose a smaller tilt"
             if h is None
-            else f"the longest hold at alpha = {args.alpha:g} rad is about {h:.3g} s"
+            else f"the longest hold at alpha = {args.alpha:g} rad is {_inward(h, up=False):g} s"
         )
     if args.kind == "slide":
         T = mv.longest(
@@ -149,7 +156,8 @@ def _proposal(args: argparse.Namespace, params, board: float) -> str:
         return (
             f"no slide fits at beta' = {args.beta_dot:g} rad/s: choose a slower one"
             if T is None
-            else f"the longest slide at beta' = {args.beta_dot:g} rad/s is about {T:.3g} s"
+            else f"the longest slide at beta' = {args.beta_dot:g} rad/s is "
+            f"{_inward(T, up=False):g} s"
         )
     far = mv.largest_move(params)
     sign = math.copysign(1.0, args.to)
@@ -157,7 +165,7 @@ def _proposal(args: argparse.Namespace, params, board: float) -> str:
         lambda v: mv.move_reference(params, to=sign * v, hold=0.1, pulse=args.pulse),
         1e-4, far, board_half_length=board,
     )  # fmt: skip
-    reach = "none" if d is None else f"about {d * 1e3:.3g} mm"
+    reach = "none" if d is None else f"{_inward(d * 1e3, up=False):g} mm"
     return (
         f"the farthest move that fits with {args.pulse:g} s pulses is {reach} (the robot can be "
         f"brought back from {far * 1e3:.3g} mm at most, the board would allow "

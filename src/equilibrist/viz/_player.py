@@ -139,7 +139,7 @@ JS = r"""
     if (ended && P.note) {
       ctx.fillStyle = DATA.saturated_color; ctx.font = "bold 14px sans-serif";
       ctx.textAlign = "center"; ctx.textBaseline = "middle";
-      ctx.fillText(P.note, vx + vw / 2, (canvas.height - BAR) * 0.82); ctx.textAlign = "left";
+      ctx.fillText(P.note, vx + vw / 2, 62); ctx.textAlign = "left";
     }
     // voltage bar, drawn on the canvas so a screenshot carries it
     var bw = vw * 0.5, bx = vx + (vw - bw) / 2, by = canvas.height - 28, bh = 14;

@@ -12,7 +12,7 @@ from ..region.tasks import SliceResult
 from ..region.theory import coordinate_index, slab_lines
 from ..sim.results import Outcome
 
-__all__ = ["OUTCOME_COLORS", "plot_slice", "slice_png"]
+__all__ = ["BASIN_COLORS", "OUTCOME_COLORS", "basins_png", "plot_slice", "slice_png"]
 
 #: Largest number of grid points drawn along a side of the picture.
 MAX_IMAGE_SIDE = 1500
@@ -94,3 +94,116 @@ def slice_png(result: SliceResult, *, title: str = "") -> bytes:
     )
     fig.tight_layout()
     return render(lambda fh: fig.savefig(fh, format="png"))
+
+
+#: Colour of each controller's basin in :func:`basins_png`.
+BASIN_COLORS: dict[str, str] = {
+    "paper-slow": "#e41a1c",
+    "paper-fast": "#ff7f00",
+    "dlqr": "#984ea3",
+    "saturation-aware": "#4daf4a",
+}
+
+
+def _slab(ax, params, kind: str, span: tuple[float, float]) -> None:
+    label, style, color = _LIMIT_STYLES[kind]
+    c2, r_lo, r_hi = slab_lines(params, kind, axes=(0, 1), base=np.zeros(6))
+    xx = np.linspace(span[0], span[1], 200)
+    for j, r in enumerate((r_lo, r_hi)):
+        ax.plot(
+            xx, (r - c2[0] * xx) / c2[1], style, color=color, lw=1.4, label=label if j else None
+        )
+
+
+def _basin(ax, name: str, result: SliceResult, *, fill: bool) -> None:
+    mask = (np.asarray(result.outcome) == int(Outcome.CONVERGED)).T.astype(float)
+    color = BASIN_COLORS.get(name, "#555555")
+    xs, ys = result.x_values, result.y_values
+    if fill:
+        ax.contourf(xs, ys, mask, levels=[0.5, 1.5], colors=[color], alpha=0.22)
+    ax.contour(xs, ys, mask, levels=[0.5], colors=[color], linewidths=1.6)
+    ax.plot([], [], color=color, lw=1.6, label=f"{name} basin")
+
+
+def _frame(ax, box: tuple[float, float, float, float], text: str) -> None:
+    from matplotlib.patches import Rectangle
+
+    x0, x1, y0, y1 = box
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls="-", lw=0.9, color="#666"))
+    ax.annotate(text, (x1, y1), xytext=(3, 3), textcoords="offset points", fontsize=7, color="#444")
+
+
+def _extent(result: SliceResult) -> tuple[float, float, float, float]:
+    xs, ys = result.x_values, result.y_values
+    return float(xs[0]), float(xs[-1]), float(ys[0]), float(ys[-1])
+
+
+def basins_png(finding, *, title: str = "") -> bytes:
+    """Three panels of the (alpha0, beta0) plane (rates zero) for a
+    :class:`~equilibrist.findings.RegionFinding`.
+
+    Left, the claim: the region (5.18) as printed and with exact coefficients against
+    the null-controllable slab, the limit of any controller.  Middle: our basins
+    against that limit.  Right: the paper's designs, zoomed in.  Each basin is the
+    boundary of the converged starts of its slice, filled; the boxes mark the next
+    panel's window.
+    """
+    from matplotlib.figure import Figure
+
+    p = finding.params
+    slices = finding.slices
+    ours = [n for n in slices if n not in ("paper-slow", "paper-fast")]
+    paper = [n for n in slices if n in ("paper-slow", "paper-fast")]
+    fig = Figure(figsize=(13.5, 4.6), dpi=100)
+    axes = fig.subplots(1, 3)
+    a_claim = max(finding.limits["paper"][0], finding.limits["paper_exact"][0])
+    b_claim = max(finding.limits["paper"][1], finding.limits["paper_exact"][1])
+    wide = (-1.15 * a_claim, 1.15 * a_claim)
+    ax = axes[0]
+    for kind in ("paper", "paper_exact", "null_controllable"):
+        _slab(ax, p, kind, wide)
+    if ours:
+        _frame(ax, _extent(slices[ours[0]]), "middle panel")
+    ax.set_xlim(*wide)
+    ax.set_ylim(-1.15 * b_claim, 1.15 * b_claim)
+    ax.set_title("the claim: (5.18) against the limit", fontsize=10)
+    ax = axes[1]
+    if ours:
+        x0, x1, y0, y1 = _extent(slices[ours[0]])
+        _slab(ax, p, "null_controllable", (x0, x1))
+        for name in ours:
+            _basin(ax, name, slices[name], fill=True)
+        if paper:
+            _frame(ax, _extent(slices[paper[0]]), "right panel")
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+    ax.set_title("our designs fill the null-controllable slab", fontsize=10)
+    ax = axes[2]
+    if paper:
+        x0, x1, y0, y1 = _extent(slices[paper[0]])
+        for name in paper:
+            _basin(ax, name, slices[name], fill=True)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+    ax.set_title("the paper's designs, zoomed in", fontsize=10)
+    for ax in axes:
+        ax.set_xlabel("alpha0, rad")
+        ax.axhline(0.0, color="#bbb", lw=0.6)
+        ax.axvline(0.0, color="#bbb", lw=0.6)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc="upper right", framealpha=0.85)
+    axes[0].set_ylabel("beta0, rad")
+    rate = f"{1000:g} Hz" if not slices else _rate_text(next(iter(slices.values())))
+    fig.suptitle(
+        title
+        or f"Starts each controller brings back to rest (rates zero; nonlinear model, "
+        f"saturated at u0 = {p.u0:g} V, {rate})",
+        fontsize=11,
+    )
+    fig.tight_layout()
+    return render(lambda fh: fig.savefig(fh, format="png"))
+
+
+def _rate_text(result: SliceResult) -> str:
+    rate = result.config.sampling.rate
+    return "continuous control" if rate is None else f"sampled at {rate:g} Hz"
