@@ -17,6 +17,7 @@ nav:
       - Gymnasium: howto/gymnasium.md
   - Regions of attraction: regions.md
   - Better controllers: controllers.md
+  - Manoeuvres: manoeuvres.md
   - C controllers and MuJoCo: export.md
   - Hardware in the loop: hil.md
   - Errata: errata.md
@@ -33,6 +34,7 @@ nav:
       - interop: api/interop.md
       - export and hil: api/export.md
       - experiments: api/experiments.md
+      - manoeuvres and findings: api/manoeuvre.md
       - reproduce: api/reproduce.md
 
 markdown_extensions:
