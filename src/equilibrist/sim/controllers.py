@@ -117,6 +117,7 @@ def kalman_gain(
     process_std: float,
     *,
     outputs: Sequence[str],
+    state_std: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Steady-state Kalman gain M of the "current" filter x-hat = x-bar + M (y - C x-bar).
 
@@ -124,6 +125,8 @@ def kalman_gain(
     standard deviations ``process_std`` (V, a voltage disturbance standing for model
     error) and ``measurement_std`` (one per output; values below 1e-9 are raised to
     1e-9: the filter needs R > 0), from :func:`scipy.linalg.solve_discrete_are`.
+    ``state_std`` (one per state, None: none) adds an independent white disturbance of
+    each state per sample: model error that does not enter through the voltage.
 
     Raises
     ------
@@ -148,6 +151,15 @@ def kalman_gain(
         )
     Rn = np.diag(np.maximum(std, 1e-9) ** 2)
     Qn = process_std**2 * np.outer(B_d, B_d)
+    if state_std is not None:
+        q = np.asarray(state_std, dtype=float)
+        if q.shape != (A_d.shape[0],) or not np.all(np.isfinite(q)) or np.any(q < 0):
+            raise ParameterError(
+                f"`state_std` must be {A_d.shape[0]} finite numbers >= 0 (one per state): "
+                f"{np.asarray(state_std).tolist()!r}",
+                field="state_std",
+            )
+        Qn = Qn + np.diag(q**2)
     P = solve_discrete_are(A_d.T, C.T, Qn, Rn)
     return P @ C.T @ np.linalg.inv(C @ P @ C.T + Rn)
 
@@ -291,6 +303,13 @@ class ObserverFeedback:
     poles
         Continuous-time observer exponents (5 numbers with negative real part, 1/s)
         for pole placement instead of the Kalman gain.
+    acceleration_std
+        Standard deviations of unmodelled accelerations of alpha, beta and phi
+        (rad/s^2, each held over a sample: a disturbance of (0, 0, q T) on the
+        velocities per sample) for the Kalman gain; None: none.  Model error the
+        voltage disturbance cannot stand for - a robot whose inertias differ from the
+        model's - needs it: with ``process_std`` alone the filter follows the lightly
+        damped swing of the model, not of the robot (docs/identification.md).
 
     Raises
     ------
@@ -310,6 +329,7 @@ class ObserverFeedback:
         measurement_std: ArrayLike | None = None,
         process_std: float = 0.3,
         poles: ArrayLike | None = None,
+        acceleration_std: ArrayLike | None = None,
     ) -> None:
         if not isinstance(params, RobotParams):
             raise ParameterError(
@@ -341,8 +361,24 @@ class ObserverFeedback:
         if poles is None:
             if measurement_std is None:
                 measurement_std = [_DEFAULT_STD[o] for o in self.outputs]
+            state_std = None
+            if acceleration_std is not None:
+                q = np.asarray(acceleration_std, dtype=float)
+                if q.shape != (3,) or not np.all(np.isfinite(q)) or np.any(q < 0):
+                    raise ParameterError(
+                        "`acceleration_std` must be 3 finite numbers >= 0 (rad/s^2 for "
+                        f"alpha'', beta'', phi''): {np.asarray(acceleration_std).tolist()!r}",
+                        field="acceleration_std",
+                    )
+                state_std = np.concatenate([[0.0, 0.0], q * self.period])
             self.M = kalman_gain(
-                Ad, Bd[:, 0], C, measurement_std, process_std, outputs=self.outputs
+                Ad,
+                Bd[:, 0],
+                C,
+                measurement_std,
+                process_std,
+                outputs=self.outputs,
+                state_std=state_std,
             )
         else:
             s = np.asarray(poles, dtype=complex)

@@ -26,6 +26,7 @@ memoryless law use :func:`~equilibrist.sim.simulate`.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,7 +38,7 @@ from .core import HELD, Carry, advance, limit_voltage, params_matrix
 from .engine import validated_x0
 from .measurement import IdealMeasurement, Measurement
 from .options import Convergence, Limits, Sampling, plan_run
-from .results import Batch, run_options
+from .results import Batch, Samples, run_options
 
 __all__ = ["simulate_loop"]
 
@@ -80,7 +81,7 @@ def _gains_of(controller: object, n: int) -> NDArray[np.float64]:
 
 
 def simulate_loop(
-    params: RobotParams,
+    params: RobotParams | Sequence[RobotParams],
     x0: ArrayLike,
     controller: Controller,
     *,
@@ -91,6 +92,7 @@ def simulate_loop(
     convergence: Convergence | None = None,
     save_every: int | None = None,
     seed: int | None = 0,
+    record_samples: bool = False,
 ) -> Batch:
     """Simulate N trajectories of (1.6) + (4.1) under a sampled, measured controller.
 
@@ -104,8 +106,10 @@ def simulate_loop(
     Parameters
     ----------
     params
-        Robot parameters (one robot for the whole batch: the measurement and the
-        controller are built for it).
+        Robot parameters: one robot for the whole batch (the measurement and the
+        controller are usually built for it), or one per trajectory (robots that
+        differ from the one the controller was designed for; the measurement must
+        not depend on the robot, e.g. :class:`~.measurement.IdealMeasurement`).
     x0
         Initial states ``(alpha, beta, phi, alpha', beta', phi')``, shape (6,) or (N, 6).
     controller
@@ -129,6 +133,12 @@ def simulate_loop(
     seed
         Seed of the generator passed to ``controller.reset`` (the measurement has its
         own seed).
+    record_samples
+        Also record, at every control sample, the measurement, the command, the
+        applied voltage and the true state (:attr:`Batch.samples
+        <equilibrist.sim.results.Batch.samples>`, whose
+        :meth:`~equilibrist.sim.results.Samples.log` is the recorded-run format of
+        :mod:`equilibrist.runlog`).  Recording observes only: the run is the same.
 
     Returns
     -------
@@ -153,12 +163,15 @@ def simulate_loop(
     >>> b.outcome_names
     ['timeout']
     """
-    if not isinstance(params, RobotParams):
-        raise ParameterError(
-            f"`params` must be one RobotParams, got {type(params).__name__}", field="params"
-        )
     X0 = validated_x0(x0)
     n = X0.shape[0]
+    many = isinstance(params, Sequence) and all(isinstance(p, RobotParams) for p in params)
+    if not (isinstance(params, RobotParams) or (many and len(params) == n)):
+        raise ParameterError(
+            f"`params` must be one RobotParams or a sequence of {n} (one per trajectory), "
+            f"got {type(params).__name__}",
+            field="params",
+        )
     for name, obj in (("controller", controller), ("measurement", measurement)):
         if obj is not None and not (callable(obj) and callable(getattr(obj, "reset", None))):
             raise ParameterError(
@@ -186,12 +199,14 @@ def simulate_loop(
     records = np.full((n, plan.n_save, 12), np.nan) if plan.n_save else None
     queue: deque[NDArray[np.float64]] = deque()
     every, n_steps, dt = plan.ctrl_every, plan.n_steps, sampling.dt
+    seen: list[tuple[float, NDArray, NDArray, NDArray, NDArray, NDArray]] = []
     for first in range(0, n_steps + 1, every):
         running = carry.outcome < 0
         if not running.any():
             break
         t = first * dt
-        v = np.asarray(controller(t, measurement(t, carry.X)), dtype=float)
+        y = measurement(t, carry.X)
+        v = np.asarray(controller(t, y), dtype=float)
         if v.shape != (n,):
             raise ParameterError(
                 f"the controller must return {n} voltages (shape ({n},)), got shape {v.shape}",
@@ -200,6 +215,9 @@ def simulate_loop(
         queue.append(limit_voltage(v, u0, sampling.quantization))
         if len(queue) > sampling.delay:
             carry.u[running] = queue.popleft()[running]
+        if record_samples:
+            y = np.array(y, dtype=float)
+            seen.append((t, running.copy(), y, v.copy(), carry.u.copy(), carry.X.copy()))
         nxt = first + every
         advance(
             carry,
@@ -237,4 +255,33 @@ def simulate_loop(
         convergence=convergence,
         save_every=save_every,
         options=options,
+        samples=_samples(seen, measurement, sampling) if record_samples else None,
+    )
+
+
+def _samples(seen: list, measurement: object, sampling: Sampling) -> Samples:
+    """Stack the recorded samples; NaN where a trajectory had stopped."""
+    running = np.stack([s[1] for s in seen], axis=1)  # (n, S)
+    y = np.stack([s[2] for s in seen], axis=1)
+    if y.ndim == 2:
+        y = y[:, :, None]
+    stopped = ~running
+    y[stopped] = np.nan
+    command, u = (np.stack([s[j] for s in seen], axis=1) for j in (3, 4))
+    state = np.stack([s[5] for s in seen], axis=1)
+    for a in (command, u, state):
+        a[stopped] = np.nan
+    outputs = tuple(getattr(measurement, "outputs", ())) or tuple(
+        f"y{j}" for j in range(y.shape[2])
+    )
+    return Samples(
+        t=np.array([s[0] for s in seen]),
+        outputs=outputs,
+        y=y,
+        command=command,
+        u=u,
+        state=state,
+        rate=float(sampling.rate),  # type: ignore[arg-type]
+        dt=sampling.dt,
+        delay=sampling.delay,
     )

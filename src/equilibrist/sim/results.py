@@ -26,6 +26,7 @@ __all__ = [
     "TERMINAL_OUTCOMES",
     "Batch",
     "Outcome",
+    "Samples",
     "StepResult",
 ]
 
@@ -106,6 +107,89 @@ def run_options(
     }
 
 
+#: Names of the full state's columns, for the ``true_*`` columns of a log.
+_STATE_NAMES = ("alpha", "beta", "phi", "alpha_dot", "beta_dot", "phi_dot")
+
+
+@dataclass(frozen=True, eq=False)
+class Samples:
+    """What the controller saw and did at every control sample of a sampled-loop run.
+
+    Recorded by :func:`~equilibrist.sim.loop.simulate_loop` with ``record_samples=True``;
+    :meth:`log` turns one trajectory into the recorded-run format of
+    :mod:`equilibrist.runlog` that identification reads.  Entries of a trajectory after
+    it stopped (an outcome other than a timeout) are NaN.
+
+    Attributes
+    ----------
+    t
+        Sample times t_j = j / rate, s, shape ``(S,)``.
+    outputs
+        Names of the measurement's columns (e.g. ``("alpha", "beta", "phi_dot")``).
+    y
+        The measurement y_j the controller got, shape ``(N, S, len(outputs))``.
+    command
+        The controller's voltage V_j before the drive's limits, V, ``(N, S)``.
+    u
+        The voltage applied over [t_j, t_{j+1}), V, ``(N, S)``: the command of ``delay``
+        samples earlier through the voltage rule (4.5), 0 before the first one.
+    state
+        The true state ``(alpha, beta, phi, alpha', beta', phi')`` at t_j, ``(N, S, 6)``.
+    rate, dt, delay
+        Control rate (Hz), RK4 step (s) and delay (samples) of the run.
+    """
+
+    t: NDArray[np.float64]
+    outputs: tuple[str, ...]
+    y: NDArray[np.float64]
+    command: NDArray[np.float64]
+    u: NDArray[np.float64]
+    state: NDArray[np.float64]
+    rate: float
+    dt: float
+    delay: int
+
+    def log(self, index: int = 0, *, truth: bool = True, source: str = "equilibrist simulate"):
+        """Trajectory ``index`` as a :class:`~equilibrist.runlog.RunLog`.
+
+        Columns ``t``, ``u`` (applied), ``u_command``, the measured outputs and, with
+        ``truth``, the true state as ``true_*`` columns; metadata ``rate``, ``dt``,
+        ``delay`` and ``source``.  Samples after the trajectory stopped are left out.
+
+        Raises
+        ------
+        ParameterError
+            If the measurement lacks alpha, beta or phi_dot (a log needs them), or the
+            trajectory stopped before the log's minimum length.
+        """
+        from ..runlog import RunLog
+
+        missing = [c for c in ("alpha", "beta", "phi_dot") if c not in self.outputs]
+        if missing:
+            raise ParameterError(
+                f"a log needs the measured alpha, beta and phi_dot; the measurement gives "
+                f"{', '.join(self.outputs)} (missing {', '.join(missing)})",
+                field="measurement",
+            )
+        if not 0 <= index < self.y.shape[0]:
+            raise ParameterError(
+                f"`index` must be in [0, {self.y.shape[0]}): {index!r}", field="index"
+            )
+        keep = np.isfinite(self.u[index])
+        cols: dict[str, NDArray[np.float64]] = {
+            "t": self.t[keep],
+            "u": self.u[index, keep],
+            "u_command": self.command[index, keep],
+        }
+        for j, name in enumerate(self.outputs):
+            cols[name] = self.y[index, keep, j]
+        if truth:
+            for j, name in enumerate(_STATE_NAMES):
+                cols["true_" + name] = self.state[index, keep, j]
+        meta = {"rate": self.rate, "source": source, "dt": self.dt, "delay": self.delay}
+        return RunLog(cols, meta, source=source)
+
+
 @dataclass(frozen=True, eq=False)
 class Batch:
     """Result of a closed-loop run: one row per trajectory.
@@ -133,6 +217,10 @@ class Batch:
     options
         The same options as a JSON-ready dict (written to ``summary.json``), with
         anything else the run recorded (controller, measurement, seed).
+    samples
+        Per control sample: measurement, command and applied voltage
+        (:class:`Samples`); only from :func:`~equilibrist.sim.loop.simulate_loop` with
+        ``record_samples=True``, else None.
     """
 
     outcome: NDArray[np.int8]
@@ -147,6 +235,7 @@ class Batch:
     convergence: Convergence
     save_every: int | None = None
     options: dict[str, Any] = field(default_factory=dict)
+    samples: Samples | None = None
 
     def __len__(self) -> int:
         return int(self.outcome.shape[0])

@@ -1,0 +1,1 @@
+"""Grey-box identification of the robot from recorded runs."""
