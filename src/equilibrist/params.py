@@ -43,6 +43,7 @@ __all__ = [
     "TABLES",
     "RobotParams",
     "load_params",
+    "params_toml",
     "read_toml",
     "save_params",
 ]
@@ -325,6 +326,22 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
     return data
 
 
+def params_toml(
+    params: RobotParams, *, tables: Mapping[str, Mapping[str, Any]] | None = None
+) -> bytes:
+    """The TOML robot file of ``params`` (and further ``tables``) as bytes: what
+    :func:`save_params` writes, for writers that collect a set of files."""
+    import tomli_w
+
+    lines = "# robot-equilibrist parameters, SI units (Golubev 2002, sect. 1 and 7)\n"
+    extra = dict(tables or {})
+    unknown = sorted(set(extra) - set(TABLES))
+    if unknown:
+        raise ParameterError(f"`tables` must be from {', '.join(TABLES)}: {unknown[0]!r}")
+    body = tomli_w.dumps({**params.to_dict(), **{k: dict(v) for k, v in extra.items() if v}})
+    return (lines + body).encode("utf-8")
+
+
 def save_params(
     params: RobotParams,
     path: str | os.PathLike[str],
@@ -335,16 +352,9 @@ def save_params(
 
     ``tables`` are further tables of :data:`TABLES` to write (e.g. ``tolerance``).
     """
-    import tomli_w
-
     p = Path(path)
-    lines = "# robot-equilibrist parameters, SI units (Golubev 2002, sect. 1 and 7)\n"
-    extra = dict(tables or {})
-    unknown = sorted(set(extra) - set(TABLES))
-    if unknown:
-        raise ParameterError(f"`tables` must be from {', '.join(TABLES)}: {unknown[0]!r}")
-    body = tomli_w.dumps({**params.to_dict(), **{k: dict(v) for k, v in extra.items() if v}})
+    data = params_toml(params, tables=tables)
     try:
-        atomic_write_bytes(p, (lines + body).encode("utf-8"))
+        atomic_write_bytes(p, data)
     except OutputError as err:
         raise OutputError(f"cannot write parameter file: {err}") from None

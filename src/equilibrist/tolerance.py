@@ -34,13 +34,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ParameterError, check_seed
-from .params import PARAM_FIELDS, TABLES, RobotParams, read_toml, save_params
+from .params import PARAM_FIELDS, TABLES, RobotParams, params_toml, read_toml, save_params
 
 __all__ = [
     "DISTRIBUTIONS",
     "ParamTolerance",
     "Tolerances",
     "load_robot",
+    "robot_toml",
     "sample_robots",
     "save_robot",
     "uniform_tolerances",
@@ -304,6 +305,12 @@ def load_robot(path: str | os.PathLike[str]) -> tuple[RobotParams, Tolerances]:
     except ParameterError as err:
         raise ParameterError(f"{source}: {err}", field=err.field, value=err.value) from None
     return params, tolerances
+
+
+def robot_toml(params: RobotParams, tolerances: Tolerances) -> bytes:
+    """The robot and its tolerances as the bytes of one TOML file (what
+    :func:`save_robot` writes)."""
+    return params_toml(params, tables={"tolerance": tolerances.check(params).to_toml()})
 
 
 def save_robot(params: RobotParams, tolerances: Tolerances, path: str | os.PathLike[str]) -> None:

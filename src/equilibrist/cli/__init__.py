@@ -11,13 +11,13 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import EquilibristError
-from . import compare, demo, design, params, region, reproduce, simulate
+from . import compare, demo, design, experiment, identify, params, region, reproduce, simulate
 from ._common import Parser, UsageError
 
 __all__ = ["build_parser", "main"]
 
 #: The commands in the order ``--help`` lists them.
-COMMANDS = (demo, reproduce, params, design, simulate, region, compare)
+COMMANDS = (demo, reproduce, params, design, simulate, region, compare, experiment, identify)
 
 
 def build_parser() -> argparse.ArgumentParser:

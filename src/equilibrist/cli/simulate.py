@@ -235,6 +235,21 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         default=None,
         help=f"record every n-th step (default {_DEFAULT_SAVE_EVERY}, at most the number of steps)",
     )
+    g = p.add_argument_group("identification runs")
+    g.add_argument(
+        "--schedule",
+        default=None,
+        metavar="FILE",
+        help="play an identification run designed by `equilibrist experiment` (its "
+        "controller, observer, excitation, rate, step and duration) on the robot of --params",
+    )
+    g.add_argument(
+        "--log",
+        default=None,
+        metavar="NAME",
+        help="also write the recorded run (what identify reads: t, u, the measurement, "
+        "the true state) as NAME in --out, .csv or .npz; runs the sampled loop",
+    )
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
     p.add_argument(
         "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
@@ -259,6 +274,8 @@ def run(args: argparse.Namespace) -> int:
     from ..sim.results import Outcome
 
     params = robot(args)
+    schedule = _schedule(args)
+    log_name = _log_name(args)
     _require(
         "--duration",
         args.duration,
@@ -278,13 +295,13 @@ def run(args: argparse.Namespace) -> int:
     runtime = (
         args.gains is None and not get_controller(args.controller, option="--controller").linear
     )
-    loop = runtime or _uses_loop(args)
+    loop = runtime or _uses_loop(args) or schedule is not None or log_name is not None
     if loop:
-        controller, measurement = loop_setup(args, params, sampling)
+        controller, measurement = loop_setup(args, params, sampling, schedule=schedule)
     else:
         _, gains = controller_gains(args, params, rate=sampling.rate)
     names = _OUTPUT_NAMES if not args.no_plot else _OUTPUT_NAMES[:-1]
-    out = Outputs(args.out, names)
+    out = Outputs(args.out, (*names, *([log_name] if log_name else [])))
     if loop:
         from ..sim.loop import simulate_loop
 
@@ -296,9 +313,11 @@ def run(args: argparse.Namespace) -> int:
             duration=duration,
             sampling=sampling,
             limits=limits,
-            convergence=Convergence(),
+            # an identification run lasts its duration: it never counts as converged
+            convergence=Convergence(tol=0.0) if schedule is not None else Convergence(),
             save_every=save_every,
             seed=args.seed if args.seed is not None else 0,
+            record_samples=log_name is not None,
         )
     else:
         from ..sim.engine import simulate
@@ -314,8 +333,80 @@ def run(args: argparse.Namespace) -> int:
         )
     name = Outcome(int(batch.outcome[0])).name.lower()
     print(f"outcome: {name} at t = {batch.t_event[0]:.3f} s")
-    out.write(_outputs(batch, plot=not args.no_plot))
+    files = _outputs(batch, plot=not args.no_plot)
+    if log_name is not None:
+        log = batch.samples.log(source="equilibrist simulate")  # type: ignore[union-attr]
+        files[log_name] = log.csv_bytes() if log_name.lower().endswith(".csv") else log.npz_bytes()
+    out.write(files)
     return 0
+
+
+#: Options the schedule sets, with their defaults (given otherwise, they must agree).
+_SCHEDULE_SETS = (("--rate", "rate", None), ("--dt", "dt", 1e-3), ("--duration", "duration", 20.0))
+
+
+def _schedule(args: argparse.Namespace):
+    """The schedule of ``--schedule`` (None without it), its settings applied to ``args``.
+
+    The schedule fixes the controller, the observer, the rate, the step and the
+    duration; ``--rate``, ``--dt`` and ``--duration`` may be given only with its values,
+    ``--gains``, ``--controller``, ``--estimator``, ``--delay`` and ``--quantization`` not
+    at all.
+    """
+    if args.schedule is None:
+        return None
+    from ..ident.experiment import load_schedule
+
+    if not str(args.schedule).strip():
+        raise ParameterError("`--schedule` must name a schedule file", field="--schedule")
+    schedule = load_schedule(args.schedule)
+    for option, given in (
+        ("--gains", args.gains is not None),
+        ("--controller", args.controller != "paper-slow"),
+        ("--estimator", args.estimator is not None),
+        ("--delay", args.delay != 0),
+        ("--quantization", args.quantization != 0.0),
+    ):
+        if given:
+            raise ParameterError(
+                f"`{option}` cannot be used with --schedule: the schedule sets the controller "
+                "and its sampling",
+                field=option,
+            )
+    for option, attr, default in _SCHEDULE_SETS:
+        value, wanted = getattr(args, attr), getattr(schedule, attr)
+        if value is not None and value != default and not math.isclose(value, wanted):
+            raise ParameterError(
+                f"`{option}` = {value!r} disagrees with the schedule's {wanted!r}; leave it out",
+                field=option,
+                value=value,
+            )
+        setattr(args, attr, wanted)
+    return schedule
+
+
+def _log_name(args: argparse.Namespace) -> str | None:
+    """``--log``: a plain file name ending in .csv or .npz (it goes into --out)."""
+    name = args.log
+    if name is None:
+        return None
+    from pathlib import PurePath
+
+    ok = (
+        bool(str(name).strip())
+        and PurePath(name).name == name
+        and name not in (".", "..")
+        and name.lower().endswith((".csv", ".npz"))
+        and name not in _OUTPUT_NAMES
+    )
+    _require(
+        "--log",
+        name,
+        ok,
+        "a file name ending in .csv or .npz, without folders (it is written into --out) "
+        f"and none of {', '.join(_OUTPUT_NAMES)}",
+    )
+    return name
 
 
 def _check_initial_state(args: argparse.Namespace, params: RobotParams, limits: Limits) -> None:
@@ -387,9 +478,13 @@ def _uses_loop(args: argparse.Namespace) -> bool:
 
 
 def loop_setup(
-    args: argparse.Namespace, params: RobotParams, sampling: Sampling
+    args: argparse.Namespace, params: RobotParams, sampling: Sampling, *, schedule=None
 ) -> tuple[Controller, Measurement]:
     """Controller and measurement for the sampled loop from the measurement options.
+
+    With a ``schedule`` (:class:`~equilibrist.ident.experiment.Schedule`) the controller
+    is the schedule's, built on its design robot; without the camera the sensors are
+    then ideal alpha, beta and phi' (what its observer expects).
 
     Returns
     -------
@@ -468,10 +563,14 @@ def loop_setup(
         )
         noise_alpha_beta = measurement.angle_noise_std()
         estimator = estimator or "fd"
+    elif schedule is not None:
+        measurement = IdealMeasurement(outputs=CAMERA_OUTPUTS)
     elif estimator is None:
         measurement = IdealMeasurement()
     else:
         measurement = IdealMeasurement(outputs=CAMERA_OUTPUTS)
+    if schedule is not None:
+        return schedule.make_controller(), measurement
     # the filter needs some noise to trust the model; floors well below any real sensor
     std = (max(noise_alpha_beta[0], 1e-5), max(noise_alpha_beta[1], 1e-4), max(encoder_noise, 1e-3))
     if args.gains is None and not get_controller(args.controller, option="--controller").linear:

@@ -77,7 +77,7 @@ _EXCITES = {
     "g": "gravity against inertia: tilt alpha and rolling beta",
 }
 #: Default segment length of the multiple shooting, s.
-DEFAULT_SEGMENT = 1.0
+DEFAULT_SEGMENT = 2.0
 #: Default corner of the equation-error stage's state-variable filter, rad/s (1 Hz):
 #: on simulated 200 Hz camera runs its errors-in-variables bias was a few per cent, at
 #: 4 Hz tens of per cent (docs/identification.md).
@@ -157,6 +157,83 @@ class Identification:
                 for n, s in zip(self.free, self.std_errors, strict=True)
             )
         )
+
+    def residuals_csv(self) -> bytes:
+        """The fitted samples: time, measured and simulated alpha, beta, phi' (CSV)."""
+        import io
+
+        buf = io.StringIO()
+        buf.write("t,alpha,alpha_sim,beta,beta_sim,phi_dot,phi_dot_sim\n")
+        data = np.column_stack(
+            [self.t, *[c for i in range(3) for c in (self.measured[:, i], self.simulated[:, i])]]
+        )
+        np.savetxt(buf, data, delimiter=",", fmt="%.10g")
+        return buf.getvalue().encode("utf-8")
+
+    def to_markdown(self) -> str:
+        """The fit report: estimates of both stages, intervals, correlations, residuals."""
+        ci = self.interval(0.95)
+        ee = self.equation_error
+        ee_se = np.sqrt(np.clip(np.diag(ee.covariance), 0, np.inf))
+        info = self.info
+        lines = [
+            "# Identification report",
+            "",
+            f"{info['samples']} samples at {info['rate_hz']:g} Hz; output error by multiple "
+            f"shooting over {info['segments']} segments of {info['segment_samples']} samples "
+            f"(RK4 step {info['rk4_step_s']:g} s), {sum(info['iterations'])} iterations, "
+            f"{info['seconds']:.1f} s.",
+            "",
+            "| parameter | prior | equation error (naive s.e.) | output error | s.e. | "
+            "95 % interval |",
+            "|---|---|---|---|---|---|",
+        ]
+        for i, n in enumerate(self.free):
+            lines.append(
+                f"| {n} | {getattr(self.prior, n):.6g} | {ee.values[i]:.6g} ({ee_se[i]:.2g}) "
+                f"| {self.values[i]:.6g} | {self.std_errors[i]:.2g} "
+                f"({self.std_errors[i] / abs(self.values[i]):.2%}) "
+                f"| [{ci[i, 0]:.6g}, {ci[i, 1]:.6g}] |"
+            )
+        known = [n for n in PARAM_FIELDS if n not in self.free]
+        lines += [
+            "",
+            "Known (held at the prior): "
+            + ", ".join(f"{n} = {getattr(self.prior, n):.6g}" for n in known)
+            + ".",
+            "",
+            "## Correlations of the estimates",
+            "",
+            "| | " + " | ".join(self.free) + " |",
+            "|---|" + "---|" * len(self.free),
+        ]
+        for i, n in enumerate(self.free):
+            lines.append(
+                f"| {n} | " + " | ".join(f"{c:+.2f}" for c in self.correlation[i]) + " |"
+            )
+        lines += [
+            "",
+            "## Residuals",
+            "",
+            "| sensor | noise s.d. (from residuals) | offset | lag-1 autocorrelation |",
+            "|---|---|---|---|",
+        ]
+        for j, (name, unit) in enumerate((("alpha", "rad"), ("beta", "rad"), ("phi'", "rad/s"))):
+            lines.append(
+                f"| {name} | {self.noise_std[j]:.3g} {unit} | {self.offsets[j]:+.3g} {unit} "
+                f"| {self.whiteness[j]:+.3f} |"
+            )
+        lines += [
+            "",
+            f"Correlation of the alpha and beta noise: {self.noise_correlation:+.3f} (the "
+            "camera's inversion (6.3)-(6.4) couples them).  Residual variance in units of "
+            f"that noise: s^2 = {self.s2:.4f}.  Equation-error stage: RMS acceleration "
+            "errors " + ", ".join(f"{v:.3g}" for v in ee.row_rms) + " rad/s^2 (alpha, beta, "
+            "phi rows).",
+        ]
+        for w in self.warnings:
+            lines += ["", f"**Warning:** {w}"]
+        return "\n".join(lines) + "\n"
 
     def to_json(self) -> dict[str, Any]:
         """Estimates, standard errors, correlations, both stages and the fit's figures."""

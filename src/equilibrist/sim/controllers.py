@@ -418,10 +418,18 @@ class ObserverFeedback:
             self._xbar = y @ np.linalg.pinv(self.C).T
         return self._xbar + (y - self._xbar @ self.C.T) @ self.M.T
 
-    def __call__(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        """V_j = k . x-hat_j (4.3); advances the prior with the applied voltage."""
+    def __call__(
+        self, t: float, y: NDArray[np.float64], *, feedforward: ArrayLike = 0.0
+    ) -> NDArray[np.float64]:
+        """V_j = k . x-hat_j (4.3) + ``feedforward``; advances the prior with the applied
+        voltage.
+
+        ``feedforward`` (V, scalar or (n,)) is added to the command before the model
+        sees it, so that the estimate knows a voltage added to the law (an
+        identification excitation, :class:`~.excitation.ExcitedController`).
+        """
         xhat = self.estimate(y)
-        v = np.sum(xhat * self.gains, axis=1)
+        v = np.sum(xhat * self.gains, axis=1) + np.asarray(feedforward, dtype=float)
         self._queue.append(limit_voltage(v, self.params.u0, self.quantization))
         u = self._queue.pop(0) if len(self._queue) > self.delay else np.zeros_like(v)
         self._xbar = xhat @ self.A_d.T + u[:, None] * self.B_d

@@ -1,0 +1,206 @@
+"""``equilibrist experiment``: design a safe identification run.
+
+A thin command over :func:`equilibrist.ident.experiment.design_experiment`: the prior
+robot and its ``[tolerance]`` table (``--params``), the sensors, the controller and the
+excitation; writes the schedule that ``equilibrist simulate --schedule`` plays and a
+plot of the planned run.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import ParameterError
+from ._common import Outputs, float_list, positive, robot_and_tolerances
+
+__all__ = ["DEFAULT_OUT", "register", "run"]
+
+#: ``--out`` when not given.
+DEFAULT_OUT = "experiment-out"
+_OUTPUT_NAMES = ("schedule.json", "experiment.png")
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """Add the ``experiment`` sub-command."""
+    from ..registry import controller_names
+    from ..sim.excitation import EXCITATIONS
+
+    p = sub.add_parser(
+        "experiment",
+        parents=[common],
+        help="design a safe identification run (controller + excitation)",
+        description=(
+            "Design an identification run for the robot of --params: a linear law of the "
+            "registry on a Kalman observer robust to the prior's [tolerance], plus a "
+            "multisine or PRBS excitation whose amplitude keeps every robot drawn from the "
+            "tolerance well inside its null-controllable region under u0. Writes "
+            "schedule.json (play it with `equilibrist simulate --schedule`) and "
+            "experiment.png."
+        ),
+    )
+    linear = controller_names(linear_only=True)
+    p.add_argument(
+        "--controller",
+        default="lqr",
+        metavar="NAME",
+        help=f"stabilizing linear law (default lqr): {', '.join(linear)}",
+    )
+    p.add_argument("--rate", type=positive(float), default=200.0, help="control rate, Hz (default 200)")
+    p.add_argument(
+        "--duration", type=positive(float, upper=3600.0), default=60.0, help="run length, s (default 60)"
+    )
+    p.add_argument("--dt", type=positive(float, upper=0.1), default=1e-3, help="RK4 step, s (default 1e-3)")
+    p.add_argument(
+        "--excitation", default="multisine", metavar="KIND", help=f"{', '.join(EXCITATIONS)} (default multisine)"
+    )
+    p.add_argument(
+        "--band",
+        type=float_list(2, "frequencies LOW,HIGH (Hz)"),
+        default=[0.05, 1.0],
+        metavar="LO,HI",
+        help="excitation band, Hz (default 0.05,1; PRBS: bits of 1/(2 HI) s)",
+    )
+    p.add_argument(
+        "--period", type=positive(float), default=20.0, help="multisine period, s (default 20)"
+    )
+    p.add_argument(
+        "--rms",
+        type=positive(float),
+        default=None,
+        help="excitation RMS, V (default: the largest the safety limits allow)",
+    )
+    g = p.add_argument_group("sensors (the observer's noise model and the expected errors)")
+    g.add_argument(
+        "--noise",
+        type=positive(float, allow_zero=True),
+        default=1e-4,
+        metavar="STD",
+        help="camera noise on each image coordinate, image units (default 1e-4)",
+    )
+    g.add_argument(
+        "--encoder-noise",
+        type=positive(float, allow_zero=True),
+        default=1e-3,
+        metavar="STD",
+        help="encoder noise on phi', rad/s (default 1e-3)",
+    )
+    g.add_argument(
+        "--camera-geometry",
+        type=float_list(4, "numbers z1,z2,h,k"),
+        default=[0.25, 0.75, 2.0, 1.0],
+        metavar="Z1,Z2,H,K",
+        help="marker heights z'1 < z'2 (m), camera distance h (m), image scale k "
+        "(default 0.25,0.75,2,1 as simulate)",
+    )
+    s = p.add_argument_group("safety")
+    s.add_argument(
+        "--robots",
+        type=positive(int, allow_zero=True, upper=1000),
+        default=20,
+        help="robots drawn from the prior's tolerance for the checks (default 20)",
+    )
+    s.add_argument("--seed", type=positive(int, allow_zero=True), default=0, help="seed of the draw")
+    s.add_argument(
+        "--nc-limit",
+        type=positive(float, upper=1.0),
+        default=0.5,
+        help="largest null-controllable value lam |w.x| / u0 along the run (default 0.5; "
+        "1 is the edge of what any |u| <= u0 can recover)",
+    )
+    s.add_argument(
+        "--u-limit",
+        type=positive(float, upper=1.0),
+        default=0.75,
+        help="largest |u| / u0 along the run (default 0.75)",
+    )
+    p.add_argument("--no-plot", action="store_true", help="do not write experiment.png")
+    p.add_argument(
+        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``experiment``: check the options, design, print the checks, write the files."""
+    import numpy as np
+
+    from ..analysis.camera import CameraSetup
+    from ..ident.experiment import design_experiment
+    from ..sim.measurement import CameraMeasurement
+
+    prior, tolerances = robot_and_tolerances(args)
+    z1, z2, h, k = args.camera_geometry
+    try:
+        camera = CameraSetup(z1=z1, z2=z2, h=h, k=k)
+    except ParameterError as err:
+        raise ParameterError(
+            f"`--camera-geometry` must describe a valid camera: {err}", field="--camera-geometry"
+        ) from None
+    sa, sb = CameraMeasurement(prior, camera, noise_std=args.noise).angle_noise_std()
+    names = _OUTPUT_NAMES if not args.no_plot else _OUTPUT_NAMES[:1]
+    out = Outputs(args.out, names)
+    if not tolerances:
+        print("note: the prior has no [tolerance] table: the design is checked on it alone")
+    schedule = design_experiment(
+        prior,
+        tolerances,
+        controller=args.controller,
+        rate=args.rate,
+        duration=args.duration,
+        dt=args.dt,
+        kind=args.excitation,
+        band=tuple(args.band),
+        period=args.period,
+        rms=args.rms,
+        sensor_std=(sa, sb, args.encoder_noise),
+        robots=args.robots,
+        seed=args.seed,
+        nc_limit=args.nc_limit,
+        u_limit=args.u_limit,
+    )
+    c = schedule.check
+    print(
+        f"{schedule.controller} at {schedule.rate:g} Hz on a Kalman observer (unmodelled "
+        f"accelerations {', '.join(f'{q:g}' for q in c['observer_acceleration_std'])} rad/s^2); "
+        f"{schedule.kind} {schedule.band[0]:g}-{schedule.band[1]:g} Hz, {schedule.rms:.3g} V RMS"
+    )
+    print(
+        f"checked on {c['robots']} robots: peak null-controllable value "
+        f"{c['peak_null_controllable_value']:.3f} (limit {c['nc_limit']:g}), peak |u| "
+        f"{c['peak_voltage']:.2f} V (limit {c['u_limit']:.3g} V), peak |alpha| "
+        f"{c['peak_alpha']:.4f} rad, {c['lost']} lost"
+    )
+    expected = c.get("expected_relative_std_error")
+    if expected:
+        print(
+            "expected relative standard errors: "
+            + ", ".join(f"{n} {v:.2%}" for n, v in expected.items())
+        )
+    files = {"schedule.json": schedule.json_bytes()}
+    if not args.no_plot:
+        from ..sim.loop import simulate_loop
+        from ..sim.measurement import CAMERA_OUTPUTS, IdealMeasurement
+        from ..sim.options import Convergence
+        from ..viz.batch_plot import require_matplotlib
+
+        try:
+            require_matplotlib()
+        except ImportError as err:  # pragma: no cover - depends on the environment
+            print(f"note: no plot written ({err})")
+        else:
+            from ..viz.ident_plot import experiment_png
+
+            b = simulate_loop(
+                prior,
+                np.zeros(6),
+                schedule.make_controller(),
+                measurement=IdealMeasurement(outputs=CAMERA_OUTPUTS),
+                duration=schedule.duration,
+                sampling=schedule.sampling(),
+                convergence=Convergence(tol=0.0),
+                record_samples=True,
+            )
+            s = b.samples
+            files["experiment.png"] = experiment_png(s.t, schedule.excitation, s.state[0], s.u[0])
+    out.write(files)
+    return 0
