@@ -568,3 +568,81 @@ def test_cli_bad_measurement_options(tmp_path, capsys, argv, option, value):
     err = capsys.readouterr().err
     assert f"`{option}`" in err and value in err and err.count("\n") == 1
     assert not tmp_path.exists() or not any(tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------- recorded samples
+def test_recording_samples_changes_nothing_and_records_what_the_loop_did():
+    s = Sampling(dt=1e-3, rate=200.0, delay=1, quantization=0.05)
+    m = CameraMeasurement(PAPER, CAMERA, noise_std=1e-4, encoder_noise_std=1e-3, seed=4)
+    kw = dict(measurement=m, duration=2.0, sampling=s, save_every=5)
+    c = FiniteDifferenceFeedback(K_MID, rate=200.0)
+    a = simulate_loop(PAPER, _x0(0.002, -0.001), c, **kw)
+    b = simulate_loop(PAPER, _x0(0.002, -0.001), c, record_samples=True, **kw)
+    assert a.samples is None
+    np.testing.assert_array_equal(a.records, b.records)
+    np.testing.assert_array_equal(a.final_state, b.final_state)
+    r = b.samples
+    assert r.outputs == CAMERA_OUTPUTS and r.y.shape == (2, 401, 3) and r.t[1] == 0.005
+    # the applied voltage: the command of one sample earlier through (4.5), 0 at first
+    from equilibrist.sim.core import limit_voltage
+
+    np.testing.assert_array_equal(r.u[:, 0], 0.0)
+    np.testing.assert_array_equal(r.u[:, 1:], limit_voltage(r.command[:, :-1], 12.0, 0.05))
+    # the true state at a sample is the record at that step, the held u its voltage
+    np.testing.assert_array_equal(r.state[:, :, :6][:, ::1][:, :400], b.records[:, :400, 1:7])
+    np.testing.assert_array_equal(r.u[:, :400], b.records[:, :400, 7])
+
+
+def test_a_recorded_run_is_a_log_that_round_trips(tmp_path):
+    from equilibrist.runlog import load_log, write_log
+
+    s = Sampling(dt=1e-3, rate=200.0)
+    m = CameraMeasurement(PAPER, CAMERA, noise_std=1e-4, encoder_noise_std=1e-3, seed=1)
+    c = ObserverFeedback(PAPER, K_MID, rate=200.0, measurement_std=[2.8e-4, 1.8e-3, 1e-3])
+    b = simulate_loop(PAPER, _x0(0.002), c, measurement=m, duration=1.0, sampling=s,
+                      record_samples=True)
+    log = b.samples.log()
+    assert log.meta == {"rate": 200.0, "source": "equilibrist simulate", "dt": 0.001, "delay": 0}
+    assert log.sensors == "angles" and len(log) == 201
+    np.testing.assert_array_equal(log["true_alpha"], b.samples.state[0, :, 0])
+    for suffix in (".csv", ".npz"):
+        back = load_log(write_log(log, tmp_path / f"run{suffix}"))
+        for name, col in log.columns.items():
+            assert np.array_equal(back[name], col), name
+
+
+def test_a_log_needs_the_angles_and_the_flywheel_speed():
+    class Zero:
+        def reset(self, n, *, rng):
+            pass
+
+        def __call__(self, t, y):
+            return np.zeros(y.shape[0])
+
+    b = simulate_loop(PAPER, _x0(0.0), Zero(),
+                      measurement=IdealMeasurement(outputs=("alpha", "alpha_dot")),
+                      duration=0.5, sampling=Sampling(rate=200.0), record_samples=True)
+    with pytest.raises(ParameterError, match="missing beta, phi_dot"):
+        b.samples.log()
+
+
+def test_a_log_stops_where_the_robot_fell():
+    b = simulate_loop(PAPER, _x0(0.05), StateFeedback(K_MID), duration=5.0,
+                      sampling=Sampling(rate=200.0), record_samples=True)
+    assert b.outcome_names[0] != "timeout" and b.t_event[0] > 0.5
+    log = b.samples.log()
+    assert log["t"][-1] <= b.t_event[0] + 1e-12
+    assert np.all(np.isnan(b.samples.u[0, len(log):]))
+
+
+def test_one_controller_on_robots_that_differ():
+    robots = [PAPER, RobotParams(J=0.25), RobotParams(c2=0.7)]
+    b = simulate_loop(robots, np.zeros((3, 6)) + [0.002, 0, 0, 0, 0, 0], StateFeedback(K_MID),
+                      duration=1.0, sampling=Sampling(rate=200.0))
+    for i, r in enumerate(robots):
+        one = simulate_loop(r, _x0(0.002), StateFeedback(K_MID), duration=1.0,
+                            sampling=Sampling(rate=200.0))
+        np.testing.assert_array_equal(b.final_state[i], one.final_state[0])
+    with pytest.raises(ParameterError, match="one per trajectory"):
+        simulate_loop(robots[:2], np.zeros((3, 6)), StateFeedback(K_MID), duration=1.0,
+                      sampling=Sampling(rate=200.0))

@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         source = "the prior's [tolerance] table"
     else:
         free = DEFAULT_UNKNOWN
-        source = "the default (the prior has no [tolerance] table)"
+        source = "default: the prior has no [tolerance] table"
     if "u0" in free:
         raise ParameterError(
             "`u0` cannot be estimated: it is the voltage limit and does not enter the motion "

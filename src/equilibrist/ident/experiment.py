@@ -366,7 +366,9 @@ def design_experiment(
     plan = plan_run(duration, sampling)
     n_samples = plan.n_steps // plan.ctrl_every + 1
     gains = design_gains(controller, prior, rate=rate)
-    drawn = [prior] + (sample_robots(prior, tolerances, robots, seed=seed) if tolerances else [])
+    drawn = [prior]
+    if tolerances and robots > 0:
+        drawn += sample_robots(prior, tolerances, robots, seed=seed)
     # 1. the observer: the least robust setting that stabilizes every drawn robot
     observer = None
     worst = math.inf

@@ -395,6 +395,13 @@ def identify(
             "unchanged; fix at least one parameter of each combination in the prior",
             field="free",
         )
+    u = log["u"]
+    if np.ptp(u) <= 1e-6 * prior.u0:
+        raise ParameterError(
+            f"the log's voltage is constant ({float(u[0])!r} V): nothing excites the drive; "
+            "record a run with an excitation (equilibrist experiment)",
+            field="log",
+        )
     rate = log.rate
     T = 1.0 / rate
     for name, value in (("segment", segment), ("cutoff", cutoff)):
@@ -409,15 +416,8 @@ def identify(
             field="segment",
         )
     dt, every = _steps(log, dt)
-    u = log["u"]
     alpha, beta = _angles(log, prior)
     phi_dot = log["phi_dot"]
-    if np.ptp(u) <= 1e-6 * prior.u0:
-        raise ParameterError(
-            f"the log's voltage is constant ({float(u[0])!r} V): nothing excites the drive; "
-            "record a run with an excitation (equilibrist experiment)",
-            field="log",
-        )
     sig = filtered(alpha, beta, phi_dot, u, rate=rate, cutoff=cutoff)
     y_all = np.column_stack([alpha, beta, phi_dot])
     noise0 = noise_covariance(y_all)

@@ -1,0 +1,111 @@
+"""Designing an identification run: a robust observer, a safe amplitude, a schedule file."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from equilibrist import RobotParams
+from equilibrist.errors import ParameterError
+from equilibrist.ident.experiment import (
+    ACCELERATION_LADDER,
+    design_experiment,
+    load_schedule,
+    observer_loop_growth,
+)
+from equilibrist.registry import design_gains
+from equilibrist.sim.controllers import ObserverFeedback
+from equilibrist.tolerance import uniform_tolerances
+
+P = RobotParams()
+STD = (2.83e-4, 2.14e-3, 1e-3)
+UNKNOWN = ("J", "J_m", "J_u", "J0", "c1", "c2")
+
+
+def test_a_kalman_filter_that_trusts_the_swing_fails_on_a_robot_it_was_not_built_for():
+    # why the design adds unmodelled accelerations: the filter of ObserverFeedback with
+    # only a voltage disturbance, built on section 7, lets a robot whose cylinder has
+    # 20 % less inertia drift away (a slowly growing swing); the first level of the
+    # ladder holds it
+    k = design_gains("lqr", P, rate=200.0)
+    robot = replace(P, J0=0.8 * P.J0)
+    plain = ObserverFeedback(P, k, rate=200.0, measurement_std=STD)
+    robust = ObserverFeedback(P, k, rate=200.0, measurement_std=STD,
+                              acceleration_std=ACCELERATION_LADDER[0])
+    assert observer_loop_growth(P, plain) < 0  # fine on its own robot
+    assert observer_loop_growth(robot, plain) > 0.1
+    assert observer_loop_growth(robot, robust) < -0.1
+
+
+def test_the_linear_loop_growth_predicts_the_nonlinear_loop():
+    from equilibrist.sim import CAMERA_OUTPUTS, IdealMeasurement, Sampling, simulate_loop
+
+    k = design_gains("lqr", P, rate=200.0)
+    robot = replace(P, J0=0.8 * P.J0)
+    plain = ObserverFeedback(P, k, rate=200.0, measurement_std=STD)
+    b = simulate_loop(robot, [0.002, 0, 0, 0, 0, 0], plain,
+                      measurement=IdealMeasurement(outputs=CAMERA_OUTPUTS), duration=40.0,
+                      sampling=Sampling(rate=200.0))
+    assert b.outcome_names[0] not in ("timeout", "converged")
+
+
+@pytest.fixture(scope="module")
+def schedule():
+    return design_experiment(P, uniform_tolerances(0.2, UNKNOWN), duration=10.0, robots=4,
+                             sensor_std=STD, seed=1)
+
+
+def test_the_design_is_safe_on_every_drawn_robot(schedule):
+    c = schedule.check
+    assert c["robots"] == 5 and c["lost"] == 0
+    assert c["peak_null_controllable_value"] <= c["nc_limit"] == 0.5
+    assert c["peak_voltage"] <= c["u_limit"] == 9.0
+    assert c["worst_linear_growth_rate"] < 0
+    assert schedule.rms > 0.5  # the limits, not a timid default, set it
+    # the amplitude is at the limit: 25 % more would break one of them
+    assert max(c["peak_null_controllable_value"] / 0.5, c["peak_voltage"] / 9.0) > 0.8
+    assert set(c["expected_relative_std_error"]) == set(UNKNOWN)
+    rms = np.sqrt(np.mean(schedule.excitation**2))
+    assert rms == pytest.approx(schedule.rms, rel=0.02)
+
+
+def test_a_schedule_file_round_trips(schedule, tmp_path):
+    path = tmp_path / "schedule.json"
+    path.write_bytes(schedule.json_bytes())
+    back = load_schedule(path)
+    np.testing.assert_array_equal(back.excitation, schedule.excitation)
+    np.testing.assert_array_equal(back.gains, schedule.gains)
+    assert back.design == P and back.rate == 200.0 and back.duration == 10.0
+    c = back.make_controller()
+    c.reset(1, rng=np.random.default_rng(0))
+    y = np.array([[1e-3, 0.0, 0.0]])
+    assert c(0.0, y).shape == (1,)
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (lambda d: d.update(format="x"), "format"),
+        (lambda d: d.pop("gains"), "missing or malformed"),
+        (lambda d: d["excitation"].update(samples=[0.0] * 7), "the excitation has 7 samples"),
+        (lambda d: d["design"].update(J=-1.0), "`J` must be > 0"),
+        (lambda d: d.update(gains=[1, 2, 3]), "`gains` must be 5 finite numbers"),
+    ],
+)
+def test_bad_schedule_files_are_refused(schedule, tmp_path, edit, words):
+    data = json.loads(schedule.json_bytes())
+    edit(data)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ParameterError, match=words):
+        load_schedule(path)
+
+
+def test_an_unsafe_amplitude_and_a_runtime_controller_are_refused():
+    with pytest.raises(ParameterError, match="`rms` = 11.0 V is not safe"):
+        design_experiment(P, uniform_tolerances(0.2, UNKNOWN), duration=5.0, robots=0, rms=11.0)
+    with pytest.raises(ParameterError, match="no static gains"):
+        design_experiment(P, uniform_tolerances(0.2, UNKNOWN), controller="mpc", duration=5.0)
