@@ -205,7 +205,9 @@ def main() -> None:
     trials = list(range(args.first, args.first + args.trials))
     rows = {t: cache.load(f"trial-{t}", fp) for t in trials}
     todo = [t for t in trials if rows[t] is None]
-    with ProgressBar(True, "trials", total=len(trials), done=len(trials) - len(todo), unit="trial") as bar:
+    with ProgressBar(
+        True, "trials", total=len(trials), done=len(trials) - len(todo), unit="trial"
+    ) as bar:
         for t in todo:
             rows[t] = run_trial(t)
             cache.store(f"trial-{t}", fp, rows[t])
@@ -216,10 +218,14 @@ def main() -> None:
     z = np.array([r["z"] for r in R])
     rse = np.array([r["relative_std_error"] for r in R])
     ee = np.array([r["equation_error_relative_error"] for r in R])
-    print(f"\n{n} trials; outcomes: {sorted({r['outcome'] for r in R})}; excitation RMS "
-          f"{min(r['rms_v'] for r in R):.2f}-{max(r['rms_v'] for r in R):.2f} V")
-    print(f"{'param':>6} {'max|err|':>9} {'within':>7} {'target':>7} {'cover95':>8} "
-          f"{'(exact 95% CI)':>16} {'rms z':>6} {'med s.e.':>9} {'EE max|err|':>11}")
+    print(
+        f"\n{n} trials; outcomes: {sorted({r['outcome'] for r in R})}; excitation RMS "
+        f"{min(r['rms_v'] for r in R):.2f}-{max(r['rms_v'] for r in R):.2f} V"
+    )
+    print(
+        f"{'param':>6} {'max|err|':>9} {'within':>7} {'target':>7} {'cover95':>8} "
+        f"{'(exact 95% CI)':>16} {'rms z':>6} {'med s.e.':>9} {'EE max|err|':>11}"
+    )
     for j, name in enumerate(UNKNOWN):
         target = TARGET.get(name, DEFAULT_TARGET)
         within = int(np.sum(np.abs(err[:, j]) <= target))

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
+from equilibrist import RobotParams
 from equilibrist.cli import main
 from equilibrist.runlog import load_log
 from equilibrist.tolerance import load_robot, robot_toml, uniform_tolerances
-from equilibrist import RobotParams
 
 UNKNOWN = ("J", "J_m", "J_u", "J0", "c1", "c2")
 
@@ -29,20 +29,58 @@ def robot_files(tmp_path_factory):
 def test_experiment_simulate_identify(robot_files, tmp_path, capsys):
     d, truth = robot_files
     exp, run, fit = tmp_path / "exp", tmp_path / "run", tmp_path / "fit"
-    assert main(["experiment", "--params", str(d / "prior.toml"), "--duration", "10",
-                 "--robots", "2", "--no-plot", "--out", str(exp)]) == 0
+    assert (
+        main(
+            [
+                "experiment",
+                "--params",
+                str(d / "prior.toml"),
+                "--duration",
+                "10",
+                "--robots",
+                "2",
+                "--no-plot",
+                "--out",
+                str(exp),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "expected relative standard errors" in out and "0 lost" in out
-    assert main(["simulate", "--params", str(d / "truth.toml"), "--schedule",
-                 str(exp / "schedule.json"), "--measurement", "camera", "--noise", "1e-4",
-                 "--encoder-noise", "1e-3", "--log", "run.csv", "--no-plot",
-                 "--out", str(run)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--params",
+                str(d / "truth.toml"),
+                "--schedule",
+                str(exp / "schedule.json"),
+                "--measurement",
+                "camera",
+                "--noise",
+                "1e-4",
+                "--encoder-noise",
+                "1e-3",
+                "--log",
+                "run.csv",
+                "--no-plot",
+                "--out",
+                str(run),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "outcome: timeout at t = 10.000 s" in out and f"wrote {run / 'run.csv'}" in out
     log = load_log(run / "run.csv")
     assert len(log) == 2001 and log.rate == 200.0 and "true_alpha" in log.columns
-    assert main(["identify", str(run / "run.csv"), "--params", str(d / "prior.toml"),
-                 "--out", str(fit)]) == 0
+    assert (
+        main(
+            ["identify", str(run / "run.csv"), "--params", str(d / "prior.toml"), "--out", str(fit)]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "the prior's [tolerance] table" in out
     ident, tol = load_robot(fit / "identified.toml")
@@ -67,8 +105,7 @@ def _fails(argv, capsys, words):
     assert words in err, err
 
 
-def test_identify_refusals(robot_files, tmp_path, capsys):
-    d, _ = robot_files
+def test_identify_refusals(tmp_path, capsys):
     out = tmp_path / "fit"
     _fails(["identify", str(tmp_path / "none.csv"), "--out", str(out)], capsys, "cannot read log")
     bad = tmp_path / "bad.csv"
@@ -82,13 +119,39 @@ def test_an_unexcited_simulated_run_is_refused(tmp_path, capsys):
     run = tmp_path / "run"
     # balancing under camera and encoder noise, nothing added: the noise moves the
     # voltage a little, far too little for six parameters in 5 s
-    assert main(["simulate", "--controller", "lqr", "--rate", "200", "--duration", "5",
-                 "--measurement", "camera", "--noise", "1e-4", "--encoder-noise", "1e-3",
-                 "--estimator", "observer", "--log", "run.npz", "--no-plot",
-                 "--out", str(run)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--controller",
+                "lqr",
+                "--rate",
+                "200",
+                "--duration",
+                "5",
+                "--measurement",
+                "camera",
+                "--noise",
+                "1e-4",
+                "--encoder-noise",
+                "1e-3",
+                "--estimator",
+                "observer",
+                "--log",
+                "run.npz",
+                "--no-plot",
+                "--out",
+                str(run),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
-    _fails(["identify", str(run / "run.npz"), "--out", str(tmp_path / "fit")], capsys,
-           "does not determine")
+    _fails(
+        ["identify", str(run / "run.npz"), "--out", str(tmp_path / "fit")],
+        capsys,
+        "does not determine",
+    )
     assert not (tmp_path / "fit").exists()
 
 
@@ -108,24 +171,47 @@ def test_simulate_log_is_the_engine_run(tmp_path, capsys):
 def test_simulate_schedule_and_log_refusals(robot_files, tmp_path, capsys):
     d, _ = robot_files
     exp = tmp_path / "exp"
-    assert main(["experiment", "--params", str(d / "prior.toml"), "--duration", "2",
-                 "--robots", "0", "--no-plot", "--out", str(exp)]) == 0
+    assert (
+        main(
+            [
+                "experiment",
+                "--params",
+                str(d / "prior.toml"),
+                "--duration",
+                "2",
+                "--robots",
+                "0",
+                "--no-plot",
+                "--out",
+                str(exp),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     sched = str(exp / "schedule.json")
     out = str(tmp_path / "run")
-    _fails(["simulate", "--schedule", sched, "--gains=1,2,3,4,5", "--out", out], capsys,
-           "`--gains` cannot be used with --schedule")
-    _fails(["simulate", "--schedule", sched, "--rate", "100", "--out", out], capsys,
-           "disagrees with the schedule's 200.0")
+    _fails(
+        ["simulate", "--schedule", sched, "--gains=1,2,3,4,5", "--out", out],
+        capsys,
+        "`--gains` cannot be used with --schedule",
+    )
+    _fails(
+        ["simulate", "--schedule", sched, "--rate", "100", "--out", out],
+        capsys,
+        "disagrees with the schedule's 200.0",
+    )
     _fails(["simulate", "--log", "../run.csv", "--rate", "200", "--out", out], capsys, "`--log`")
     _fails(["simulate", "--log", "run.txt", "--rate", "200", "--out", out], capsys, ".csv or .npz")
-    _fails(["simulate", "--schedule", str(tmp_path / "no.json"), "--out", out], capsys,
-           "cannot read schedule")
+    _fails(
+        ["simulate", "--schedule", str(tmp_path / "no.json"), "--out", out],
+        capsys,
+        "cannot read schedule",
+    )
     assert not (tmp_path / "run").exists()
 
 
-def test_experiment_refusals(robot_files, tmp_path, capsys):
-    d, _ = robot_files
+def test_experiment_refusals(tmp_path, capsys):
     out = str(tmp_path / "exp")
     _fails(["experiment", "--controller", "mpc", "--out", out], capsys, "no static gains")
     _fails(["experiment", "--band", "0.01,0.02", "--out", out], capsys, "band")

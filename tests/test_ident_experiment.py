@@ -33,8 +33,9 @@ def test_a_kalman_filter_that_trusts_the_swing_fails_on_a_robot_it_was_not_built
     k = design_gains("lqr", P, rate=200.0)
     robot = replace(P, J0=0.8 * P.J0)
     plain = ObserverFeedback(P, k, rate=200.0, measurement_std=STD)
-    robust = ObserverFeedback(P, k, rate=200.0, measurement_std=STD,
-                              acceleration_std=ACCELERATION_LADDER[0])
+    robust = ObserverFeedback(
+        P, k, rate=200.0, measurement_std=STD, acceleration_std=ACCELERATION_LADDER[0]
+    )
     assert observer_loop_growth(P, plain) < 0  # fine on its own robot
     assert observer_loop_growth(robot, plain) > 0.1
     assert observer_loop_growth(robot, robust) < -0.1
@@ -46,16 +47,22 @@ def test_the_linear_loop_growth_predicts_the_nonlinear_loop():
     k = design_gains("lqr", P, rate=200.0)
     robot = replace(P, J0=0.8 * P.J0)
     plain = ObserverFeedback(P, k, rate=200.0, measurement_std=STD)
-    b = simulate_loop(robot, [0.002, 0, 0, 0, 0, 0], plain,
-                      measurement=IdealMeasurement(outputs=CAMERA_OUTPUTS), duration=40.0,
-                      sampling=Sampling(rate=200.0))
+    b = simulate_loop(
+        robot,
+        [0.002, 0, 0, 0, 0, 0],
+        plain,
+        measurement=IdealMeasurement(outputs=CAMERA_OUTPUTS),
+        duration=40.0,
+        sampling=Sampling(rate=200.0),
+    )
     assert b.outcome_names[0] not in ("timeout", "converged")
 
 
 @pytest.fixture(scope="module")
 def schedule():
-    return design_experiment(P, uniform_tolerances(0.2, UNKNOWN), duration=10.0, robots=4,
-                             sensor_std=STD, seed=1)
+    return design_experiment(
+        P, uniform_tolerances(0.2, UNKNOWN), duration=10.0, robots=4, sensor_std=STD, seed=1
+    )
 
 
 def test_the_design_is_safe_on_every_drawn_robot(schedule):
@@ -105,7 +112,7 @@ def test_bad_schedule_files_are_refused(schedule, tmp_path, edit, words):
 
 
 def test_an_unsafe_amplitude_and_a_runtime_controller_are_refused():
-    with pytest.raises(ParameterError, match="`rms` = 11.0 V is not safe"):
+    with pytest.raises(ParameterError, match=r"`rms` = 11\.0 V is not safe"):
         design_experiment(P, uniform_tolerances(0.2, UNKNOWN), duration=5.0, robots=0, rms=11.0)
     with pytest.raises(ParameterError, match="no static gains"):
         design_experiment(P, uniform_tolerances(0.2, UNKNOWN), controller="mpc", duration=5.0)

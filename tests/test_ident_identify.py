@@ -24,17 +24,28 @@ CAMERA = CameraSetup(z1=0.25, z2=0.75, h=2.0, k=1.0)
 def _run(truth, *, seed=0, duration=10.0, rms=2.5, camera_noise=1e-4, encoder=1e-3):
     """A closed-loop run of ``truth`` under lqr designed on the prior, excited."""
     rate = 200.0
-    m = CameraMeasurement(truth, CAMERA, noise_std=camera_noise, encoder_noise_std=encoder,
-                          seed=seed)
+    m = CameraMeasurement(
+        truth, CAMERA, noise_std=camera_noise, encoder_noise_std=encoder, seed=seed
+    )
     sa, sb = m.angle_noise_std()
-    obs = ObserverFeedback(PRIOR, design_gains("lqr", PRIOR, rate=rate), rate=rate,
-                           measurement_std=[max(sa, 1e-6), max(sb, 1e-5), max(encoder, 1e-5)],
-                           acceleration_std=(0.01, 0.1, 0.1))
+    obs = ObserverFeedback(
+        PRIOR,
+        design_gains("lqr", PRIOR, rate=rate),
+        rate=rate,
+        measurement_std=[max(sa, 1e-6), max(sb, 1e-5), max(encoder, 1e-5)],
+        acceleration_std=(0.01, 0.1, 0.1),
+    )
     n = round(duration * rate) + 1
     e = multisine(n, rate=rate, rms=rms, band=(0.05, 1.0), period=duration) if rms else np.zeros(n)
-    b = simulate_loop(truth, np.zeros(6) + [0.002, 0, 0, 0, 0, 0], ExcitedController(obs, e, rate=rate),
-                      measurement=m, duration=duration, sampling=Sampling(rate=rate),
-                      record_samples=True)
+    b = simulate_loop(
+        truth,
+        np.array([0.002, 0, 0, 0, 0, 0]),
+        ExcitedController(obs, e, rate=rate),
+        measurement=m,
+        duration=duration,
+        sampling=Sampling(rate=rate),
+        record_samples=True,
+    )
     assert b.outcome_names[0] == "timeout"
     return b.samples.log()
 
@@ -92,7 +103,7 @@ def test_result_carries_tolerances_json_and_a_report():
 def test_a_run_without_excitation_is_refused_with_what_it_lacks():
     truth = _truths(1, seed=3)[0]
     log = _run(truth, rms=0.0)
-    with pytest.raises(ParameterError, match="does not determine .* does not excite") as info:
+    with pytest.raises(ParameterError, match=r"does not determine .* does not excite") as info:
         identify(log, PRIOR, free=UNKNOWN)
     assert "equilibrist experiment" in str(info.value)
 
@@ -101,8 +112,13 @@ def test_a_constant_voltage_is_refused():
     n = 400
     t = np.arange(n) / 200.0
     log = RunLog.from_arrays(
-        {"t": t, "u": np.zeros(n), "alpha": np.zeros(n), "beta": np.zeros(n),
-         "phi_dot": np.zeros(n)},
+        {
+            "t": t,
+            "u": np.zeros(n),
+            "alpha": np.zeros(n),
+            "beta": np.zeros(n),
+            "phi_dot": np.zeros(n),
+        },
         rate=200.0,
     )
     with pytest.raises(ParameterError, match="voltage is constant"):

@@ -67,7 +67,9 @@ def test_noise_covariance_of_white_noise_on_a_smooth_signal(rng):
     S = noise_covariance(noisy)
     np.testing.assert_allclose(np.sqrt(np.diag(S)), np.sqrt(np.diag(L @ L.T)), rtol=0.03)
     corr = S[0, 1] / np.sqrt(S[0, 0] * S[1, 1])
-    assert corr == pytest.approx((L @ L.T)[0, 1] / np.sqrt((L @ L.T)[0, 0] * (L @ L.T)[1, 1]), abs=0.03)
+    assert corr == pytest.approx(
+        (L @ L.T)[0, 1] / np.sqrt((L @ L.T)[0, 0] * (L @ L.T)[1, 1]), abs=0.03
+    )
 
 
 def test_filtered_refuses_a_corner_beyond_a_quarter_of_the_rate():

@@ -20,7 +20,9 @@ def test_multisine_has_its_power_on_the_band_lines_and_a_low_crest_factor():
     assert np.sqrt(np.mean(u**2)) == pytest.approx(2.0, rel=1e-12)
     spec = np.abs(np.fft.rfft(u)) ** 2
     f = np.fft.rfftfreq(u.size, 1 / rate)
-    lines = (f >= 0.1 - 1e-9) & (f <= 1.5 + 1e-9) & (np.abs(f * period - np.round(f * period)) < 1e-6)
+    lines = (
+        (f >= 0.1 - 1e-9) & (f <= 1.5 + 1e-9) & (np.abs(f * period - np.round(f * period)) < 1e-6)
+    )
     assert lines.sum() == 29
     assert spec[lines].sum() > (1 - 1e-12) * spec.sum()
     # Schroeder phases: crest factor well below the sqrt(2 N) of aligned cosines (7.6)
@@ -77,14 +79,21 @@ def test_the_observer_is_told_the_excitation():
         worst = []
         orig = base.estimate
 
-        def spy(y, orig=orig):
+        def spy(y, orig=orig, seen=worst):
             xhat = orig(y)
-            worst.append(xhat)
+            seen.append(xhat)
             return xhat
 
         base.estimate = spy
-        b = simulate_loop(p, np.zeros(6), c, measurement=IdealMeasurement(outputs=CAMERA_OUTPUTS),
-                          duration=5.0, sampling=Sampling(rate=200.0), record_samples=True)
+        b = simulate_loop(
+            p,
+            np.zeros(6),
+            c,
+            measurement=IdealMeasurement(outputs=CAMERA_OUTPUTS),
+            duration=5.0,
+            sampling=Sampling(rate=200.0),
+            record_samples=True,
+        )
         xhat = np.array(worst)[:, 0, :]
         true = b.samples.state[0][:, [0, 1, 3, 4, 5]]
         errs.append(np.max(np.abs(xhat[:, 2] - true[: len(xhat), 2])))  # alpha' error

@@ -599,8 +599,9 @@ def test_a_recorded_run_is_a_log_that_round_trips(tmp_path):
     s = Sampling(dt=1e-3, rate=200.0)
     m = CameraMeasurement(PAPER, CAMERA, noise_std=1e-4, encoder_noise_std=1e-3, seed=1)
     c = ObserverFeedback(PAPER, K_MID, rate=200.0, measurement_std=[2.8e-4, 1.8e-3, 1e-3])
-    b = simulate_loop(PAPER, _x0(0.002), c, measurement=m, duration=1.0, sampling=s,
-                      record_samples=True)
+    b = simulate_loop(
+        PAPER, _x0(0.002), c, measurement=m, duration=1.0, sampling=s, record_samples=True
+    )
     log = b.samples.log()
     assert log.meta == {"rate": 200.0, "source": "equilibrist simulate", "dt": 0.001, "delay": 0}
     assert log.sensors == "angles" and len(log) == 201
@@ -619,30 +620,53 @@ def test_a_log_needs_the_angles_and_the_flywheel_speed():
         def __call__(self, t, y):
             return np.zeros(y.shape[0])
 
-    b = simulate_loop(PAPER, _x0(0.0), Zero(),
-                      measurement=IdealMeasurement(outputs=("alpha", "alpha_dot")),
-                      duration=0.5, sampling=Sampling(rate=200.0), record_samples=True)
+    b = simulate_loop(
+        PAPER,
+        _x0(0.0),
+        Zero(),
+        measurement=IdealMeasurement(outputs=("alpha", "alpha_dot")),
+        duration=0.5,
+        sampling=Sampling(rate=200.0),
+        record_samples=True,
+    )
     with pytest.raises(ParameterError, match="missing beta, phi_dot"):
         b.samples.log()
 
 
 def test_a_log_stops_where_the_robot_fell():
-    b = simulate_loop(PAPER, _x0(0.05), StateFeedback(K_MID), duration=5.0,
-                      sampling=Sampling(rate=200.0), record_samples=True)
+    b = simulate_loop(
+        PAPER,
+        _x0(0.05),
+        StateFeedback(K_MID),
+        duration=5.0,
+        sampling=Sampling(rate=200.0),
+        record_samples=True,
+    )
     assert b.outcome_names[0] != "timeout" and b.t_event[0] > 0.5
     log = b.samples.log()
     assert log["t"][-1] <= b.t_event[0] + 1e-12
-    assert np.all(np.isnan(b.samples.u[0, len(log):]))
+    assert np.all(np.isnan(b.samples.u[0, len(log) :]))
 
 
 def test_one_controller_on_robots_that_differ():
     robots = [PAPER, RobotParams(J=0.25), RobotParams(c2=0.7)]
-    b = simulate_loop(robots, np.zeros((3, 6)) + [0.002, 0, 0, 0, 0, 0], StateFeedback(K_MID),
-                      duration=1.0, sampling=Sampling(rate=200.0))
+    b = simulate_loop(
+        robots,
+        _x0(0.002, 0.002, 0.002),
+        StateFeedback(K_MID),
+        duration=1.0,
+        sampling=Sampling(rate=200.0),
+    )
     for i, r in enumerate(robots):
-        one = simulate_loop(r, _x0(0.002), StateFeedback(K_MID), duration=1.0,
-                            sampling=Sampling(rate=200.0))
+        one = simulate_loop(
+            r, _x0(0.002), StateFeedback(K_MID), duration=1.0, sampling=Sampling(rate=200.0)
+        )
         np.testing.assert_array_equal(b.final_state[i], one.final_state[0])
     with pytest.raises(ParameterError, match="one per trajectory"):
-        simulate_loop(robots[:2], np.zeros((3, 6)), StateFeedback(K_MID), duration=1.0,
-                      sampling=Sampling(rate=200.0))
+        simulate_loop(
+            robots[:2],
+            np.zeros((3, 6)),
+            StateFeedback(K_MID),
+            duration=1.0,
+            sampling=Sampling(rate=200.0),
+        )

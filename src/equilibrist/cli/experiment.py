@@ -45,13 +45,23 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         metavar="NAME",
         help=f"stabilizing linear law (default lqr): {', '.join(linear)}",
     )
-    p.add_argument("--rate", type=positive(float), default=200.0, help="control rate, Hz (default 200)")
     p.add_argument(
-        "--duration", type=positive(float, upper=3600.0), default=60.0, help="run length, s (default 60)"
+        "--rate", type=positive(float), default=200.0, help="control rate, Hz (default 200)"
     )
-    p.add_argument("--dt", type=positive(float, upper=0.1), default=1e-3, help="RK4 step, s (default 1e-3)")
     p.add_argument(
-        "--excitation", default="multisine", metavar="KIND", help=f"{', '.join(EXCITATIONS)} (default multisine)"
+        "--duration",
+        type=positive(float, upper=3600.0),
+        default=60.0,
+        help="run length, s (default 60)",
+    )
+    p.add_argument(
+        "--dt", type=positive(float, upper=0.1), default=1e-3, help="RK4 step, s (default 1e-3)"
+    )
+    p.add_argument(
+        "--excitation",
+        default="multisine",
+        metavar="KIND",
+        help=f"{', '.join(EXCITATIONS)} (default multisine)",
     )
     p.add_argument(
         "--band",
@@ -99,7 +109,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         default=20,
         help="robots drawn from the prior's tolerance for the checks (default 20)",
     )
-    s.add_argument("--seed", type=positive(int, allow_zero=True), default=0, help="seed of the draw")
+    s.add_argument(
+        "--seed", type=positive(int, allow_zero=True), default=0, help="seed of the draw"
+    )
     s.add_argument(
         "--nc-limit",
         type=positive(float, upper=1.0),

@@ -111,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
         offsets=not args.no_offsets,
     )
     ci = result.interval(0.95)
-    print(f"{'parameter':>10} {'prior':>12} {'eq. error':>12} {'estimate':>12} {'s.e.':>9}  95 % interval")
+    head = ("parameter", "prior", "eq. error", "estimate", "s.e.")
+    print(f"{head[0]:>10} {head[1]:>12} {head[2]:>12} {head[3]:>12} {head[4]:>9}  95 % interval")
     for i, n in enumerate(result.free):
         print(
             f"{n:>10} {getattr(prior, n):12.6g} {result.equation_error.values[i]:12.6g} "

@@ -345,7 +345,9 @@ def design_experiment(
             f"`kind` must be one of {', '.join(EXCITATIONS)}: {kind!r}", field="kind", value=kind
         )
     if isinstance(robots, bool) or not isinstance(robots, int) or not 0 <= robots <= 1000:
-        raise ParameterError(f"`robots` must be an integer in [0, 1000]: {robots!r}", field="robots")
+        raise ParameterError(
+            f"`robots` must be an integer in [0, 1000]: {robots!r}", field="robots"
+        )
     std = np.asarray(sensor_std, dtype=float)
     if std.shape != (3,) or not np.all(np.isfinite(std)) or np.any(std < 0):
         raise ParameterError(
@@ -374,7 +376,11 @@ def design_experiment(
     worst = math.inf
     for q in ACCELERATION_LADDER:
         candidate = ObserverFeedback(
-            prior, gains, rate=rate, measurement_std=std, process_std=PROCESS_STD,
+            prior,
+            gains,
+            rate=rate,
+            measurement_std=std,
+            process_std=PROCESS_STD,
             acceleration_std=q,
         )
         worst = max(observer_loop_growth(r, candidate) for r in drawn)
@@ -421,8 +427,11 @@ def design_experiment(
         amplitude = _check_positive("rms", rms, upper=prior.u0)
     result = trial(amplitude)
     for _ in range(6):
-        if not (result["failed"] or result["peak_nc"] > nc_limit
-                or result["peak_u"] > u_limit * prior.u0):
+        if not (
+            result["failed"]
+            or result["peak_nc"] > nc_limit
+            or result["peak_u"] > u_limit * prior.u0
+        ):
             break
         if rms is not None:
             raise ParameterError(
@@ -439,7 +448,9 @@ def design_experiment(
             "no excitation amplitude keeps every drawn robot inside the limits", field="rms"
         )
     unknown = tuple(free) if free is not None else (tolerances.names or DEFAULT_UNKNOWN)
-    expected = _expected_errors(prior, observer, shape * amplitude, sampling, duration, std, unknown)
+    expected = _expected_errors(
+        prior, observer, shape * amplitude, sampling, duration, std, unknown
+    )
     check = {
         "robots": len(drawn),
         "seed": seed,

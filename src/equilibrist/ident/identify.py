@@ -41,7 +41,7 @@ from ..params import PARAM_FIELDS, RobotParams
 from ..runlog import RunLog
 from ..tolerance import ParamTolerance, Tolerances
 from .equation_error import EquationErrorFit, fit_equation_error
-from .output_error import ShootingFit, ShootingProblem, fit_shooting, information
+from .output_error import ShootingProblem, fit_shooting, information
 from .regressor import filtered, noise_covariance
 from .structure import check_free, identifiability, with_values
 
@@ -146,7 +146,9 @@ class Identification:
         if not 0 < level < 1:
             raise ParameterError(f"`level` must be in (0, 1): {level!r}", field="level")
         z = float(norm.ppf(0.5 + level / 2))
-        return np.column_stack([self.values - z * self.std_errors, self.values + z * self.std_errors])
+        return np.column_stack(
+            [self.values - z * self.std_errors, self.values + z * self.std_errors]
+        )
 
     def tolerances(self) -> Tolerances:
         """The ``[tolerance]`` table of the identified robot: each estimated parameter
@@ -208,9 +210,7 @@ class Identification:
             "|---|" + "---|" * len(self.free),
         ]
         for i, n in enumerate(self.free):
-            lines.append(
-                f"| {n} | " + " | ".join(f"{c:+.2f}" for c in self.correlation[i]) + " |"
-            )
+            lines.append(f"| {n} | " + " | ".join(f"{c:+.2f}" for c in self.correlation[i]) + " |")
         lines += [
             "",
             "## Residuals",
@@ -260,14 +260,20 @@ class Identification:
                 "matrix": np.round(self.correlation, 6).tolist(),
             },
             "covariance": self.covariance.tolist(),
-            "sensor_noise_std": dict(zip(("alpha", "beta", "phi_dot"), self.noise_std.tolist())),
+            "sensor_noise_std": dict(
+                zip(("alpha", "beta", "phi_dot"), self.noise_std.tolist(), strict=True)
+            ),
             "sensor_noise_correlation_alpha_beta": self.noise_correlation,
-            "sensor_offsets": dict(zip(("alpha", "beta", "phi_dot"), self.offsets.tolist())),
+            "sensor_offsets": dict(
+                zip(("alpha", "beta", "phi_dot"), self.offsets.tolist(), strict=True)
+            ),
             "residual_variance_s2": self.s2,
             "residual_lag1_autocorrelation": dict(
-                zip(("alpha", "beta", "phi_dot"), self.whiteness.tolist())
+                zip(("alpha", "beta", "phi_dot"), self.whiteness.tolist(), strict=True)
             ),
-            "equation_error_row_rms": dict(zip(("alpha", "beta", "phi"), ee.row_rms.tolist())),
+            "equation_error_row_rms": dict(
+                zip(("alpha", "beta", "phi"), ee.row_rms.tolist(), strict=True)
+            ),
             "info": self.info,
             "warnings": list(self.warnings),
         }
@@ -310,7 +316,7 @@ def _weakest(F: NDArray, free: tuple[str, ...]) -> tuple[NDArray, str]:
         rel = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
     except np.linalg.LinAlgError:
         cov, rel = None, np.full(len(free), np.inf)
-    vals, vecs = np.linalg.eigh(F)
+    _, vecs = np.linalg.eigh(F)
     v = vecs[:, 0]
     order = np.argsort(-np.abs(v))
     combo = " ".join(f"{v[i]:+.2f} {free[i]}" for i in order if abs(v[i]) > 0.05)
@@ -477,7 +483,9 @@ def identify(
     if np.max(np.abs(white)) > 0.2:
         warnings.append(
             "residuals are not white (lag-1 autocorrelation "
-            + ", ".join(f"{n} {v:+.2f}" for n, v in zip(("alpha", "beta", "phi'"), white))
+            + ", ".join(
+                f"{n} {v:+.2f}" for n, v in zip(("alpha", "beta", "phi'"), white, strict=True)
+            )
             + "): model error or disturbances the intervals do not cover"
         )
     simulated = problem.y - _unwhiten(fit.residuals, problem.W).reshape(K, L, 3)
@@ -494,7 +502,7 @@ def identify(
         "iterations": [fit1.nfev, fit.nfev],
         "simulations": fit.simulations,
         "status": fit.message,
-        "expected_relative_std_error_after_first_pass": dict(zip(free, rel.tolist())),
+        "expected_relative_std_error_after_first_pass": dict(zip(free, rel.tolist(), strict=True)),
         "seconds": time.perf_counter() - t_start,
     }
     return Identification(

@@ -26,13 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import sparse
 from scipy.optimize import least_squares
 
 from ..params import PARAM_FIELDS
 from .shooting import STATE_INDEX, simulate_segments
 
-__all__ = ["ShootingProblem", "ShootingFit", "fit_shooting"]
+__all__ = ["ShootingFit", "ShootingProblem", "fit_shooting"]
 
 #: Relative step of the finite differences in the parameters (RK4 with a fixed step is
 #: smooth in them: the truncation error of the difference is ~ step, its rounding error

@@ -41,7 +41,15 @@ from numpy.typing import NDArray
 from ..errors import ParameterError
 from ..params import RobotParams
 
-__all__ = ["SVF_ORDER", "THETA_NAMES", "Filtered", "filtered", "noise_covariance", "regressor", "theta"]
+__all__ = [
+    "SVF_ORDER",
+    "THETA_NAMES",
+    "Filtered",
+    "filtered",
+    "noise_covariance",
+    "regressor",
+    "theta",
+]
 
 #: The coefficients in which (1.6) + (4.1) is linear.
 THETA_NAMES: tuple[str, ...] = (
@@ -62,9 +70,7 @@ def theta(params: RobotParams) -> NDArray[np.float64]:
     """The coefficients :data:`THETA_NAMES` of a robot, shape (10,)."""
     p = params
     gR = p.g / p.R
-    return np.array(
-        [p.b, p.c, p.d, p.e, p.a_alphaphi, p.a_phiphi, p.c1, p.c2, gR * p.b, gR * p.c]
-    )
+    return np.array([p.b, p.c, p.d, p.e, p.a_alphaphi, p.a_phiphi, p.c1, p.c2, gR * p.b, gR * p.c])
 
 
 def regressor(

@@ -77,7 +77,11 @@ def experiment_png(t, excitation, state, u) -> bytes:
     axes[0].plot(t, u, lw=0.8, alpha=0.7, label="applied u")
     axes[0].set_ylabel("V")
     axes[0].legend(fontsize="small")
-    for ax, j, label in ((axes[1], 0, "alpha, rad"), (axes[2], 1, "beta, rad"), (axes[3], 5, "phi', rad/s")):
+    for ax, j, label in (
+        (axes[1], 0, "alpha, rad"),
+        (axes[2], 1, "beta, rad"),
+        (axes[3], 5, "phi', rad/s"),
+    ):
         ax.plot(t, state[:, j], lw=0.8)
         ax.set_ylabel(label)
     axes[3].set_xlabel("t, s")
