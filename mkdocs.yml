@@ -17,6 +17,7 @@ nav:
       - Gymnasium: howto/gymnasium.md
   - Regions of attraction: regions.md
   - Better controllers: controllers.md
+  - Identify your robot: identification.md
   - Errata: errata.md
   - Architecture: architecture.md
   - API reference:
@@ -30,6 +31,7 @@ nav:
       - viz: api/viz.md
       - interop: api/interop.md
       - experiments: api/experiments.md
+      - ident: api/ident.md
       - reproduce: api/reproduce.md
 
 markdown_extensions:

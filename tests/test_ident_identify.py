@@ -134,3 +134,25 @@ def test_unknowns_the_structure_cannot_separate_are_refused():
         identify(log, PRIOR, free=("J", "u0"))
     with pytest.raises(ParameterError, match="segment"):
         identify(log, PRIOR, free=("J",), segment=0.01)
+
+
+def test_image_points_in_a_log_are_turned_into_angles():
+    from equilibrist.analysis.camera import image_points
+    from equilibrist.ident.identify import _angles
+
+    alpha = np.linspace(-0.02, 0.02, 60)
+    beta = np.linspace(0.1, -0.1, 60)
+    im = image_points(PRIOR, CAMERA, alpha, beta)
+    cols = {
+        "t": np.arange(60) / 200.0,
+        "u": np.zeros(60),
+        "phi_dot": np.zeros(60),
+        "x1": im[:, 0, 0],
+        "z1": im[:, 0, 1],
+        "x2": im[:, 1, 0],
+        "z2": im[:, 1, 1],
+    }
+    log = RunLog.from_arrays(cols, rate=200.0, z1=0.25, z2=0.75, h=2.0, k=1.0)
+    a, b = _angles(log, PRIOR)
+    np.testing.assert_allclose(a, alpha, atol=1e-12)
+    np.testing.assert_allclose(b, beta, atol=1e-10)

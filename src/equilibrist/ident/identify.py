@@ -323,7 +323,7 @@ def _weakest(F: NDArray, free: tuple[str, ...]) -> tuple[NDArray, str]:
     return rel, combo
 
 
-def _refuse_unexcited(rel: NDArray, combo: str, free: tuple[str, ...], when: str) -> None:
+def _refuse_unexcited(rel: NDArray, combo: str, free: tuple[str, ...]) -> None:
     bad = [i for i in range(len(free)) if not rel[i] <= MAX_RELATIVE_ERROR]
     if not bad:
         return
@@ -333,10 +333,10 @@ def _refuse_unexcited(rel: NDArray, combo: str, free: tuple[str, ...], when: str
     ]
     needs = sorted({_EXCITES.get(free[i], "its effect on the motion") for i in bad})
     raise ParameterError(
-        f"the log does not determine {', '.join(parts)} {when}: it does not excite "
-        f"{'; '.join(needs)} (least determined combination of relative changes: {combo}); "
-        "record a longer run with a larger excitation (equilibrist experiment) or fix these "
-        "parameters in the prior",
+        f"the log does not determine {', '.join(parts)}: relative standard error above "
+        f"{MAX_RELATIVE_ERROR:.0%}; the run does not excite {'; '.join(needs)} (least "
+        f"determined combination of relative changes: {combo}); record a longer run with a "
+        "larger excitation (equilibrist experiment) or fix these parameters in the prior",
         field="log",
     )
 
@@ -458,15 +458,14 @@ def identify(
     E = _unwhiten(fit1.residuals, problem.W)
     dof = E.shape[0] - problem.n_unknowns / 3
     sigma = (E.T @ E) / max(dof, 1.0)
-    problem.W = _whitening(sigma)
-    problem._cache = {}
+    problem.set_noise(sigma)
     rel, combo = _weakest(information(problem, fit1.z), free)
-    _refuse_unexcited(rel, combo, free, "(expected from the log)")
+    _refuse_unexcited(rel, combo, free)
     fit = fit_shooting(problem, fit1.z, max_nfev=max_nfev)
     std = np.sqrt(np.clip(np.diag(fit.covariance), 0, np.inf))
     rel_final = std / np.abs(fit.values)
     rel_cov = fit.covariance / np.outer(np.abs(fit.values), np.abs(fit.values))
-    _refuse_unexcited(rel_final, _weakest(np.linalg.pinv(rel_cov), free)[1], free, "")
+    _refuse_unexcited(rel_final, _weakest(np.linalg.pinv(rel_cov), free)[1], free)
     try:
         params = with_values(prior, free, fit.values)
     except ParameterError as err:
@@ -476,7 +475,6 @@ def identify(
             field="log",
         ) from None
     corr = fit.covariance / np.outer(std, std)
-    E = _unwhiten(fit.residuals, problem.W)
     noise_std = np.sqrt(np.diag(sigma))
     white = _lag1(_unwhiten(fit.residuals, problem.W).reshape(K, L, 3))
     warnings = []

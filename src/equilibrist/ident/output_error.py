@@ -116,6 +116,13 @@ class ShootingProblem:
         v = np.abs(self.prior[self.free_index])
         return np.where(v > 0, v, 1.0)
 
+    def set_noise(self, cov: NDArray[np.float64]) -> None:
+        """Whiten by the noise covariance ``cov`` (3, 3) from now on."""
+        from .identify import _whitening
+
+        self.W = _whitening(cov)
+        self._cache = {}
+
     def params_row(self, delta: NDArray[np.float64]) -> NDArray[np.float64]:
         """The parameter row for the relative changes ``delta``."""
         row = self.prior.copy()
