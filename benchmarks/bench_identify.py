@@ -141,6 +141,34 @@ def run_trial(trial: int) -> dict:
     }
 
 
+def observer_growth(row: dict) -> tuple[float, float]:
+    """Growth rate on the truth of lqr on the registry's Kalman observer (no unmodelled
+    accelerations), designed on the prior and on the identified robot."""
+    from dataclasses import replace
+
+    from equilibrist.ident.experiment import observer_loop_growth
+    from equilibrist.registry import design_gains
+    from equilibrist.sim.controllers import ObserverFeedback
+
+    truth, prior = robots(row["trial"])
+    values = {
+        n: getattr(truth, n) * (1.0 + e)
+        for n, e in zip(UNKNOWN, row["relative_error"], strict=True)
+    }
+    identified = replace(truth, **values)
+    sa, sb = CameraMeasurement(truth, CAMERA, noise_std=SETTINGS["camera_noise"]).angle_noise_std()
+    out = []
+    for p in (prior, identified):
+        c = ObserverFeedback(
+            p,
+            design_gains("lqr", p, rate=SETTINGS["rate"]),
+            rate=SETTINGS["rate"],
+            measurement_std=[sa, sb, SETTINGS["encoder_noise"]],
+        )
+        out.append(observer_loop_growth(truth, c))
+    return out[0], out[1]
+
+
 def coverage_interval(k: int, n: int) -> tuple[float, float]:
     """Exact (Clopper-Pearson) 95 % interval of a proportion k / n."""
     lo = beta_dist.ppf(0.025, k, n - k + 1) if k > 0 else 0.0
@@ -250,6 +278,15 @@ def main() -> None:
             f"{np.min(prior / own):.4f} (>= 0.98 in {int(np.sum(prior / own >= 0.98))}/{n}); "
             f"truth's own / null-controllable limit: median {np.median(own / nc):.4f}"
         )
+    plain = [observer_growth(r) for r in R]
+    g_prior = np.array([g[0] for g in plain])
+    g_ident = np.array([g[1] for g in plain])
+    print(
+        "lqr on the registry's Kalman observer (camera and encoder), on the true robot: "
+        f"stable (linear sampled loop) designed on the prior in {int(np.sum(g_prior < 0))}/{n}, "
+        f"on the identified robot in {int(np.sum(g_ident < 0))}/{n} (worst growth "
+        f"{g_prior.max():+.3f} and {g_ident.max():+.3f} 1/s)"
+    )
     t_id = np.array([r["seconds_identify"] for r in R])
     t_de = np.array([r["seconds_design"] for r in R])
     print(

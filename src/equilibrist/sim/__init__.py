@@ -24,7 +24,7 @@ from .loop import simulate_loop
 from .measurement import CAMERA_OUTPUTS, CameraMeasurement, IdealMeasurement, Measurement
 from .options import Convergence, Limits, Sampling
 from .reference import ReferenceRun, simulate_reference
-from .results import RECORD_COLUMNS, Batch, Outcome, StepResult
+from .results import RECORD_COLUMNS, Batch, Outcome, Samples, StepResult
 from .stepper import Stepper
 
 __all__ = [
@@ -41,6 +41,7 @@ __all__ = [
     "ObserverFeedback",
     "Outcome",
     "ReferenceRun",
+    "Samples",
     "Sampling",
     "StateFeedback",
     "StepResult",
