@@ -20,6 +20,7 @@ nav:
   - Manoeuvres: manoeuvres.md
   - C controllers and MuJoCo: export.md
   - Hardware in the loop: hil.md
+  - Identify your robot: identification.md
   - Errata: errata.md
   - Architecture: architecture.md
   - API reference:
@@ -35,6 +36,7 @@ nav:
       - export and hil: api/export.md
       - experiments: api/experiments.md
       - manoeuvres and findings: api/manoeuvre.md
+      - ident: api/ident.md
       - reproduce: api/reproduce.md
 
 markdown_extensions:
