@@ -170,3 +170,13 @@ def test_demo_of_another_robot_is_not_labelled_section_7(tmp_path, capsys):
     # the missing design is named with the reason, in the region finding
     assert "paper-fast: criterion (4.6) fails: z&#x27;_c = 0.16 m must exceed" in html
     assert "fast.png" not in [p.name for p in out.iterdir()]
+
+
+def test_the_headline_says_which_way_the_claim_is_wrong():
+    from equilibrist.demo import _claim_title
+
+    assert _claim_title(True, 0.2046, 0.03244) == "The paper's region (5.18) is 6.3 times too large"
+    assert _claim_title(False, 0.01, 0.05) == (
+        "The region (5.18) for this robot is 5.0 times smaller than what can be recovered"
+    )
+    assert "about the limit" in _claim_title(False, 0.051, 0.05)

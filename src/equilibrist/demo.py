@@ -101,19 +101,24 @@ def _panel(run, title: str | None = None):
     return Panel(title or run.name, run.t, run.states, run.u, note=run.ending)
 
 
-def _ratio_text(claim: float, limit: float) -> str:
+def _claim_title(section7: bool, claim: float, limit: float) -> str:
+    """The headline: the paper's printed claim for section 7, the exact (5.18) for
+    another robot (the paper claims nothing about it), against the limit."""
+    whose = "The paper's region (5.18)" if section7 else "The region (5.18) for this robot"
     r = claim / limit
-    return f"{r:.1f} times"
+    if r >= 1.05:
+        return f"{whose} is {r:.1f} times too large"
+    if r <= 1 / 1.05:
+        return f"{whose} is {1 / r:.1f} times smaller than what can be recovered"
+    return f"{whose} is about the limit of what can be recovered"
 
 
 def _region_texts(region, section7: bool) -> list[tuple[str, str]]:
     lim = region.limits
     (pa, pb), (ea, eb), (na, nb) = lim["paper"], lim["paper_exact"], lim["null_controllable"]
-    whose = "The paper's region (5.18)" if section7 else "The region (5.18) for this robot"
-    big = _ratio_text(pa, na)
     out = [
         (
-            f"{whose} is {big} too large",
+            _claim_title(section7, pa if section7 else ea, na),
             f"(5.18) with the coefficients as printed admits |alpha0| < {pa:.4g} rad and "
             f"|beta0| < {pb:.4g} rad (with exact coefficients {ea:.4g} and {eb:.4g}). No "
             f"controller at all brings the robot back from beyond the null-controllable "
@@ -323,7 +328,7 @@ def run_demo(
         )
 
     # ---- the paper's two designs from a small push
-    b_slow, t_s, x_s, u_s = _run(params, slow_k, alpha0_slow, 40.0)
+    b_slow, t_s, x_s, u_s = _run(params, slow_k, alpha0_slow, region.horizons["paper-slow"])
     content["slow.png"] = trajectory_png(
         params, t_s, x_s, u_s, title=f"paper-slow from alpha0 = {alpha0_slow} rad"
     )
@@ -343,7 +348,9 @@ def run_demo(
         f"{outcomes['paper-slow']} at t = {b_slow.t_event[0]:.2f} s; "
     )
     if fast is not None:
-        b_fast, t_f, x_f, u_f = _run(params, fast.gains, alpha0_fast, 3.0)
+        b_fast, t_f, x_f, u_f = _run(
+            params, fast.gains, alpha0_fast, region.horizons.get("paper-fast", 10.0)
+        )
         content["fast.png"] = trajectory_png(
             params, t_f, x_f, u_f, title=f"paper-fast from alpha0 = {alpha0_fast} rad"
         )
