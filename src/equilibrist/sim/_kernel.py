@@ -78,8 +78,11 @@ MODE_CONTINUOUS, MODE_SAMPLED, MODE_HELD = range(3)
     F_DIVERGE,
     F_QUANT,
     F_HOLD,
-) = range(10)
-N_FOPT = 10
+    F_RTOL,
+    F_ATOL,
+    F_HOLD_TIME,
+) = range(13)
+N_FOPT = 13
 
 # Integer options vector.
 I_MODE, I_N_END, I_PAUSE_AT, I_CTRL_EVERY, I_DELAY, I_SAVE_EVERY, I_N_SAVE = range(7)
@@ -1127,3 +1130,1020 @@ def run(
         rec,
         ubuf,
     )
+
+
+# ---------------------------------------------------------------- error-controlled steps
+# Tsitouras' 5(4) pair "Tsit5" (Ch. Tsitouras, Comput. Math. Appl. 62 (2011) 770-775), the
+# coefficients as diffrax and OrdinaryDiffEq print them; FSAL: stage 7 is f at the new
+# state.  The lanes, the physics, the voltage rule and the outcome checks are those of the
+# RK4 path above; only the step differs, and each lane has its own time and step.
+TS_A21 = 0.161
+TS_A31 = -0.008480655492356988544
+TS_A32 = 0.3354806554923569885
+TS_A41 = 2.897153057105493432
+TS_A42 = -6.359448489975074843
+TS_A43 = 4.362295432869581411
+TS_A51 = 5.325864828439256604
+TS_A52 = -11.74888356406282788
+TS_A53 = 7.495539342889836208
+TS_A54 = -0.09249506636175524926
+TS_A61 = 5.861455442946420029
+TS_A62 = -12.92096931784710929
+TS_A63 = 8.159367898576158643
+TS_A64 = -0.07158497328140099722
+TS_A65 = -0.02826905039406838291
+TS_B1 = 0.09646076681806522952
+TS_B2 = 0.01
+TS_B3 = 0.4798896504144995748
+TS_B4 = 1.379008574103741893
+TS_B5 = -3.290069515436080680
+TS_B6 = 2.324710524099773982
+# b - b_hat: the difference of the 5th- and the embedded 4th-order solutions
+TS_E1 = TS_B1 - 0.09468075576583945807
+TS_E2 = TS_B2 - 0.009183565540343253097
+TS_E3 = TS_B3 - 0.4877705284247615708
+TS_E4 = TS_B4 - 1.234297566930478986
+TS_E5 = TS_B5 + 2.707712349983525455
+TS_E6 = TS_B6 - 1.866628418170587036
+TS_E7 = -1.0 / 66.0
+
+# Step control as diffrax's PIDController (integral and proportional terms; the error
+# estimate is of local order 5): after a step with scaled error err <= 1 the next step is
+# h * clip(SAFETY err^-(I+P)/5 err_prev^(P/5), 1, FACTOR_MAX); a rejected step is retried
+# with h * clip(..., FACTOR_MIN, SAFETY).
+SAFETY = 0.9
+FACTOR_MIN = 0.2
+FACTOR_MAX = 10.0
+PCOEFF = 0.0
+ICOEFF = 1.0
+CTRL_B1 = (ICOEFF + PCOEFF) / 5.0
+CTRL_B2 = PCOEFF / 5.0
+#: A step proposal within this fraction of the distance to the next grid boundary (control
+#: sample, pause, end) is stretched to reach it, instead of leaving a sliver of a step.
+REACH_STRETCH = 1.01
+#: A step below HMIN_REL * max(1 s, t) ends the trajectory as diverged.
+HMIN_REL = 1e-12
+
+# Rows of the adaptive worker's scratch array, after the RK4 rows (whose coefficient,
+# state, voltage, stage-argument, force and bookkeeping rows it shares): the step, the
+# proposal, log of the previous error, the error, the time of the next boundary, whether
+# the step reaches it, the checks at the new state, the new state, and the 7 stages.
+(
+    A_H,
+    A_HP,
+    A_LEP,
+    A_ERR,
+    A_TSEG,
+    A_REACH,
+    A_INB1,
+    A_CODE1,
+    A_U1,
+    A_NB1,
+    A_TB1,
+    A_NF1,
+    A_TF1,
+    A_Z0,
+    A_Z1,
+    A_Z2,
+    A_Z3,
+    A_Z4,
+    A_Z5,
+) = range(N_ROWS, N_ROWS + 19)
+A_KS1 = N_ROWS + 19  # stage j, component c: row A_KS1 + 6 (j - 1) + c
+N_AROWS = A_KS1 + 42
+O_H = A_H * LANES
+O_HP = A_HP * LANES
+O_LEP = A_LEP * LANES
+O_ERR = A_ERR * LANES
+O_TSEG = A_TSEG * LANES
+O_REACH = A_REACH * LANES
+O_INB1 = A_INB1 * LANES
+O_CODE1 = A_CODE1 * LANES
+O_U1 = A_U1 * LANES
+O_NB1 = A_NB1 * LANES
+O_TB1 = A_TB1 * LANES
+O_NF1 = A_NF1 * LANES
+O_TF1 = A_TF1 * LANES
+O_Z0 = A_Z0 * LANES
+O_KS1 = A_KS1 * LANES
+O_KS2 = O_KS1 + 6 * LANES
+O_KS3 = O_KS2 + 6 * LANES
+O_KS4 = O_KS3 + 6 * LANES
+O_KS5 = O_KS4 + 6 * LANES
+O_KS6 = O_KS5 + 6 * LANES
+O_KS7 = O_KS6 + 6 * LANES
+# offsets of the state components 0..5 within a block of 6 rows
+C0, C1_, C2_, C3_, C4_, C5_ = (0, LANES, 2 * LANES, 3 * LANES, 4 * LANES, 5 * LANES)
+
+# Integer rows of the adaptive worker, after the RK4 ones: the grid index of the next
+# boundary, accepted and rejected steps.
+J_BOUND, J_NACC, J_NREJ = range(N_JROWS, N_JROWS + 3)
+N_JROWS_A = N_JROWS + 3
+
+
+@njit(**_JIT)
+def _ts_weights(th):
+    """Tsit5's dense-output weights b_1..b_7 at theta in [0, 1] (as diffrax writes them)."""
+    t2 = th * th
+    w1 = (
+        -1.0530884977290216
+        * th
+        * (th - 1.3299890189751412)
+        * (t2 - 1.4364028541716351 * th + 0.7139816917074209)
+    )
+    w2 = 0.1017 * t2 * (t2 - 2.1966568338249754 * th + 1.2949852507374631)
+    w3 = 2.490627285651252793 * t2 * (t2 - 2.38535645472061657 * th + 1.57803468208092486)
+    w4 = -16.54810288924490272 * (th - 1.21712927295533244) * (th - 0.61620406037800089) * t2
+    w5 = 47.37952196281928122 * (th - 1.203071208372362603) * (th - 0.658047292653547382) * t2
+    w6 = -34.87065786149660974 * (th - 1.2) * (th - 0.666666666666666667) * t2
+    w7 = 2.5 * (th - 1.0) * (th - 0.6) * t2
+    return w1, w2, w3, w4, w5, w6, w7
+
+
+@njit(**_JIT)
+def _arg2(L, c, l, h):
+    return L[O_X0 + c + l] + h * (TS_A21 * L[O_KS1 + c + l])
+
+
+@njit(**_JIT)
+def _arg3(L, c, l, h):
+    return L[O_X0 + c + l] + h * (TS_A31 * L[O_KS1 + c + l] + TS_A32 * L[O_KS2 + c + l])
+
+
+@njit(**_JIT)
+def _arg4(L, c, l, h):
+    return L[O_X0 + c + l] + h * (
+        TS_A41 * L[O_KS1 + c + l] + TS_A42 * L[O_KS2 + c + l] + TS_A43 * L[O_KS3 + c + l]
+    )
+
+
+@njit(**_JIT)
+def _arg5(L, c, l, h):
+    return L[O_X0 + c + l] + h * (
+        TS_A51 * L[O_KS1 + c + l]
+        + TS_A52 * L[O_KS2 + c + l]
+        + TS_A53 * L[O_KS3 + c + l]
+        + TS_A54 * L[O_KS4 + c + l]
+    )
+
+
+@njit(**_JIT)
+def _arg6(L, c, l, h):
+    return L[O_X0 + c + l] + h * (
+        TS_A61 * L[O_KS1 + c + l]
+        + TS_A62 * L[O_KS2 + c + l]
+        + TS_A63 * L[O_KS3 + c + l]
+        + TS_A64 * L[O_KS4 + c + l]
+        + TS_A65 * L[O_KS5 + c + l]
+    )
+
+
+@njit(**_JIT)
+def _arg7(L, c, l, h):
+    """Component ``c`` of the new state (the 5th-order solution, also stage 7's argument)."""
+    return L[O_X0 + c + l] + h * (
+        TS_B1 * L[O_KS1 + c + l]
+        + TS_B2 * L[O_KS2 + c + l]
+        + TS_B3 * L[O_KS3 + c + l]
+        + TS_B4 * L[O_KS4 + c + l]
+        + TS_B5 * L[O_KS5 + c + l]
+        + TS_B6 * L[O_KS6 + c + l]
+    )
+
+
+@njit(**_JIT)
+def _err_term(L, c, l, h, z, rtol, atol):
+    """(error / scale)^2 of component ``c``: the embedded estimate over atol + rtol |y|."""
+    e = h * (
+        TS_E1 * L[O_KS1 + c + l]
+        + TS_E2 * L[O_KS2 + c + l]
+        + TS_E3 * L[O_KS3 + c + l]
+        + TS_E4 * L[O_KS4 + c + l]
+        + TS_E5 * L[O_KS5 + c + l]
+        + TS_E6 * L[O_KS6 + c + l]
+        + TS_E7 * L[O_KS7 + c + l]
+    )
+    q = e / (atol + rtol * max(abs(L[O_X0 + c + l]), abs(z)))
+    return q * q
+
+
+@njit(**_JIT)
+def _lane_f(L, l, quant, cont):
+    """f at the stage argument of lane ``l`` (rows Y; sin/cos of Y0 in rows SA, CA)."""
+    y0 = L[O_Y0 + l]
+    y1 = L[O_Y1 + l]
+    y3 = L[O_Y3 + l]
+    y4 = L[O_Y4 + l]
+    y5 = L[O_Y5 + l]
+    u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
+    a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
+    return y3, y4, y5, a, b, p
+
+
+@njit(**_JIT)
+def _put6(L, off, l, f0, f1, f2, f3, f4, f5):
+    L[off + l] = f0
+    L[off + C1_ + l] = f1
+    L[off + C2_ + l] = f2
+    L[off + C3_ + l] = f3
+    L[off + C4_ + l] = f4
+    L[off + C5_ + l] = f5
+
+
+@njit(**_JIT)
+def _ts_stage2(L, nl, quant, cont):
+    for l in range(nl):
+        h = L[O_H + l]
+        L[O_Y0 + l] = _arg2(L, C0, l, h)
+        L[O_Y1 + l] = _arg2(L, C1_, l, h)
+        L[O_Y3 + l] = _arg2(L, C3_, l, h)
+        L[O_Y4 + l] = _arg2(L, C4_, l, h)
+        L[O_Y5 + l] = _arg2(L, C5_, l, h)
+    _lane_sincos(L, O_Y0, nl)
+    for l in range(nl):
+        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
+        _put6(L, O_KS2, l, f0, f1, f2, f3, f4, f5)
+
+
+@njit(**_JIT)
+def _ts_stage3(L, nl, quant, cont):
+    for l in range(nl):
+        h = L[O_H + l]
+        L[O_Y0 + l] = _arg3(L, C0, l, h)
+        L[O_Y1 + l] = _arg3(L, C1_, l, h)
+        L[O_Y3 + l] = _arg3(L, C3_, l, h)
+        L[O_Y4 + l] = _arg3(L, C4_, l, h)
+        L[O_Y5 + l] = _arg3(L, C5_, l, h)
+    _lane_sincos(L, O_Y0, nl)
+    for l in range(nl):
+        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
+        _put6(L, O_KS3, l, f0, f1, f2, f3, f4, f5)
+
+
+@njit(**_JIT)
+def _ts_stage4(L, nl, quant, cont):
+    for l in range(nl):
+        h = L[O_H + l]
+        L[O_Y0 + l] = _arg4(L, C0, l, h)
+        L[O_Y1 + l] = _arg4(L, C1_, l, h)
+        L[O_Y3 + l] = _arg4(L, C3_, l, h)
+        L[O_Y4 + l] = _arg4(L, C4_, l, h)
+        L[O_Y5 + l] = _arg4(L, C5_, l, h)
+    _lane_sincos(L, O_Y0, nl)
+    for l in range(nl):
+        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
+        _put6(L, O_KS4, l, f0, f1, f2, f3, f4, f5)
+
+
+@njit(**_JIT)
+def _ts_stage5(L, nl, quant, cont):
+    for l in range(nl):
+        h = L[O_H + l]
+        L[O_Y0 + l] = _arg5(L, C0, l, h)
+        L[O_Y1 + l] = _arg5(L, C1_, l, h)
+        L[O_Y3 + l] = _arg5(L, C3_, l, h)
+        L[O_Y4 + l] = _arg5(L, C4_, l, h)
+        L[O_Y5 + l] = _arg5(L, C5_, l, h)
+    _lane_sincos(L, O_Y0, nl)
+    for l in range(nl):
+        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
+        _put6(L, O_KS5, l, f0, f1, f2, f3, f4, f5)
+
+
+@njit(**_JIT)
+def _ts_stage6(L, nl, quant, cont):
+    for l in range(nl):
+        h = L[O_H + l]
+        L[O_Y0 + l] = _arg6(L, C0, l, h)
+        L[O_Y1 + l] = _arg6(L, C1_, l, h)
+        L[O_Y3 + l] = _arg6(L, C3_, l, h)
+        L[O_Y4 + l] = _arg6(L, C4_, l, h)
+        L[O_Y5 + l] = _arg6(L, C5_, l, h)
+    _lane_sincos(L, O_Y0, nl)
+    for l in range(nl):
+        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
+        _put6(L, O_KS6, l, f0, f1, f2, f3, f4, f5)
+
+
+@njit(**_JIT)
+def _ts_stage7(
+    L,
+    nl,
+    quant,
+    cont,
+    rtol,
+    atol,
+    conv_tol,
+    conv_tol_dp,
+    fall,
+    check_floor,
+    half_len,
+    mu_b,
+    mu_f,
+    big,
+):
+    """The new state z, f(z) (stage 7, FSAL), the checks at z and the scaled error."""
+    for l in range(nl):
+        h = L[O_H + l]
+        L[O_Z0 + l] = _arg7(L, C0, l, h)
+        L[O_Z0 + C1_ + l] = _arg7(L, C1_, l, h)
+        L[O_Z0 + C2_ + l] = _arg7(L, C2_, l, h)
+        L[O_Z0 + C3_ + l] = _arg7(L, C3_, l, h)
+        L[O_Z0 + C4_ + l] = _arg7(L, C4_, l, h)
+        L[O_Z0 + C5_ + l] = _arg7(L, C5_, l, h)
+    _lane_sincos(L, O_Z0, nl)
+    for l in range(nl):
+        h = L[O_H + l]
+        z0 = L[O_Z0 + l]
+        z1 = L[O_Z0 + C1_ + l]
+        z2 = L[O_Z0 + C2_ + l]
+        z3 = L[O_Z0 + C3_ + l]
+        z4 = L[O_Z0 + C4_ + l]
+        z5 = L[O_Z0 + C5_ + l]
+        u = _lane_voltage(L, l, z0, z1, z3, z4, z5, quant) if cont else L[O_U + l]
+        a, b, p = _lane_accelerations(L, l, z1, z3, z4, z5, u)
+        _put6(L, O_KS7, l, z3, z4, z5, a, b, p)
+        sa = L[O_SA + l]
+        ca = L[O_CA + l]
+        R = L[O_R + l]
+        nb, tb, nf, tf = forces(
+            z1, z3, z4, a, b, sa, ca, R, L[O_ZC + l], L[O_MM + l], L[O_M0 + l], L[O_G + l]
+        )
+        L[O_U1 + l] = u
+        L[O_NB1 + l] = nb
+        L[O_TB1 + l] = tb
+        L[O_NF1 + l] = nf
+        L[O_TF1 + l] = tf
+        s = z0 + z1 + z2 + z3 + z4 + z5 + a + b + p
+        L[O_CODE1 + l] = event_code(
+            z0, z1, z3, z4, z5, s, sa, ca, nb, tb, nf, tf, R, check_floor, half_len, fall, mu_b,
+            mu_f, big,
+        )
+        in_ball = (
+            (abs(z0) <= conv_tol)
+            & (abs(z1) <= conv_tol)
+            & (abs(z3) <= conv_tol)
+            & (abs(z4) <= conv_tol)
+            & (abs(z5) <= conv_tol_dp)
+        )
+        L[O_INB1 + l] = 1.0 if in_ball else 0.0
+        acc = _err_term(L, C0, l, h, z0, rtol, atol)
+        acc += _err_term(L, C1_, l, h, z1, rtol, atol)
+        acc += _err_term(L, C2_, l, h, z2, rtol, atol)
+        acc += _err_term(L, C3_, l, h, z3, rtol, atol)
+        acc += _err_term(L, C4_, l, h, z4, rtol, atol)
+        acc += _err_term(L, C5_, l, h, z5, rtol, atol)
+        L[O_ERR + l] = math.sqrt(acc / 6.0)
+
+
+@njit(**_JIT)
+def _ts_prepare(L, nl):
+    """Each lane's step: its proposal, or what is left to the next boundary if that is
+    within :data:`REACH_STRETCH` of it."""
+    for l in range(nl):
+        t = L[O_T + l]
+        hp = L[O_HP + l]
+        tseg = L[O_TSEG + l]
+        reach = t + REACH_STRETCH * hp >= tseg
+        L[O_H + l] = tseg - t if reach else hp
+        L[O_REACH + l] = 1.0 if reach else 0.0
+
+
+@njit(**_JIT)
+def _dense(L, l, th, h):
+    """The state at theta in [0, 1] of the current step (Tsit5's interpolant; z at 1)."""
+    if th >= 1.0:
+        return (
+            L[O_Z0 + l],
+            L[O_Z0 + C1_ + l],
+            L[O_Z0 + C2_ + l],
+            L[O_Z0 + C3_ + l],
+            L[O_Z0 + C4_ + l],
+            L[O_Z0 + C5_ + l],
+        )
+    w1, w2, w3, w4, w5, w6, w7 = _ts_weights(th)
+    out0 = L[O_X0 + l] + h * (
+        w1 * L[O_KS1 + l]
+        + w2 * L[O_KS2 + l]
+        + w3 * L[O_KS3 + l]
+        + w4 * L[O_KS4 + l]
+        + w5 * L[O_KS5 + l]
+        + w6 * L[O_KS6 + l]
+        + w7 * L[O_KS7 + l]
+    )
+    out1 = _dense_c(L, C1_, l, h, w1, w2, w3, w4, w5, w6, w7)
+    out2 = _dense_c(L, C2_, l, h, w1, w2, w3, w4, w5, w6, w7)
+    out3 = _dense_c(L, C3_, l, h, w1, w2, w3, w4, w5, w6, w7)
+    out4 = _dense_c(L, C4_, l, h, w1, w2, w3, w4, w5, w6, w7)
+    out5 = _dense_c(L, C5_, l, h, w1, w2, w3, w4, w5, w6, w7)
+    return out0, out1, out2, out3, out4, out5
+
+
+@njit(**_JIT)
+def _dense_c(L, c, l, h, w1, w2, w3, w4, w5, w6, w7):
+    return L[O_X0 + c + l] + h * (
+        w1 * L[O_KS1 + c + l]
+        + w2 * L[O_KS2 + c + l]
+        + w3 * L[O_KS3 + c + l]
+        + w4 * L[O_KS4 + c + l]
+        + w5 * L[O_KS5 + c + l]
+        + w6 * L[O_KS6 + c + l]
+        + w7 * L[O_KS7 + c + l]
+    )
+
+
+@njit(**_JIT)
+def _point(L, l, y0, y1, y2, y3, y4, y5, quant, cont, fopt):
+    """Voltage, accelerations, contact forces and outcome check at a state of lane ``l``.
+
+    The scalar twin of a stage of the lane loops (same operations, so the same numbers).
+    """
+    sa, ca = sincos(y0)
+    u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
+    a, b, p = accelerations_sc(
+        sa,
+        ca,
+        y1,
+        y3,
+        y4,
+        y5,
+        u,
+        L[O_B + l],
+        L[O_C + l],
+        L[O_D + l],
+        L[O_E + l],
+        L[O_K + l],
+        L[O_GR + l],
+        L[O_C1 + l],
+        L[O_C2 + l],
+        L[O_S1 + l],
+        L[O_S2 + l],
+        L[O_IPP + l],
+        L[O_AAP + l],
+    )
+    R = L[O_R + l]
+    nb, tb, nf, tf = forces(
+        y1, y3, y4, a, b, sa, ca, R, L[O_ZC + l], L[O_MM + l], L[O_M0 + l], L[O_G + l]
+    )
+    half_len = fopt[F_HALF_LENGTH]
+    s = y0 + y1 + y2 + y3 + y4 + y5 + a + b + p
+    code = event_code(
+        y0,
+        y1,
+        y3,
+        y4,
+        y5,
+        s,
+        sa,
+        ca,
+        nb,
+        tb,
+        nf,
+        tf,
+        R,
+        math.isfinite(half_len),
+        half_len,
+        fopt[F_FALL_ANGLE],
+        fopt[F_MU_BOARD],
+        fopt[F_MU_FLOOR],
+        fopt[F_DIVERGE],
+    )
+    return u, a, b, p, nb, tb, nf, tf, code
+
+
+@njit(**_JIT)
+def _in_ball(y0, y1, y3, y4, y5, fopt):
+    tol = fopt[F_CONV_TOL]
+    return (
+        (abs(y0) <= tol)
+        & (abs(y1) <= tol)
+        & (abs(y3) <= tol)
+        & (abs(y4) <= tol)
+        & (abs(y5) <= fopt[F_CONV_TOL_PHI_DOT])
+    )
+
+
+@njit(**_JIT)
+def _locate_event(L, l, h, quant, cont, fopt):
+    """Earliest theta (to rtol of the step) at which the interpolant has an outcome, by
+    bisection between the step's start (none) and its end (one)."""
+    lo = 0.0
+    hi = 1.0
+    tol = fopt[F_RTOL]
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        y0, y1, y2, y3, y4, y5 = _dense(L, l, mid, h)
+        code = _point(L, l, y0, y1, y2, y3, y4, y5, quant, cont, fopt)[8]
+        if code != float(TIMEOUT):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+@njit(**_JIT)
+def _locate_ball(L, l, h, fopt, entering):
+    """Theta (to rtol of the step) at which the interpolant enters (``entering``) or
+    leaves the convergence ball, by bisection."""
+    lo = 0.0
+    hi = 1.0
+    tol = fopt[F_RTOL]
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        y0, y1, _, y3, y4, y5 = _dense(L, l, mid, h)
+        if _in_ball(y0, y1, y3, y4, y5, fopt) == entering:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+@njit(**_JIT)
+def _set_point(L, l, th, h, quant, cont, fopt):
+    """Make the state at theta of the current step the lane's current point (rows X, U
+    and the forces), e.g. where the trajectory stops."""
+    if th >= 1.0:
+        for c in range(6):
+            L[O_X0 + c * LANES + l] = L[O_Z0 + c * LANES + l]
+        L[O_U + l] = L[O_U1 + l]
+        L[O_NB + l] = L[O_NB1 + l]
+        L[O_TB + l] = L[O_TB1 + l]
+        L[O_NF + l] = L[O_NF1 + l]
+        L[O_TF + l] = L[O_TF1 + l]
+        return L[O_CODE1 + l]
+    y0, y1, y2, y3, y4, y5 = _dense(L, l, th, h)
+    u, _, _, _, nb, tb, nf, tf, code = _point(L, l, y0, y1, y2, y3, y4, y5, quant, cont, fopt)
+    L[O_X0 + l] = y0
+    L[O_X1 + l] = y1
+    L[O_X2 + l] = y2
+    L[O_X3 + l] = y3
+    L[O_X4 + l] = y4
+    L[O_X5 + l] = y5
+    L[O_U + l] = u
+    L[O_NB + l] = nb
+    L[O_TB + l] = tb
+    L[O_NF + l] = nf
+    L[O_TF + l] = tf
+    return code
+
+
+@njit(**_JIT)
+def _write_record(rec, i, j, t, y0, y1, y2, y3, y4, y5, u, nb, tb, nf, tf):
+    rec[i, j, 0] = t
+    rec[i, j, 1] = y0
+    rec[i, j, 2] = y1
+    rec[i, j, 3] = y2
+    rec[i, j, 4] = y3
+    rec[i, j, 5] = y4
+    rec[i, j, 6] = y5
+    rec[i, j, 7] = u
+    rec[i, j, 8] = nb
+    rec[i, j, 9] = tb
+    rec[i, j, 10] = nf
+    rec[i, j, 11] = tf
+
+
+@njit(**_JIT)
+def _records_in_step(L, J, l, i, t0, h, t_lim, bound, rec, quant, cont, fopt, iopt):
+    """Records at the grid times in (t0, t_lim] of the current step (those before grid
+    index ``bound`` when that is >= 0), from the interpolant."""
+    se = iopt[I_SAVE_EVERY]
+    n_save = iopt[I_N_SAVE]
+    dt = fopt[F_DT]
+    while J[J_JSAVE, l] < n_save:
+        j = J[J_JSAVE, l]
+        g = j * se
+        tj = g * dt
+        if (bound >= 0 and g >= bound) or tj > t_lim:
+            break
+        th = (tj - t0) / h
+        y0, y1, y2, y3, y4, y5 = _dense(L, l, th, h)
+        u, _, _, _, nb, tb, nf, tf, _ = _point(L, l, y0, y1, y2, y3, y4, y5, quant, cont, fopt)
+        _write_record(rec, i, j, tj, y0, y1, y2, y3, y4, y5, u, nb, tb, nf, tf)
+        J[J_JSAVE, l] = j + 1
+
+
+@njit(**_JIT)
+def _ts_store(L, J, l, i, X, U, step, inside, t_enter, hcar, lcar, nsteps, dt):
+    """Hand back the carried state of lane ``l``, with its step proposal and counts."""
+    for col in range(6):
+        X[i, col] = L[O_X0 + col * LANES + l]
+    U[i] = L[O_U + l]
+    s = J[J_STEP, l]
+    step[i] = s if s >= 0 else int(L[O_T + l] / dt)
+    inside[i] = L[O_INSIDE + l]
+    t_enter[i] = L[O_TENTER + l]
+    hcar[i] = L[O_HP + l]
+    lcar[i] = L[O_LEP + l]
+    nsteps[i, 0] = J[J_NACC, l]
+    nsteps[i, 1] = J[J_NREJ, l]
+
+
+@njit(**_JIT)
+def _ts_free(L, J, l):
+    J[J_TRAJ, l] = -1
+    # an idle lane steps x = 0 by h = 0: finite, and nothing is read from it
+    for row in range(L_X0, L_S5X + 1):
+        L[row * LANES + l] = 0.0
+    for row in range(N_ROWS, N_AROWS):
+        L[row * LANES + l] = 0.0
+    L[O_T + l] = 0.0
+
+
+@njit(**_JIT)
+def _ts_stop(
+    L, J, l, code, t_ev, X, U, step, inside, t_enter, hcar, lcar, nsteps, outcome, t_event, F_out,
+    rec, fopt, iopt,
+):
+    """End the trajectory of lane ``l`` at its current point with ``code`` at ``t_ev``."""
+    i = J[J_TRAJ, l]
+    _ts_store(L, J, l, i, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt[F_DT])
+    outcome[i] = code
+    t_event[i] = t_ev
+    F_out[i, 0] = L[O_NB + l]
+    F_out[i, 1] = L[O_TB + l]
+    F_out[i, 2] = L[O_NF + l]
+    F_out[i, 3] = L[O_TF + l]
+    if iopt[I_SAVE_EVERY] > 0:
+        for j in range(J[J_JSAVE, l], iopt[I_N_SAVE]):
+            for col in range(N_REC):
+                rec[i, j, col] = np.nan
+    _ts_free(L, J, l)
+
+
+@njit(**_JIT)
+def _initial_step(L, l, quant, cont, fopt):
+    """First step of a trajectory: Hairer, Norsett and Wanner's estimate (as scipy's
+    ``select_initial_step`` and diffrax), from f at the start (rows KS1)."""
+    rtol = fopt[F_RTOL]
+    atol = fopt[F_ATOL]
+    d0 = 0.0
+    d1 = 0.0
+    for c in range(6):
+        x = L[O_X0 + c * LANES + l]
+        sc = atol + rtol * abs(x)
+        d0 += (x / sc) ** 2
+        d1 += (L[O_KS1 + c * LANES + l] / sc) ** 2
+    d0 = math.sqrt(d0 / 6.0)
+    d1 = math.sqrt(d1 / 6.0)
+    h0 = 1e-6 if (d0 < 1e-5) | (d1 < 1e-5) else 0.01 * d0 / d1
+    y = np.empty(6)
+    for c in range(6):
+        y[c] = L[O_X0 + c * LANES + l] + h0 * L[O_KS1 + c * LANES + l]
+    _, a, b, p, _, _, _, _, _ = _point(L, l, y[0], y[1], y[2], y[3], y[4], y[5], quant, cont, fopt)
+    f1 = (y[3], y[4], y[5], a, b, p)
+    d2 = 0.0
+    for c in range(6):
+        sc = atol + rtol * abs(L[O_X0 + c * LANES + l])
+        d2 += ((f1[c] - L[O_KS1 + c * LANES + l]) / sc) ** 2
+    d2 = math.sqrt(d2 / 6.0) / h0
+    dmax = max(d1, d2)
+    h1 = max(1e-6, h0 * 1e-3) if dmax <= 1e-15 else (0.01 / dmax) ** 0.2
+    return min(100.0 * h0, h1)
+
+
+@njit(**_JIT)
+def _at_grid(
+    L, J, l, arrived, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
+    t_event, F_out, rec, ubuf,
+):
+    """A lane at grid index J_STEP: just loaded (``arrived`` False) or reached by a step.
+
+    In order: pause (unchecked, as the RK4 path), control sample, the check of the point
+    with the voltage now held (re-evaluated after a load or a sample), its record, the end,
+    and the next boundary.  Returns False if the lane was freed.
+    """
+    i = J[J_TRAJ, l]
+    s = J[J_STEP, l]
+    dt = fopt[F_DT]
+    quant = fopt[F_QUANT]
+    mode = iopt[I_MODE]
+    cont = mode == MODE_CONTINUOUS
+    n_end = iopt[I_N_END]
+    pause_at = iopt[I_PAUSE_AT]
+    can_pause = pause_at <= n_end
+    ce = iopt[I_CTRL_EVERY]
+    if arrived and can_pause and s == pause_at:
+        _ts_store(L, J, l, i, X, U, step, inside, t_enter, hcar, lcar, nsteps, dt)
+        _ts_free(L, J, l)
+        return False
+    fresh = not arrived
+    if mode == MODE_SAMPLED and s == J[J_NSAMP, l] * ce:
+        delay = iopt[I_DELAY]
+        nbuf = delay + 1
+        ns = J[J_NSAMP, l]
+        ubuf[i, ns % nbuf] = _lane_voltage(
+            L, l, L[O_X0 + l], L[O_X1 + l], L[O_X3 + l], L[O_X4 + l], L[O_X5 + l], quant
+        )
+        if ns >= delay:
+            L[O_U + l] = ubuf[i, (ns - delay) % nbuf]
+        J[J_NSAMP, l] = ns + 1
+        fresh = True
+    t = L[O_T + l]
+    if fresh:
+        y0 = L[O_X0 + l]
+        y1 = L[O_X1 + l]
+        y3 = L[O_X3 + l]
+        y4 = L[O_X4 + l]
+        y5 = L[O_X5 + l]
+        u, a, b, p, nb, tb, nf, tf, code = _point(
+            L, l, y0, y1, L[O_X2 + l], y3, y4, y5, quant, cont, fopt
+        )
+        _put6(L, O_KS1, l, y3, y4, y5, a, b, p)
+        L[O_U + l] = u
+        L[O_NB + l] = nb
+        L[O_TB + l] = tb
+        L[O_NF + l] = nf
+        L[O_TF + l] = tf
+        L[O_CODE + l] = code
+    se = iopt[I_SAVE_EVERY]
+    if se > 0:
+        j = J[J_JSAVE, l]
+        if j < iopt[I_N_SAVE] and j * se == s:
+            _write_record(
+                rec,
+                i,
+                j,
+                t,
+                L[O_X0 + l],
+                L[O_X1 + l],
+                L[O_X2 + l],
+                L[O_X3 + l],
+                L[O_X4 + l],
+                L[O_X5 + l],
+                L[O_U + l],
+                L[O_NB + l],
+                L[O_TB + l],
+                L[O_NF + l],
+                L[O_TF + l],
+            )
+            J[J_JSAVE, l] = j + 1
+    args = (X, U, step, inside, t_enter, hcar, lcar, nsteps, outcome, t_event, F_out, rec, fopt, iopt)
+    code = int(L[O_CODE + l])
+    if code != TIMEOUT:
+        _ts_stop(L, J, l, code, t, *args)
+        return False
+    if not arrived:
+        # the ball at a loaded point (a step's end updates it in the step)
+        if _in_ball(L[O_X0 + l], L[O_X1 + l], L[O_X3 + l], L[O_X4 + l], L[O_X5 + l], fopt):
+            if L[O_INSIDE + l] == 0.0:
+                L[O_INSIDE + l] = 1.0
+                L[O_TENTER + l] = t
+            if t >= L[O_TENTER + l] + fopt[F_HOLD_TIME]:
+                _ts_stop(L, J, l, CONVERGED, L[O_TENTER + l], *args)
+                return False
+        else:
+            L[O_INSIDE + l] = 0.0
+    if s == n_end:
+        _ts_stop(L, J, l, TIMEOUT, n_end * dt, *args)
+        return False
+    bound = n_end
+    if can_pause and pause_at > s:
+        bound = min(bound, pause_at)
+    if mode == MODE_SAMPLED:
+        bound = min(bound, J[J_NSAMP, l] * ce)
+    J[J_BOUND, l] = bound
+    J[J_STEP, l] = -1
+    L[O_TSEG + l] = bound * dt
+    if L[O_HP + l] <= 0.0:
+        L[O_HP + l] = _initial_step(L, l, quant, cont, fopt)
+    return True
+
+
+@njit(**_JIT)
+def _ts_after_step(
+    L, J, l, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome, t_event,
+    F_out, rec, ubuf,
+):
+    """Accept or reject the step of lane ``l``; locate an outcome, the entry into the
+    ball or convergence inside an accepted step; records; the next step.  Returns False
+    if the lane was freed."""
+    h = L[O_H + l]
+    err = L[O_ERR + l]
+    t0 = L[O_T + l]
+    quant = fopt[F_QUANT]
+    cont = iopt[I_MODE] == MODE_CONTINUOUS
+    args = (X, U, step, inside, t_enter, hcar, lcar, nsteps, outcome, t_event, F_out, rec, fopt, iopt)
+    if not (err <= 1.0):
+        J[J_NREJ, l] += 1
+        if err < math.inf:
+            fac = SAFETY * math.exp(-CTRL_B1 * math.log(err) + CTRL_B2 * L[O_LEP + l])
+            fac = min(SAFETY, max(FACTOR_MIN, fac))
+        else:  # inf or NaN: the step left the region where f is finite
+            fac = FACTOR_MIN
+        hn = h * fac
+        L[O_HP + l] = hn
+        if hn < HMIN_REL * max(1.0, t0):
+            _ts_stop(L, J, l, DIVERGED, t0, *args)
+            return False
+        return True
+    J[J_NACC, l] += 1
+    reach = L[O_REACH + l] != 0.0
+    t1 = L[O_TSEG + l] if reach else t0 + h
+    if err > 0.0:
+        le = math.log(err)
+        fac = SAFETY * math.exp(-CTRL_B1 * le + CTRL_B2 * L[O_LEP + l])
+        fac = min(FACTOR_MAX, max(1.0, fac))
+    else:
+        le = 0.0
+        fac = FACTOR_MAX
+    hn = h * fac
+    if reach:
+        hn = max(hn, L[O_HP + l])  # a step shortened to reach a boundary keeps its proposal
+    L[O_HP + l] = hn
+    L[O_LEP + l] = le
+    # an outcome inside the step
+    t_e = math.inf
+    if L[O_CODE1 + l] != float(TIMEOUT):
+        th_e = _locate_event(L, l, h, quant, cont, fopt)
+        t_e = t1 if th_e >= 1.0 else t0 + th_e * h
+    # the convergence ball: entry, exit, and the hold time completed inside the step
+    hold_t = fopt[F_HOLD_TIME]
+    in1 = L[O_INB1 + l] != 0.0
+    t_c = math.inf
+    if L[O_INSIDE + l] != 0.0:
+        t_x = math.inf if in1 else t0 + _locate_ball(L, l, h, fopt, False) * h
+        tc = L[O_TENTER + l] + hold_t
+        if tc <= t1 and tc <= t_x:
+            t_c = tc
+        elif not in1:
+            L[O_INSIDE + l] = 0.0
+    elif in1:
+        th_b = _locate_ball(L, l, h, fopt, True)
+        t_b = t1 if th_b >= 1.0 else t0 + th_b * h
+        if t_b < t_e:
+            L[O_INSIDE + l] = 1.0
+            L[O_TENTER + l] = t_b
+            if t_b + hold_t <= t1:
+                t_c = t_b + hold_t
+    save = iopt[I_SAVE_EVERY] > 0
+    if t_c < t_e:
+        if save:
+            _records_in_step(L, J, l, J[J_TRAJ, l], t0, h, t_c, -1, rec, quant, cont, fopt, iopt)
+        th = 1.0 if t_c >= t1 else max(0.0, (t_c - t0) / h)
+        _set_point(L, l, th, h, quant, cont, fopt)
+        _ts_stop(L, J, l, CONVERGED, L[O_TENTER + l], *args)
+        return False
+    if t_e < math.inf:
+        if save:
+            _records_in_step(L, J, l, J[J_TRAJ, l], t0, h, t_e, -1, rec, quant, cont, fopt, iopt)
+        th = 1.0 if t_e >= t1 else (t_e - t0) / h
+        code = int(_set_point(L, l, th, h, quant, cont, fopt))
+        _ts_stop(L, J, l, code, t_e, *args)
+        return False
+    if save:
+        bound = J[J_BOUND, l] if reach else -1
+        _records_in_step(L, J, l, J[J_TRAJ, l], t0, h, t1, bound, rec, quant, cont, fopt, iopt)
+    # accept: the new state becomes the current point; stage 7 is the next stage 1 (FSAL)
+    for c in range(6):
+        L[O_X0 + c * LANES + l] = L[O_Z0 + c * LANES + l]
+        L[O_KS1 + c * LANES + l] = L[O_KS7 + c * LANES + l]
+    L[O_U + l] = L[O_U1 + l]
+    L[O_NB + l] = L[O_NB1 + l]
+    L[O_TB + l] = L[O_TB1 + l]
+    L[O_NF + l] = L[O_NF1 + l]
+    L[O_TF + l] = L[O_TF1 + l]
+    L[O_CODE + l] = L[O_CODE1 + l]
+    L[O_T + l] = t1
+    if reach:
+        J[J_STEP, l] = J[J_BOUND, l]
+        return _at_grid(
+            L, J, l, True, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
+            t_event, F_out, rec, ubuf,
+        )
+    return True
+
+
+@njit(**_JIT)
+def _worker_ts(
+    w,
+    n_workers,
+    nl,
+    idx,
+    X,
+    P,
+    K,
+    bias,
+    scale,
+    U,
+    step,
+    inside,
+    t_enter,
+    hcar,
+    lcar,
+    nsteps,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
+):
+    """:func:`_worker` with error-controlled Tsit5 steps: trajectories idx[w],
+    idx[w + n_workers], ..., ``LANES`` at a time, each lane at its own time and step."""
+    n = idx.shape[0]
+    n_mine = (n - w + n_workers - 1) // n_workers
+    nl = min(nl, n_mine)
+    dt = fopt[F_DT]
+    conv_tol = fopt[F_CONV_TOL]
+    conv_tol_dp = fopt[F_CONV_TOL_PHI_DOT]
+    fall = fopt[F_FALL_ANGLE]
+    half_len = fopt[F_HALF_LENGTH]
+    mu_b = fopt[F_MU_BOARD]
+    mu_f = fopt[F_MU_FLOOR]
+    big = fopt[F_DIVERGE]
+    quant = fopt[F_QUANT]
+    rtol = fopt[F_RTOL]
+    atol = fopt[F_ATOL]
+    cont = iopt[I_MODE] == MODE_CONTINUOUS
+    check_floor = math.isfinite(half_len)
+    L = np.zeros(N_AROWS * LANES)
+    J = np.full((N_JROWS_A, LANES), -1, dtype=np.int64)
+    n_next = 0
+    n_active = 0
+    while True:
+        # (re)fill free lanes; a trajectory that ends at its first point frees its lane
+        # again at once
+        if n_active < nl and n_next < n_mine:
+            for l in range(nl):
+                while J[J_TRAJ, l] < 0 and n_next < n_mine:
+                    i = idx[w + n_next * n_workers]
+                    n_next += 1
+                    _load_lane(L, J, l, i, X, P, K, bias, scale, U, step, inside, t_enter, dt, iopt)
+                    L[O_HP + l] = hcar[i]
+                    L[O_LEP + l] = lcar[i]
+                    J[J_NACC, l] = nsteps[i, 0]
+                    J[J_NREJ, l] = nsteps[i, 1]
+                    if _at_grid(
+                        L, J, l, False, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt,
+                        iopt, outcome, t_event, F_out, rec, ubuf,
+                    ):
+                        n_active += 1
+        if n_active == 0:
+            break
+        _ts_prepare(L, nl)
+        _ts_stage2(L, nl, quant, cont)
+        _ts_stage3(L, nl, quant, cont)
+        _ts_stage4(L, nl, quant, cont)
+        _ts_stage5(L, nl, quant, cont)
+        _ts_stage6(L, nl, quant, cont)
+        _ts_stage7(
+            L, nl, quant, cont, rtol, atol, conv_tol, conv_tol_dp, fall, check_floor, half_len,
+            mu_b, mu_f, big,
+        )
+        for l in range(nl):
+            if J[J_TRAJ, l] >= 0 and not _ts_after_step(
+                L, J, l, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
+                t_event, F_out, rec, ubuf,
+            ):
+                n_active -= 1
+
+
+@njit(parallel=True, **_JIT)
+def run_workers_ts(
+    n_workers, nl, idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt,
+    iopt, outcome, t_event, F_out, rec, ubuf,
+):
+    """The parallel part of :func:`run_ts`: one :func:`_worker_ts` per thread."""
+    for w in prange(n_workers):
+        _worker_ts(
+            w, n_workers, nl, idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar,
+            nsteps, fopt, iopt, outcome, t_event, F_out, rec, ubuf,
+        )
+
+
+@njit(**_JIT)
+def run_serial_ts(
+    nl, idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt,
+    outcome, t_event, F_out, rec, ubuf,
+):
+    """:func:`run_ts` on the calling thread."""
+    _worker_ts(
+        0, 1, nl, idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt,
+        iopt, outcome, t_event, F_out, rec, ubuf,
+    )
+
+
+def run_ts(
+    idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
+    t_event, F_out, rec, ubuf,
+):
+    """:func:`run` with error-controlled Tsit5 steps (tolerances ``fopt[F_RTOL]``,
+    ``fopt[F_ATOL]``).
+
+    The extra carried arrays are per trajectory: ``hcar`` the next step's proposal (0:
+    choose the first step), ``lcar`` the log of the last accepted step's scaled error,
+    ``nsteps`` (N, 2) accepted and rejected steps.  ``step`` holds the grid index
+    (multiples of ``fopt[F_DT]``) where a trajectory paused; control samples, pauses
+    and the end are grid points every step lands on, records are interpolated at grid
+    points, and outcomes, the entry into the convergence ball and convergence are
+    located inside the step by bisection on Tsit5's interpolant, to ``rtol`` of the step.
+    """
+    n = idx.shape[0]
+    a = (X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt)
+    if n < SERIAL_BELOW:
+        run_serial_ts(LANES, idx, *a, outcome, t_event, F_out, rec, ubuf)
+        return
+    n_workers = min(numba.get_num_threads(), n)
+    run_workers_ts(n_workers, LANES, idx, *a, outcome, t_event, F_out, rec, ubuf)

@@ -100,6 +100,10 @@ class Carry:
     outcome, t_event, forces
         Written when a trajectory ends: its :class:`~.results.Outcome` code (-1 while
         running), the time and the contact forces at its last check.
+    h, log_err, steps
+        Error-controlled steps only (``method="tsit5"``): the next step's proposal (0:
+        not chosen yet), the log of the last accepted step's scaled error (the step
+        controller's memory) and the accepted and rejected steps so far, (N, 2).
     """
 
     X: NDArray[np.float64]
@@ -110,6 +114,9 @@ class Carry:
     outcome: NDArray[np.int8]
     t_event: NDArray[np.float64]
     forces: NDArray[np.float64]
+    h: NDArray[np.float64] | None = None
+    log_err: NDArray[np.float64] | None = None
+    steps: NDArray[np.int64] | None = None
 
     @classmethod
     def start(cls, X0: NDArray[np.float64], u: ArrayLike | None = None) -> Carry:
@@ -124,6 +131,15 @@ class Carry:
             t_event=np.zeros(n),
             forces=np.zeros((n, 4)),
         )
+
+    def adaptive_state(self) -> tuple[NDArray, NDArray, NDArray]:
+        """``h``, ``log_err``, ``steps``, made on first use (error-controlled steps)."""
+        if self.h is None or self.log_err is None or self.steps is None:
+            n = self.X.shape[0]
+            self.h = np.zeros(n)
+            self.log_err = np.zeros(n)
+            self.steps = np.zeros((n, 2), dtype=np.int64)
+        return self.h, self.log_err, self.steps
 
 
 def advance(
@@ -185,6 +201,9 @@ def advance(
     fopt[kn.F_DIVERGE] = limits.diverge_limit
     fopt[kn.F_QUANT] = sampling.quantization
     fopt[kn.F_HOLD] = np.inf if conv is None else float(round(conv.hold_time / sampling.dt))
+    fopt[kn.F_RTOL] = sampling.rtol if sampling.adaptive else 0.0
+    fopt[kn.F_ATOL] = sampling.atol if sampling.adaptive else 0.0
+    fopt[kn.F_HOLD_TIME] = np.inf if conv is None else conv.hold_time
     iopt = np.empty(kn.N_IOPT, dtype=np.int64)
     iopt[kn.I_MODE] = mode
     iopt[kn.I_N_END] = n_end
@@ -194,13 +213,26 @@ def advance(
     iopt[kn.I_SAVE_EVERY] = save_every if records is not None else 0
     iopt[kn.I_N_SAVE] = records.shape[1] if records is not None else 0
     zeros = np.zeros((n, 5))
+    gains = zeros if gains is None else gains
+    bias = zeros if bias is None else bias
+    scale = zeros + 1.0 if scale is None else scale
+    rec = np.empty((1, 1, kn.N_REC)) if records is None else records
+    ubuf = np.zeros((n, 1)) if ubuf is None else ubuf
+    if sampling.adaptive:
+        h, log_err, steps = carry.adaptive_state()
+        kn.run_ts(
+            idx, carry.X, P, gains, bias, scale, carry.u, carry.step, carry.inside,
+            carry.t_enter, h, log_err, steps, fopt, iopt, carry.outcome, carry.t_event,
+            carry.forces, rec, ubuf,
+        )  # fmt: skip
+        return
     kn.run(
         idx,
         carry.X,
         P,
-        zeros if gains is None else gains,
-        zeros if bias is None else bias,
-        zeros + 1.0 if scale is None else scale,
+        gains,
+        bias,
+        scale,
         carry.u,
         carry.step,
         carry.inside,
@@ -210,8 +242,8 @@ def advance(
         carry.outcome,
         carry.t_event,
         carry.forces,
-        np.empty((1, 1, kn.N_REC)) if records is None else records,
-        np.zeros((n, 1)) if ubuf is None else ubuf,
+        rec,
+        ubuf,
     )
 
 

@@ -1,8 +1,9 @@
 """Options of a closed-loop run, in three frozen groups validated once.
 
-* :class:`Sampling` - how the controller sees and drives the robot: RK4 step ``dt``,
-  control ``rate`` (zero-order hold; None: continuous), ``delay`` in samples and the
-  voltage ``quantization``;
+* :class:`Sampling` - how the controller sees and drives the robot: the time grid ``dt``
+  (the RK4 step, or the grid of samples and records of error-controlled ``tsit5``
+  steps with tolerances ``rtol``, ``atol``), control ``rate`` (zero-order hold; None:
+  continuous), ``delay`` in samples and the voltage ``quantization``;
 * :class:`Limits` - when the model (1.6) stops describing the robot: the board's
   half-length (floor, rolled off), the friction coefficients (slip), the fall angle and
   the divergence limit;
@@ -26,10 +27,15 @@ import numpy as np
 from ..errors import ParameterError
 
 __all__ = [
+    "ATOL_RANGE",
+    "DEFAULT_ATOL",
     "DEFAULT_BOARD_HALF_LENGTH",
     "DEFAULT_MU",
+    "DEFAULT_RTOL",
     "MAX_RECORD_BYTES",
     "MAX_STEPS",
+    "METHODS",
+    "RTOL_RANGE",
     "Convergence",
     "Limits",
     "RunPlan",
@@ -49,6 +55,18 @@ DEFAULT_MU = 0.8
 MAX_STEPS = 1_000_000_000
 #: Most memory the records (and the delay buffer) of one run may take, bytes.
 MAX_RECORD_BYTES = 4 * 2**30
+#: Integrators of the stepping core: fixed-step classical Runge-Kutta ``"rk4"`` (step
+#: ``dt``) and ``"tsit5"``, Tsitouras' 5(4) pair with error-controlled steps.
+METHODS: tuple[str, ...] = ("rk4", "tsit5")
+#: Default tolerances of ``"tsit5"``: each step's error estimate is kept below
+#: ``atol + rtol |x|`` per state component (RMS norm), as in scipy and diffrax.
+DEFAULT_RTOL = 1e-6
+DEFAULT_ATOL = 1e-9
+#: Accepted ranges of ``rtol`` and ``atol``: below the lower ends rounding error
+#: dominates the estimate (scipy warns below 100 machine epsilons); above the upper ends
+#: the steps are too coarse to resolve the convergence ball (1e-3 rad by default).
+RTOL_RANGE = (1e-13, 1e-2)
+ATOL_RANGE = (1e-15, 1e-3)
 #: Doubles per record row: len(equilibrist.sim.results.RECORD_COLUMNS) (t, the state,
 #: u and four contact forces; the results module checks it).
 RECORD_WIDTH = 12
@@ -86,16 +104,26 @@ class Sampling:
     Attributes
     ----------
     dt
-        RK4 step, s.
+        RK4 step, s; with ``method="tsit5"`` the time grid of the control samples, the
+        records and the duration (the integrator chooses its own steps between them).
     rate
         Control rate, Hz: sampled-data control with zero-order hold, ``1/(rate dt)`` a
         whole number.  None: continuous control (the engine's law re-evaluated at every
-        RK4 stage).
+        Runge-Kutta stage).
     delay
         Whole control samples between a measurement and its voltage (sampled control
         only); the motor is off (u = 0) until the first delayed sample arrives.
     quantization
-        Voltage resolution, V (0: none); applied after the saturation (4.5).
+        Voltage resolution, V (0: none); applied after the saturation (4.5).  Under
+        continuous control it makes the law discontinuous, which error-controlled steps
+        cannot integrate efficiently: ``tsit5`` then needs a ``rate``.
+    method
+        ``"rk4"`` (fixed step ``dt``, the default) or ``"tsit5"`` (error-controlled
+        steps, :data:`METHODS`).
+    rtol, atol
+        Relative and absolute tolerances of ``tsit5`` (defaults :data:`DEFAULT_RTOL`,
+        :data:`DEFAULT_ATOL`; ranges :data:`RTOL_RANGE`, :data:`ATOL_RANGE`); None with
+        ``rk4``, whose accuracy is set by ``dt``.
 
     Raises
     ------
@@ -107,6 +135,9 @@ class Sampling:
     rate: float | None = None
     delay: int = 0
     quantization: float = 0.0
+    method: str = "rk4"
+    rtol: float | None = None
+    atol: float | None = None
     spelling: InitVar[Mapping[str, str] | None] = None
 
     def __post_init__(self, spelling: Mapping[str, str] | None) -> None:
@@ -140,10 +171,46 @@ class Sampling:
         object.__setattr__(self, "dt", float(dt))
         object.__setattr__(self, "delay", int(self.delay))
         object.__setattr__(self, "quantization", float(q))
+        self._check_method(say)
+
+    def _check_method(self, say: _Speller) -> None:
+        method = self.method
+        say.require("method", method, method in METHODS, f"one of {', '.join(METHODS)}")
+        if method == "rk4":
+            for name in ("rtol", "atol"):
+                value = getattr(self, name)
+                say.require(
+                    name,
+                    value,
+                    value is None,
+                    f"None with {say('method')} = 'rk4' (tolerances belong to 'tsit5'; "
+                    f"the accuracy of rk4 is set by {say('dt')})",
+                )
+            return
+        for name, default, (lo, hi) in (
+            ("rtol", DEFAULT_RTOL, RTOL_RANGE),
+            ("atol", DEFAULT_ATOL, ATOL_RANGE),
+        ):
+            value = default if getattr(self, name) is None else getattr(self, name)
+            ok = _is_real(value) and lo <= value <= hi
+            say.require(name, value, ok, f"in [{lo:g}, {hi:g}]")
+            object.__setattr__(self, name, float(value))
+        say.require(
+            "quantization",
+            self.quantization,
+            self.quantization == 0.0 or self.rate is not None,
+            f"0 with {say('method')} = 'tsit5' under continuous control (a quantized "
+            f"law is discontinuous in the state; give {say('rate')} or use rk4)",
+        )
+
+    @property
+    def adaptive(self) -> bool:
+        """True for error-controlled steps (``method="tsit5"``)."""
+        return self.method == "tsit5"
 
     @property
     def ctrl_every(self) -> int:
-        """RK4 steps per control sample (0: continuous control)."""
+        """Grid steps ``dt`` per control sample (0: continuous control)."""
         return 0 if self.rate is None else round(1.0 / (self.rate * self.dt))
 
     @property
