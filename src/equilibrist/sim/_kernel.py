@@ -1208,8 +1208,14 @@ HMIN_REL = 1e-12
     A_Z3,
     A_Z4,
     A_Z5,
-) = range(N_ROWS, N_ROWS + 19)
-A_KS1 = N_ROWS + 19  # stage j, component c: row A_KS1 + 6 (j - 1) + c
+    A_FAC,
+    A_LE,
+    A_SPECIAL,
+    A_TREC,
+    A_NACC,
+    A_NREJ,
+) = range(N_ROWS, N_ROWS + 25)
+A_KS1 = N_ROWS + 25  # stage j, component c: row A_KS1 + 6 (j - 1) + c
 N_AROWS = A_KS1 + 42
 O_H = A_H * LANES
 O_HP = A_HP * LANES
@@ -1225,6 +1231,12 @@ O_TB1 = A_TB1 * LANES
 O_NF1 = A_NF1 * LANES
 O_TF1 = A_TF1 * LANES
 O_Z0 = A_Z0 * LANES
+O_FAC = A_FAC * LANES
+O_LE = A_LE * LANES
+O_SPECIAL = A_SPECIAL * LANES
+O_TREC = A_TREC * LANES
+O_NACC = A_NACC * LANES
+O_NREJ = A_NREJ * LANES
 O_KS1 = A_KS1 * LANES
 O_KS2 = O_KS1 + 6 * LANES
 O_KS3 = O_KS2 + 6 * LANES
@@ -1235,10 +1247,10 @@ O_KS7 = O_KS6 + 6 * LANES
 # offsets of the state components 0..5 within a block of 6 rows
 C0, C1_, C2_, C3_, C4_, C5_ = (0, LANES, 2 * LANES, 3 * LANES, 4 * LANES, 5 * LANES)
 
-# Integer rows of the adaptive worker, after the RK4 ones: the grid index of the next
-# boundary, accepted and rejected steps.
-J_BOUND, J_NACC, J_NREJ = range(N_JROWS, N_JROWS + 3)
-N_JROWS_A = N_JROWS + 3
+# Integer row of the adaptive worker, after the RK4 ones: the grid index of the next
+# boundary.
+J_BOUND = N_JROWS
+N_JROWS_A = N_JROWS + 1
 
 
 @njit(**_JIT)
@@ -1328,19 +1340,6 @@ def _err_term(L, c, l, h, z, rtol, atol):
 
 
 @njit(**_JIT)
-def _lane_f(L, l, quant, cont):
-    """f at the stage argument of lane ``l`` (rows Y; sin/cos of Y0 in rows SA, CA)."""
-    y0 = L[O_Y0 + l]
-    y1 = L[O_Y1 + l]
-    y3 = L[O_Y3 + l]
-    y4 = L[O_Y4 + l]
-    y5 = L[O_Y5 + l]
-    u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
-    a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
-    return y3, y4, y5, a, b, p
-
-
-@njit(**_JIT)
 def _put6(L, off, l, f0, f1, f2, f3, f4, f5):
     L[off + l] = f0
     L[off + C1_ + l] = f1
@@ -1361,8 +1360,16 @@ def _ts_stage2(L, nl, quant, cont):
         L[O_Y5 + l] = _arg2(L, C5_, l, h)
     _lane_sincos(L, O_Y0, nl)
     for l in range(nl):
-        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
-        _put6(L, O_KS2, l, f0, f1, f2, f3, f4, f5)
+        # written out, not a helper returning the six values: such a helper keeps LLVM
+        # from vectorizing the loop (6x slower, measured)
+        y0 = L[O_Y0 + l]
+        y1 = L[O_Y1 + l]
+        y3 = L[O_Y3 + l]
+        y4 = L[O_Y4 + l]
+        y5 = L[O_Y5 + l]
+        u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
+        a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
+        _put6(L, O_KS2, l, y3, y4, y5, a, b, p)
 
 
 @njit(**_JIT)
@@ -1376,8 +1383,16 @@ def _ts_stage3(L, nl, quant, cont):
         L[O_Y5 + l] = _arg3(L, C5_, l, h)
     _lane_sincos(L, O_Y0, nl)
     for l in range(nl):
-        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
-        _put6(L, O_KS3, l, f0, f1, f2, f3, f4, f5)
+        # written out, not a helper returning the six values: such a helper keeps LLVM
+        # from vectorizing the loop (6x slower, measured)
+        y0 = L[O_Y0 + l]
+        y1 = L[O_Y1 + l]
+        y3 = L[O_Y3 + l]
+        y4 = L[O_Y4 + l]
+        y5 = L[O_Y5 + l]
+        u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
+        a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
+        _put6(L, O_KS3, l, y3, y4, y5, a, b, p)
 
 
 @njit(**_JIT)
@@ -1391,8 +1406,16 @@ def _ts_stage4(L, nl, quant, cont):
         L[O_Y5 + l] = _arg4(L, C5_, l, h)
     _lane_sincos(L, O_Y0, nl)
     for l in range(nl):
-        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
-        _put6(L, O_KS4, l, f0, f1, f2, f3, f4, f5)
+        # written out, not a helper returning the six values: such a helper keeps LLVM
+        # from vectorizing the loop (6x slower, measured)
+        y0 = L[O_Y0 + l]
+        y1 = L[O_Y1 + l]
+        y3 = L[O_Y3 + l]
+        y4 = L[O_Y4 + l]
+        y5 = L[O_Y5 + l]
+        u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
+        a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
+        _put6(L, O_KS4, l, y3, y4, y5, a, b, p)
 
 
 @njit(**_JIT)
@@ -1406,8 +1429,16 @@ def _ts_stage5(L, nl, quant, cont):
         L[O_Y5 + l] = _arg5(L, C5_, l, h)
     _lane_sincos(L, O_Y0, nl)
     for l in range(nl):
-        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
-        _put6(L, O_KS5, l, f0, f1, f2, f3, f4, f5)
+        # written out, not a helper returning the six values: such a helper keeps LLVM
+        # from vectorizing the loop (6x slower, measured)
+        y0 = L[O_Y0 + l]
+        y1 = L[O_Y1 + l]
+        y3 = L[O_Y3 + l]
+        y4 = L[O_Y4 + l]
+        y5 = L[O_Y5 + l]
+        u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
+        a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
+        _put6(L, O_KS5, l, y3, y4, y5, a, b, p)
 
 
 @njit(**_JIT)
@@ -1421,8 +1452,16 @@ def _ts_stage6(L, nl, quant, cont):
         L[O_Y5 + l] = _arg6(L, C5_, l, h)
     _lane_sincos(L, O_Y0, nl)
     for l in range(nl):
-        f0, f1, f2, f3, f4, f5 = _lane_f(L, l, quant, cont)
-        _put6(L, O_KS6, l, f0, f1, f2, f3, f4, f5)
+        # written out, not a helper returning the six values: such a helper keeps LLVM
+        # from vectorizing the loop (6x slower, measured)
+        y0 = L[O_Y0 + l]
+        y1 = L[O_Y1 + l]
+        y3 = L[O_Y3 + l]
+        y4 = L[O_Y4 + l]
+        y5 = L[O_Y5 + l]
+        u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
+        a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
+        _put6(L, O_KS6, l, y3, y4, y5, a, b, p)
 
 
 @njit(**_JIT)
@@ -1735,8 +1774,8 @@ def _ts_store(L, J, l, i, X, U, step, inside, t_enter, hcar, lcar, nsteps, dt):
     t_enter[i] = L[O_TENTER + l]
     hcar[i] = L[O_HP + l]
     lcar[i] = L[O_LEP + l]
-    nsteps[i, 0] = J[J_NACC, l]
-    nsteps[i, 1] = J[J_NREJ, l]
+    nsteps[i, 0] = int(L[O_NACC + l])
+    nsteps[i, 1] = int(L[O_NREJ + l])
 
 
 @njit(**_JIT)
@@ -1907,6 +1946,7 @@ def _at_grid(
     L[O_TSEG + l] = bound * dt
     if L[O_HP + l] <= 0.0:
         L[O_HP + l] = _initial_step(L, l, quant, cont, fopt)
+    _next_record(L, J, l, fopt, iopt)
     return True
 
 
@@ -1924,34 +1964,23 @@ def _ts_after_step(
     quant = fopt[F_QUANT]
     cont = iopt[I_MODE] == MODE_CONTINUOUS
     args = (X, U, step, inside, t_enter, hcar, lcar, nsteps, outcome, t_event, F_out, rec, fopt, iopt)
+    fac = L[O_FAC + l]
     if not (err <= 1.0):
-        J[J_NREJ, l] += 1
-        if err < math.inf:
-            fac = SAFETY * math.exp(-CTRL_B1 * math.log(err) + CTRL_B2 * L[O_LEP + l])
-            fac = min(SAFETY, max(FACTOR_MIN, fac))
-        else:  # inf or NaN: the step left the region where f is finite
-            fac = FACTOR_MIN
-        hn = h * fac
+        L[O_NREJ + l] += 1.0
+        hn = h * min(SAFETY, max(FACTOR_MIN, fac))
         L[O_HP + l] = hn
         if hn < HMIN_REL * max(1.0, t0):
             _ts_stop(L, J, l, DIVERGED, t0, *args)
             return False
         return True
-    J[J_NACC, l] += 1
+    L[O_NACC + l] += 1.0
     reach = L[O_REACH + l] != 0.0
     t1 = L[O_TSEG + l] if reach else t0 + h
-    if err > 0.0:
-        le = math.log(err)
-        fac = SAFETY * math.exp(-CTRL_B1 * le + CTRL_B2 * L[O_LEP + l])
-        fac = min(FACTOR_MAX, max(1.0, fac))
-    else:
-        le = 0.0
-        fac = FACTOR_MAX
-    hn = h * fac
+    hn = h * min(FACTOR_MAX, max(1.0, fac))
     if reach:
         hn = max(hn, L[O_HP + l])  # a step shortened to reach a boundary keeps its proposal
     L[O_HP + l] = hn
-    L[O_LEP + l] = le
+    L[O_LEP + l] = L[O_LE + l]
     # an outcome inside the step
     t_e = math.inf
     if L[O_CODE1 + l] != float(TIMEOUT):
@@ -2011,7 +2040,84 @@ def _ts_after_step(
             L, J, l, True, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
             t_event, F_out, rec, ubuf,
         )
+    _next_record(L, J, l, fopt, iopt)
     return True
+
+
+@njit(**_JIT)
+def _next_record(L, J, l, fopt, iopt):
+    """Time of lane ``l``'s next record (inf: none), for :func:`_ts_commit`."""
+    j = J[J_JSAVE, l]
+    se = iopt[I_SAVE_EVERY]
+    L[O_TREC + l] = j * se * fopt[F_DT] if se > 0 and j < iopt[I_N_SAVE] else math.inf
+
+
+@njit(**_JIT)
+def _ts_factor(L, nl):
+    """The step controller's factor and the log of each lane's error (this loop stays
+    scalar: libm's log and exp)."""
+    for l in range(nl):
+        err = L[O_ERR + l]
+        le = 0.0
+        if err == 0.0:
+            fac = FACTOR_MAX
+        elif err < math.inf:
+            le = math.log(err)
+            fac = SAFETY * math.exp(-CTRL_B1 * le + CTRL_B2 * L[O_LEP + l])
+        else:  # inf or NaN: the step left the region where f is finite
+            fac = FACTOR_MIN
+        L[O_LE + l] = le
+        L[O_FAC + l] = fac
+
+
+@njit(**_JIT)
+def _ts_commit(L, nl, hold_t):
+    """The common case of every lane, vectorized: a rejected step shrinks, an accepted
+    one with nothing to locate or record becomes the current point (stage 7 the next
+    stage 1, FSAL).  Lanes with anything else are marked for :func:`_ts_after_step`."""
+    for l in range(nl):
+        err = L[O_ERR + l]
+        h = L[O_H + l]
+        fac = L[O_FAC + l]
+        t0 = L[O_T + l]
+        acc = err <= 1.0
+        rej = not acc
+        t1 = L[O_TSEG + l] if L[O_REACH + l] != 0.0 else t0 + h
+        inside = L[O_INSIDE + l]
+        hn = h * (min(FACTOR_MAX, max(1.0, fac)) if acc else min(SAFETY, max(FACTOR_MIN, fac)))
+        special = acc & (
+            (L[O_REACH + l] != 0.0)
+            | (L[O_CODE1 + l] != float(TIMEOUT))
+            | (L[O_INB1 + l] != inside)
+            | ((inside != 0.0) & (L[O_TENTER + l] + hold_t <= t1))
+            | (L[O_TREC + l] <= t1)
+        )
+        special = special | (rej & (hn < HMIN_REL * max(1.0, t0)))
+        c = acc & (not special)
+        r = rej & (not special)
+        L[O_SPECIAL + l] = 1.0 if special else 0.0
+        L[O_X0 + l] = L[O_Z0 + l] if c else L[O_X0 + l]
+        L[O_X1 + l] = L[O_Z0 + C1_ + l] if c else L[O_X1 + l]
+        L[O_X2 + l] = L[O_Z0 + C2_ + l] if c else L[O_X2 + l]
+        L[O_X3 + l] = L[O_Z0 + C3_ + l] if c else L[O_X3 + l]
+        L[O_X4 + l] = L[O_Z0 + C4_ + l] if c else L[O_X4 + l]
+        L[O_X5 + l] = L[O_Z0 + C5_ + l] if c else L[O_X5 + l]
+        L[O_KS1 + l] = L[O_KS7 + l] if c else L[O_KS1 + l]
+        L[O_KS1 + C1_ + l] = L[O_KS7 + C1_ + l] if c else L[O_KS1 + C1_ + l]
+        L[O_KS1 + C2_ + l] = L[O_KS7 + C2_ + l] if c else L[O_KS1 + C2_ + l]
+        L[O_KS1 + C3_ + l] = L[O_KS7 + C3_ + l] if c else L[O_KS1 + C3_ + l]
+        L[O_KS1 + C4_ + l] = L[O_KS7 + C4_ + l] if c else L[O_KS1 + C4_ + l]
+        L[O_KS1 + C5_ + l] = L[O_KS7 + C5_ + l] if c else L[O_KS1 + C5_ + l]
+        L[O_U + l] = L[O_U1 + l] if c else L[O_U + l]
+        L[O_NB + l] = L[O_NB1 + l] if c else L[O_NB + l]
+        L[O_TB + l] = L[O_TB1 + l] if c else L[O_TB + l]
+        L[O_NF + l] = L[O_NF1 + l] if c else L[O_NF + l]
+        L[O_TF + l] = L[O_TF1 + l] if c else L[O_TF + l]
+        L[O_T + l] = t1 if c else t0
+        L[O_LEP + l] = L[O_LE + l] if c else L[O_LEP + l]
+        L[O_HP + l] = hn if c | r else L[O_HP + l]
+        L[O_NACC + l] = L[O_NACC + l] + (1.0 if c else 0.0)
+        L[O_NREJ + l] = L[O_NREJ + l] + (1.0 if r else 0.0)
 
 
 @njit(**_JIT)
@@ -2056,6 +2162,7 @@ def _worker_ts(
     quant = fopt[F_QUANT]
     rtol = fopt[F_RTOL]
     atol = fopt[F_ATOL]
+    hold_t = fopt[F_HOLD_TIME]
     cont = iopt[I_MODE] == MODE_CONTINUOUS
     check_floor = math.isfinite(half_len)
     L = np.zeros(N_AROWS * LANES)
@@ -2073,8 +2180,8 @@ def _worker_ts(
                     _load_lane(L, J, l, i, X, P, K, bias, scale, U, step, inside, t_enter, dt, iopt)
                     L[O_HP + l] = hcar[i]
                     L[O_LEP + l] = lcar[i]
-                    J[J_NACC, l] = nsteps[i, 0]
-                    J[J_NREJ, l] = nsteps[i, 1]
+                    L[O_NACC + l] = nsteps[i, 0]
+                    L[O_NREJ + l] = nsteps[i, 1]
                     if _at_grid(
                         L, J, l, False, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt,
                         iopt, outcome, t_event, F_out, rec, ubuf,
@@ -2092,12 +2199,15 @@ def _worker_ts(
             L, nl, quant, cont, rtol, atol, conv_tol, conv_tol_dp, fall, check_floor, half_len,
             mu_b, mu_f, big,
         )
+        _ts_factor(L, nl)
+        _ts_commit(L, nl, hold_t)
         for l in range(nl):
-            if J[J_TRAJ, l] >= 0 and not _ts_after_step(
-                L, J, l, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
-                t_event, F_out, rec, ubuf,
-            ):
-                n_active -= 1
+            if J[J_TRAJ, l] >= 0 and L[O_SPECIAL + l] != 0.0:
+                if not _ts_after_step(
+                    L, J, l, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt,
+                    outcome, t_event, F_out, rec, ubuf,
+                ):
+                    n_active -= 1
 
 
 @njit(parallel=True, **_JIT)
