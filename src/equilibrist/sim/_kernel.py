@@ -1663,11 +1663,9 @@ def _in_ball(y0, y1, y3, y4, y5, fopt):
 
 
 @njit(**_JIT)
-def _locate_event(L, l, h, quant, cont, fopt):
-    """Earliest theta (to rtol of the step) at which the interpolant has an outcome, by
-    bisection between the step's start (none) and its end (one)."""
-    lo = 0.0
-    hi = 1.0
+def _locate_event(L, l, h, quant, cont, fopt, lo, hi):
+    """Theta (to rtol of the step) at which the interpolant has an outcome, by bisection
+    between ``lo`` (none) and ``hi`` (one)."""
     tol = fopt[F_RTOL]
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
@@ -1983,8 +1981,19 @@ def _ts_after_step(
     L[O_LEP + l] = L[O_LE + l]
     # an outcome inside the step
     t_e = math.inf
-    if L[O_CODE1 + l] != float(TIMEOUT):
-        th_e = _locate_event(L, l, h, quant, cont, fopt)
+    th_e = 2.0
+    u0 = L[O_U0 + l]
+    if cont and _saturation(L[O_U + l], u0) != _saturation(L[O_U1 + l], u0):
+        # the forces' corners: where k . x crosses +-u0 inside the step
+        for level in (u0, -u0):
+            th_c = _locate_corner(L, l, h, level)
+            if th_c < min(th_e, 1.0):
+                y0, y1, y2, y3, y4, y5 = _dense(L, l, th_c, h)
+                if _point(L, l, y0, y1, y2, y3, y4, y5, quant, cont, fopt)[8] != float(TIMEOUT):
+                    th_e = _locate_event(L, l, h, quant, cont, fopt, 0.0, th_c)
+    if th_e > 1.0 and L[O_CODE1 + l] != float(TIMEOUT):
+        th_e = _locate_event(L, l, h, quant, cont, fopt, 0.0, 1.0)
+    if th_e <= 1.0:
         t_e = t1 if th_e >= 1.0 else t0 + th_e * h
     # the convergence ball: entry, exit, and the hold time completed inside the step
     hold_t = fopt[F_HOLD_TIME]
@@ -2053,6 +2062,46 @@ def _next_record(L, J, l, fopt, iopt):
 
 
 @njit(**_JIT)
+def _saturation(u, u0):
+    """+1 or -1 where the voltage (4.5) is saturated at +u0 or -u0, else 0."""
+    return (1.0 if u >= u0 else 0.0) - (1.0 if u <= -u0 else 0.0)
+
+
+@njit(**_JIT)
+def _law_raw(L, l, y0, y1, y3, y4, y5):
+    """The law k . x (4.3) of lane ``l`` before the saturation (4.5)."""
+    return (
+        L[O_V0 + l]
+        + L[O_K1 + l] * y0
+        + L[O_K2 + l] * y1
+        + L[O_K3 + l] * y3
+        + L[O_K4 + l] * y4
+        + L[O_K5 + l] * y5
+    )
+
+
+@njit(**_JIT)
+def _locate_corner(L, l, h, level):
+    """Theta (to rtol of the step... bisection) where k . x crosses ``level`` inside the
+    step, or 2 if it does not change sides between the step's ends."""
+    y0, y1, _, y3, y4, y5 = _dense(L, l, 0.0, h)
+    below0 = _law_raw(L, l, y0, y1, y3, y4, y5) < level
+    y0, y1, _, y3, y4, y5 = _dense(L, l, 1.0, h)
+    if (_law_raw(L, l, y0, y1, y3, y4, y5) < level) == below0:
+        return 2.0
+    lo = 0.0
+    hi = 1.0
+    while hi - lo > 1e-12:
+        mid = 0.5 * (lo + hi)
+        y0, y1, _, y3, y4, y5 = _dense(L, l, mid, h)
+        if (_law_raw(L, l, y0, y1, y3, y4, y5) < level) == below0:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+@njit(**_JIT)
 def _ts_factor(L, nl):
     """The step controller's factor and the log of each lane's error (this loop stays
     scalar: libm's log and exp)."""
@@ -2071,10 +2120,14 @@ def _ts_factor(L, nl):
 
 
 @njit(**_JIT)
-def _ts_commit(L, nl, hold_t):
+def _ts_commit(L, nl, hold_t, cont):
     """The common case of every lane, vectorized: a rejected step shrinks, an accepted
     one with nothing to locate or record becomes the current point (stage 7 the next
-    stage 1, FSAL).  Lanes with anything else are marked for :func:`_ts_after_step`."""
+    stage 1, FSAL).  Lanes with anything else are marked for :func:`_ts_after_step`:
+    an outcome, a change of the convergence ball, convergence, a record, a boundary,
+    and, under continuous control, a change of the voltage's saturation (4.5) - the
+    contact forces have a corner there, where a brief lift or slip can peak between
+    the step's ends."""
     for l in range(nl):
         err = L[O_ERR + l]
         h = L[O_H + l]
@@ -2091,6 +2144,7 @@ def _ts_commit(L, nl, hold_t):
             | (L[O_INB1 + l] != inside)
             | ((inside != 0.0) & (L[O_TENTER + l] + hold_t <= t1))
             | (L[O_TREC + l] <= t1)
+            | (cont & (_saturation(L[O_U + l], L[O_U0 + l]) != _saturation(L[O_U1 + l], L[O_U0 + l])))
         )
         special = special | (rej & (hn < HMIN_REL * max(1.0, t0)))
         c = acc & (not special)
@@ -2200,7 +2254,7 @@ def _worker_ts(
             mu_b, mu_f, big,
         )
         _ts_factor(L, nl)
-        _ts_commit(L, nl, hold_t)
+        _ts_commit(L, nl, hold_t, cont)
         for l in range(nl):
             if J[J_TRAJ, l] >= 0 and L[O_SPECIAL + l] != 0.0:
                 if not _ts_after_step(
