@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "CoarseStepWarning",
     "DesignError",
     "EquilibristError",
     "OutputError",
@@ -51,6 +52,14 @@ class DesignError(EquilibristError, ValueError):
 
 class OutputError(EquilibristError, OSError):
     """A result file cannot be written (missing folder, no permission, disk full)."""
+
+
+class CoarseStepWarning(UserWarning):
+    """A fixed integration step is too coarse for the dynamics it integrates.
+
+    Raised as a warning, not an error: the run still happens, but its outcomes may be
+    artifacts of the step (the message gives the number and the step that would do).
+    """
 
 
 def _rebuild(cls, message, field, value):

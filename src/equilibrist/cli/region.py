@@ -24,7 +24,14 @@ from ..region.tasks import largest_recoverable, recoverable_fraction, region_sli
 from ..region.theory import COORDINATES, LIMITS, coordinate_index
 from ..registry import controller_names
 from ._common import Outputs, add_controller_option, controller_gains, count, name_list, robot
-from .simulate import SPELLING, add_run_options, limits_of, sampling_of
+from .simulate import (
+    SPELLING,
+    add_run_options,
+    check_step_once,
+    limits_of,
+    sampling_of,
+    step_checked,
+)
 
 __all__ = ["register"]
 
@@ -241,8 +248,14 @@ def register(
         "replaces --controller/--gains",
     )
     p.set_defaults(region_func=_cmd_table)
-    region.set_defaults(func=lambda args: args.region_func(args, robot(args)))
+    region.set_defaults(func=_run)
     return region
+
+
+def _run(args: argparse.Namespace) -> int:
+    # the step is checked once per controller, in _config, before any work
+    with step_checked():
+        return args.region_func(args, robot(args))
 
 
 def _config(args: argparse.Namespace, params: RobotParams, controller: str | None = None):
@@ -261,6 +274,7 @@ def _config(args: argparse.Namespace, params: RobotParams, controller: str | Non
     if controller is not None:
         args = argparse.Namespace(**{**vars(args), "controller": controller, "gains": None})
     _, gains = controller_gains(args, params, rate=sampling.rate)
+    check_step_once(params, gains, sampling)
     return RunConfig(
         params=params,
         gains=tuple(float(g) for g in gains),

@@ -17,9 +17,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+import warnings
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
-from ..errors import ParameterError
+from ..errors import CoarseStepWarning, ParameterError
 from ..errors import require as _require
 from ..params import RobotParams
 from ..registry import get_controller
@@ -30,7 +33,7 @@ if TYPE_CHECKING:
     from ..sim.measurement import Measurement
     from ..sim.options import Limits, Sampling
 
-__all__ = ["SPELLING", "loop_setup", "register", "run"]
+__all__ = ["SPELLING", "check_step_once", "loop_setup", "register", "run"]
 
 _MEASUREMENTS = ("ideal", "camera")
 _ESTIMATORS = ("fd", "observer")
@@ -62,6 +65,9 @@ SPELLING = {
     "board_half_length": "--board-half-length",
     "mu_board": "--mu-board",
     "mu_floor": "--mu-floor",
+    "method": "--method",
+    "rtol": "--rtol",
+    "atol": "--atol",
 }
 #: ``--save-every`` when not given (fewer for runs shorter than this many steps).
 _DEFAULT_SAVE_EVERY = 10
@@ -80,7 +86,31 @@ def add_run_options(p: argparse.ArgumentParser, *, duration: float, rate: float 
     p.add_argument(
         "--duration", type=float, default=duration, help=f"simulated time, s (default {duration:g})"
     )
-    p.add_argument("--dt", type=float, default=1e-3, help="RK4 step, s (default 1e-3)")
+    p.add_argument(
+        "--dt",
+        type=float,
+        default=1e-3,
+        help="RK4 step, s (default 1e-3); with --method tsit5 the grid of the control "
+        "samples and records",
+    )
+    p.add_argument(
+        "--method",
+        default="rk4",
+        help="integrator: rk4 (fixed step --dt, default) or tsit5 (error-controlled "
+        "steps, tolerances --rtol, --atol)",
+    )
+    p.add_argument(
+        "--rtol",
+        type=float,
+        default=None,
+        help="relative tolerance of tsit5 (default 1e-6)",
+    )
+    p.add_argument(
+        "--atol",
+        type=float,
+        default=None,
+        help="absolute tolerance of tsit5, rad and rad/s (default 1e-9)",
+    )
     rate_help = "continuous control" if rate is None else f"{rate:g}"
     p.add_argument(
         "--rate",
@@ -135,8 +165,46 @@ def sampling_of(args: argparse.Namespace, params: RobotParams) -> Sampling:
         ok = math.isfinite(args.rate) and args.rate >= 0
         _require("--rate", args.rate, ok, ">= 0 Hz (0: continuous control)")
     return Sampling(
-        dt=args.dt, rate=rate, delay=args.delay, quantization=args.quantization, spelling=SPELLING
+        dt=args.dt,
+        rate=rate,
+        delay=args.delay,
+        quantization=args.quantization,
+        method=args.method,
+        rtol=args.rtol,
+        atol=args.atol,
+        spelling=SPELLING,
     )
+
+
+def check_step_once(params: RobotParams, gains: object, sampling: Sampling) -> None:
+    """Refuse an RK4 ``--dt`` at which the linearized loop is unstable, or print one
+    line of warning when it integrates a pole more than 1 % off
+    (:func:`equilibrist.sim.stepcheck.check_step`), before any work.
+
+    ``gains`` None: the voltage is not the engine's law (the sampled loop).
+    """
+    import numpy as np
+
+    from ..sim.core import params_matrix
+    from ..sim.stepcheck import check_step
+
+    if sampling.adaptive:
+        return
+    law = sampling.rate is None and gains is not None
+    K = None if gains is None else np.asarray(gains, dtype=float).reshape(1, 5)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CoarseStepWarning)
+        check_step(params_matrix(params, 1), K, dt=sampling.dt, law=law, spelling=SPELLING)
+    for w in caught:
+        print(f"equilibrist: warning: {w.message}", file=sys.stderr)
+
+
+@contextmanager
+def step_checked():
+    """Silence the engine's own :class:`CoarseStepWarning` (the command has said it)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CoarseStepWarning)
+        yield
 
 
 def limits_of(args: argparse.Namespace) -> Limits:
@@ -283,35 +351,37 @@ def run(args: argparse.Namespace) -> int:
         controller, measurement = loop_setup(args, params, sampling)
     else:
         _, gains = controller_gains(args, params, rate=sampling.rate)
+    check_step_once(params, None if loop else gains, sampling)
     names = _OUTPUT_NAMES if not args.no_plot else _OUTPUT_NAMES[:-1]
     out = Outputs(args.out, names)
-    if loop:
-        from ..sim.loop import simulate_loop
+    with step_checked():
+        if loop:
+            from ..sim.loop import simulate_loop
 
-        batch = simulate_loop(
-            params,
-            x0,
-            controller,
-            measurement=measurement,
-            duration=duration,
-            sampling=sampling,
-            limits=limits,
-            convergence=Convergence(),
-            save_every=save_every,
-            seed=args.seed if args.seed is not None else 0,
-        )
-    else:
-        from ..sim.engine import simulate
+            batch = simulate_loop(
+                params,
+                x0,
+                controller,
+                measurement=measurement,
+                duration=duration,
+                sampling=sampling,
+                limits=limits,
+                convergence=Convergence(),
+                save_every=save_every,
+                seed=args.seed if args.seed is not None else 0,
+            )
+        else:
+            from ..sim.engine import simulate
 
-        batch = simulate(
-            params,
-            x0,
-            gains=gains,
-            duration=duration,
-            sampling=sampling,
-            limits=limits,
-            save_every=save_every,
-        )
+            batch = simulate(
+                params,
+                x0,
+                gains=gains,
+                duration=duration,
+                sampling=sampling,
+                limits=limits,
+                save_every=save_every,
+            )
     name = Outcome(int(batch.outcome[0])).name.lower()
     print(f"outcome: {name} at t = {batch.t_event[0]:.3f} s")
     out.write(_outputs(batch, plot=not args.no_plot))

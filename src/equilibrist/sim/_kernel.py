@@ -1093,6 +1093,11 @@ def run_serial(
 #: more than it saves below a few lanes' worth of trajectories.  Results do not depend
 #: on the choice (lane arithmetic is independent of the lane and of the thread).
 SERIAL_BELOW = 2 * LANES
+#: Calls with less work than this (trajectory-steps, as estimated by the caller) run on
+#: the calling thread too: a few milliseconds on one core, less than the thread pool's
+#: wake-up costs whenever another process holds a core (the call then waits for the
+#: late thread: 3-7 ms a call measured on a loaded 2-core machine, against 26 us).
+SERIAL_WORK = 2**17
 
 
 def run(
@@ -1113,6 +1118,7 @@ def run(
     F_out,
     rec,
     ubuf,
+    work=None,
 ):
     """Advance the trajectories ``idx`` from their carried state.
 
@@ -1127,13 +1133,15 @@ def run(
     ``rec[i, j, :] = (t, x[6], u, N_b, T_b, N_f, T_f)`` at steps that are multiples of
     ``iopt[I_SAVE_EVERY]`` (if > 0), ``ubuf`` (N, delay + 1) the delayed voltages of
     the sampled law.  Trajectory idx[j] is advanced by worker j mod (number of
-    threads); results do not depend on that.
+    threads); results do not depend on that.  ``work``, the caller's estimate of the
+    trajectory-steps of the call, keeps a small call on the calling thread
+    (:data:`SERIAL_WORK`).
     """
     n = idx.shape[0]
     # LANES is passed at run time on purpose: with a compile-time trip count LLVM fully
     # unrolls the lane loops, and numba leaves the SLP vectorizer off, so nothing would
     # vectorize; with an opaque count the loop vectorizer takes them
-    if n < SERIAL_BELOW:
+    if n < SERIAL_BELOW or (work is not None and work < SERIAL_WORK):
         run_serial(
             LANES,
             idx,
@@ -2338,7 +2346,7 @@ def run_serial_ts(
 
 def run_ts(
     idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
-    t_event, F_out, rec, ubuf,
+    t_event, F_out, rec, ubuf, work=None,
 ):
     """:func:`run` with error-controlled Tsit5 steps (tolerances ``fopt[F_RTOL]``,
     ``fopt[F_ATOL]``).
@@ -2353,7 +2361,7 @@ def run_ts(
     """
     n = idx.shape[0]
     a = (X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt)
-    if n < SERIAL_BELOW:
+    if n < SERIAL_BELOW or (work is not None and work < SERIAL_WORK):
         run_serial_ts(LANES, idx, *a, outcome, t_event, F_out, rec, ubuf)
         return
     n_workers = min(numba.get_num_threads(), n)

@@ -218,12 +218,16 @@ def advance(
     scale = zeros + 1.0 if scale is None else scale
     rec = np.empty((1, 1, kn.N_REC)) if records is None else records
     ubuf = np.zeros((n, 1)) if ubuf is None else ubuf
+    # grid steps of the call, at most: what decides between one thread and all of them
+    span = min(n_end, iopt[kn.I_PAUSE_AT]) - int(carry.step[idx].min())
     if sampling.adaptive:
         h, log_err, steps = carry.adaptive_state()
+        # an error-controlled step costs about two RK4 steps and spans tens of grid steps
+        work = idx.size * max(1, span) // 16
         kn.run_ts(
             idx, carry.X, P, gains, bias, scale, carry.u, carry.step, carry.inside,
             carry.t_enter, h, log_err, steps, fopt, iopt, carry.outcome, carry.t_event,
-            carry.forces, rec, ubuf,
+            carry.forces, rec, ubuf, work=work,
         )  # fmt: skip
         return
     kn.run(
@@ -244,6 +248,7 @@ def advance(
         carry.forces,
         rec,
         ubuf,
+        work=idx.size * max(1, span),
     )
 
 

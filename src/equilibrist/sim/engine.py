@@ -24,6 +24,7 @@ from ..params import RobotParams
 from .core import CONTINUOUS, SAMPLED, Carry, advance, params_matrix
 from .options import Convergence, Limits, Sampling, plan_run
 from .results import Batch, run_options
+from .stepcheck import check_step
 
 __all__ = ["simulate", "validated_x0"]
 
@@ -132,7 +133,14 @@ def simulate(
     Raises
     ------
     ParameterError
-        For invalid options or array shapes (never for a trajectory that fails).
+        For invalid options or array shapes (never for a trajectory that fails), and for
+        an RK4 step at which the linearized closed loop is unstable
+        (:func:`~.stepcheck.check_step`).
+
+    Warns
+    -----
+    CoarseStepWarning
+        If the RK4 step integrates a pole of the linearized loop more than 1 % off.
 
     Examples
     --------
@@ -151,6 +159,8 @@ def simulate(
     convergence = Convergence() if convergence is None else convergence
     plan = plan_run(duration, sampling, save_every=save_every, n_trajectories=n)
     bias, scale = _error_rows(errors, n)
+    if not sampling.adaptive:
+        check_step(P, K * scale, dt=sampling.dt, law=sampling.rate is None)
 
     carry = Carry.start(X0)
     records = np.empty((n, plan.n_save, 12)) if plan.n_save else None

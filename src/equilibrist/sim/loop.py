@@ -38,6 +38,7 @@ from .engine import validated_x0
 from .measurement import IdealMeasurement, Measurement
 from .options import Convergence, Limits, Sampling, plan_run
 from .results import Batch, run_options
+from .stepcheck import check_step
 
 __all__ = ["simulate_loop"]
 
@@ -179,6 +180,8 @@ def simulate_loop(
     _check_consistent(controller, measurement, sampling.rate, sampling.delay)
 
     P = params_matrix(params, n)
+    if not sampling.adaptive:
+        check_step(P[:1], None, dt=sampling.dt, law=False)
     u0 = P[:, _U0]
     measurement.reset(n)
     controller.reset(n, rng=np.random.default_rng(seed))

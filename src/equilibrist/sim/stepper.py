@@ -31,6 +31,7 @@ from ..params import PARAM_FIELDS, RobotParams
 from .core import HELD, Carry, advance, params_matrix
 from .options import Limits, Sampling
 from .results import RUNNING, TERMINAL_OUTCOMES, StepResult
+from .stepcheck import check_step
 
 __all__ = ["RUNNING", "TERMINAL_OUTCOMES", "StepResult", "Stepper"]
 
@@ -103,6 +104,13 @@ class Stepper:
                     field="params",
                 )
             self._P = params_matrix(params, n)
+        check_step(
+            params_matrix(self._shared, 1) if self._P is None else self._P,
+            None,
+            dt=self.dt,
+            law=False,
+            spelling={"dt": "period / substeps", "method": None},
+        )
 
     @property
     def dt(self) -> float:
