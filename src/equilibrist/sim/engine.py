@@ -195,4 +195,5 @@ def simulate(
         convergence=convergence,
         save_every=save_every,
         options=options,
+        steps=carry.steps,
     )

@@ -240,4 +240,5 @@ def simulate_loop(
         convergence=convergence,
         save_every=save_every,
         options=options,
+        steps=carry.steps,
     )

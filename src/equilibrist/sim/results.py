@@ -133,6 +133,10 @@ class Batch:
     options
         The same options as a JSON-ready dict (written to ``summary.json``), with
         anything else the run recorded (controller, measurement, seed).
+    steps
+        Error-controlled steps only (``sampling.method == "tsit5"``): accepted and
+        rejected steps of each trajectory, shape ``(N, 2)``; None for RK4, whose steps
+        are ``t_event / dt``.
     """
 
     outcome: NDArray[np.int8]
@@ -147,6 +151,7 @@ class Batch:
     convergence: Convergence
     save_every: int | None = None
     options: dict[str, Any] = field(default_factory=dict)
+    steps: NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return int(self.outcome.shape[0])

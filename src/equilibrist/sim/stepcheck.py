@@ -80,8 +80,13 @@ def rk4_pole_error(z: complex) -> float:
 
 
 def rk4_stable(z: complex) -> bool:
-    """True where RK4 keeps a decaying pole decaying (|R(z)| < 1 for Re z < 0)."""
-    return complex(z).real >= 0 or abs(_rk4_amplification(complex(z))) < 1.0
+    """False where RK4 makes a pole that does not grow (Re z <= 0) grow: |R(z)| > 1.
+
+    A margin of 1e-9 keeps undamped poles (Re z = 0 to rounding), which RK4 damps a
+    little for |z| < 2.83, from being called unstable by rounding.
+    """
+    z = complex(z)
+    return z.real > 0 or abs(_rk4_amplification(z)) <= 1.0 + 1e-9
 
 
 @dataclass(frozen=True)
@@ -252,7 +257,7 @@ def check_step(
     if not worst.stable:
         raise ParameterError(
             f"{head}, where RK4 is unstable (|R(lambda dt)| = "
-            f"{abs(_rk4_amplification(worst.z)):.3g} >= 1 for a decaying pole): every "
+            f"{abs(_rk4_amplification(worst.z)):.3g} > 1 for a pole that does not grow): every "
             f"outcome would be an artifact of the step; {advice}",
             field=name_dt,
             value=dt,
