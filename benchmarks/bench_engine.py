@@ -13,7 +13,14 @@ end (``converge_tol=0``).  Three comparisons:
     solve_ivp's do (matched accuracy); both errors are printed;
 (c) sampled-data control with zero-order hold at 1 kHz and 200 Hz: the engine holds u
     over each period; solve_ivp has to be restarted at every sample (what a user has
-    to do, since the voltage jumps there).
+    to do, since the voltage jumps there);
+(d) error-controlled steps (``Sampling(method="tsit5")``) on the paper-slow and LQR
+    loops, 5 s, 8192 trajectories: the engine against diffrax's Tsit5 with a PID step
+    controller (rtol 1e-6, atol 1e-9) and a JAX fixed-step RK4 port, both vmapped over
+    the batch and sharded over the cores (``peers_jax.py``; optional: ``pip install
+    -e '.[bench]'``), and solve_ivp, on the same states, each final-state error against
+    DOP853 (rtol 1e-12) printed beside its time; "matched accuracy" is the engine's
+    loosest rtol whose error is no worse than diffrax's.
 
 Timings are best of 3 on both sides (other jobs may share the machine; its load
 average is printed).  Final states are compared over the reduced state (alpha, beta,
@@ -21,8 +28,8 @@ alpha', beta', phi').
 
 Run::
 
-    PYTHONPATH=src python benchmarks/bench_engine.py            # ~1 min
-    PYTHONPATH=src python benchmarks/bench_engine.py --quick    # < 30 s
+    PYTHONPATH=src python benchmarks/bench_engine.py            # ~3 min (with the peers)
+    PYTHONPATH=src python benchmarks/bench_engine.py --quick    # < 1 min
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import argparse
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable
 
 import numba
@@ -38,7 +46,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from equilibrist.design.paper import paper_slow_gains
+from equilibrist.errors import CoarseStepWarning
 from equilibrist.params import RobotParams
+from equilibrist.registry import design_gains
 from equilibrist.sim import Convergence, Sampling, simulate
 
 REDUCED = [0, 1, 3, 4, 5]
@@ -200,6 +210,8 @@ def main() -> None:
     ap.add_argument("--n-zoh", type=int, default=None, help="solve_ivp set, sampled (4)")
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--n-adaptive", type=int, default=None, help="batch of (d) (8192)")
+    ap.add_argument("--no-adaptive", action="store_true", help="skip (d)")
     args = ap.parse_args()
     n_eng = args.n_engine or (4000 if args.quick else 20000)
     n_ivp = min(args.n_ivp or (20 if args.quick else 100), n_eng)
@@ -253,7 +265,12 @@ def main() -> None:
     for cand in DT_LADDER:
         if abs(round(T / cand) * cand - T) > 1e-9 * T or cand <= dt:
             continue
-        trial = simulate(p, X0[:n_ivp], sampling=Sampling(dt=cand), **opts)
+        with warnings.catch_warnings():  # coarse on purpose: the ladder looks for the limit
+            warnings.simplefilter("ignore", CoarseStepWarning)
+            try:
+                trial = simulate(p, X0[:n_ivp], sampling=Sampling(dt=cand), **opts)
+            except ValueError:  # refused: RK4 unstable at this step
+                continue
         if not np.array_equal(trial.outcome, batch.outcome[:n_ivp]):
             continue
         e = max_err(trial.final_state, ref)
@@ -266,7 +283,9 @@ def main() -> None:
         f"within solve_ivp's error); engine dt {dt:g} s {err_dt:.2e}"
     )
     steps_b = round(T / chosen)
-    t_b, batch_b = best_of(3, lambda: simulate(p, X0, sampling=Sampling(dt=chosen), **opts))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CoarseStepWarning)
+        t_b, batch_b = best_of(3, lambda: simulate(p, X0, sampling=Sampling(dt=chosen), **opts))
     engine_line(n_eng, steps_b, chosen, t_b, batch_b)
     ratio_b = (t_ivp / n_ivp) / (t_b / n_eng)
     print(f"  speed ratio per trajectory at matched accuracy: {ratio_b:,.0f}x")
@@ -302,8 +321,92 @@ def main() -> None:
         f"(b) {ratio_b:,.0f}x, (c) 1 kHz {ratios_c[0]:,.0f}x, 200 Hz {ratios_c[1]:,.0f}x "
         f"(target >= 1000x); load average now {os.getloadavg()[0]:.2f}"
     )
+    if not args.no_adaptive:
+        adaptive_section(p, args)
     if diff_a > 1e-4:
         raise SystemExit("final states disagree beyond 1e-4")
+
+
+#: rtol ladder of the engine's matched-accuracy run, loose to tight (atol = rtol / 1000).
+RTOL_LADDER = (1e-5, 5e-6, 2e-6, 1e-6, 5e-7, 2e-7, 1e-7, 5e-8, 2e-8, 1e-8)
+
+
+def adaptive_section(p: RobotParams, args: argparse.Namespace) -> None:
+    """(d): error-controlled steps against diffrax, a JAX RK4 port and solve_ivp."""
+    n = args.n_adaptive or (2048 if args.quick else 8192)
+    n_ref = 16 if args.quick else 48
+    n_ivp = 8 if args.quick else 24
+    T = args.duration
+    rng = np.random.default_rng(2002)
+    X0 = np.zeros((n, 6))
+    X0[:, 0] = rng.uniform(-0.002, 0.002, n)
+    X0[:, 3] = rng.uniform(-0.002, 0.002, n)
+    opts = {"duration": T, "convergence": Convergence(tol=0.0)}
+    try:
+        import peers_jax
+    except ImportError as err:
+        peers_jax = None
+        print(f"\n(d) JAX peers skipped ({err}; pip install -e '.[bench]')")
+    else:
+        print(f"\n(d) peers: {peers_jax.versions()}")
+    print(
+        f"    {n} trajectories, {T:g} s, continuous control, same states (|alpha0|, "
+        f"|alpha0'| <= 0.002); error = max |x - x_ref| over the reduced state of the first "
+        f"{n_ref}, x_ref from DOP853 rtol 1e-12 atol 1e-14; times best of 3"
+    )
+    summary = []
+    for name in ("paper-slow", "lqr"):
+        k = design_gains(name, p)
+        ref, _ = ivp_set(p, k, X0[:n_ref], np.full(n_ref, T), None, method="DOP853",
+                         rtol=1e-12, atol=1e-14)  # fmt: skip
+        rows: list[tuple[str, float, float, str]] = []
+
+        def engine(s: Sampling):
+            t, b = best_of(3, lambda: simulate(p, X0, gains=k, sampling=s, **opts))
+            return t, b, max_err(b.final_state[:n_ref], ref)
+
+        t, b, e = engine(Sampling(dt=1e-3))
+        rows.append(("engine RK4, dt 1 ms", t / n, e, f"{round(T / 1e-3)}"))
+        t_ts, b_ts, e_ts = engine(Sampling(method="tsit5"))
+        rows.append(("engine Tsit5, rtol 1e-6 atol 1e-9", t_ts / n, e_ts,
+                     f"{b_ts.steps[:, 0].mean():.1f} (+{b_ts.steps[:, 1].mean():.1f} rejected)"))  # fmt: skip
+        t_ivp, (fin_ivp, nfev) = best_of(
+            1, lambda k=k: ivp_set(p, k, X0, np.full(n_ivp, T), None, rtol=1e-6, atol=1e-9)
+        )
+        rows.append(("scipy solve_ivp RK45, rtol 1e-6 atol 1e-9", t_ivp / n_ivp,
+                     max_err(fin_ivp[:n_ref], ref[:n_ivp]), f"{nfev / 6:.0f} (nfev/6)"))  # fmt: skip
+        t_dfx = e_dfx = math.nan
+        if peers_jax is not None:
+            fin, steps, _, t_dfx = peers_jax.diffrax_tsit5(
+                p, k, X0, T, rtol=1e-6, atol=1e-9, pcoeff=0.0, icoeff=1.0
+            )
+            e_dfx = max_err(fin[:n_ref], ref)
+            rows.append(("diffrax Tsit5 + PIDController, rtol 1e-6 atol 1e-9", t_dfx / n, e_dfx,
+                         f"{steps:.1f}"))  # fmt: skip
+            fin, _, t_jr = peers_jax.jax_rk4(p, k, X0, T, 1e-3)
+            rows.append(("JAX RK4 port, dt 1 ms", t_jr / n, max_err(fin[:n_ref], ref),
+                         f"{round(T / 1e-3)}"))  # fmt: skip
+            # matched accuracy: the loosest engine tolerance as accurate as diffrax
+            for rtol in RTOL_LADDER:
+                s = Sampling(method="tsit5", rtol=rtol, atol=rtol * 1e-3)
+                trial = simulate(p, X0[:n_ref], gains=k, sampling=s, **opts)
+                if max_err(trial.final_state, ref) <= e_dfx:
+                    break
+            t_m, b_m, e_m = engine(s)
+            rows.append((f"engine Tsit5 at matched accuracy, rtol {rtol:g}", t_m / n, e_m,
+                         f"{b_m.steps[:, 0].mean():.1f}"))  # fmt: skip
+            summary.append((name, t_dfx / t_m, e_m, e_dfx))
+        print(f"\n  {name}:")
+        print("  | run | us per trajectory | final-state error | steps |")
+        print("  |---|---:|---:|---:|")
+        for label, t_per, err, steps in rows:
+            print(f"  | {label} | {t_per * 1e6:,.2f} | {err:.2e} | {steps} |")
+    for name, ratio, e_m, e_dfx in summary:
+        print(
+            f"  {name}: engine at matched accuracy ({e_m:.2e} <= diffrax {e_dfx:.2e}) is "
+            f"{ratio:.1f}x faster per trajectory than diffrax (target >= 2x)"
+        )
+    print(f"  load average now {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -20,6 +20,11 @@ import time
 from collections.abc import Callable
 
 os.environ.setdefault("JAX_ENABLE_X64", "1")
+# one CPU device per core, so that the batch can be sharded over both cores as the
+# engine's threads are (XLA runs a vmapped while loop on one thread otherwise)
+os.environ.setdefault(
+    "XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
+)
 
 import diffrax  # noqa: E402
 import jax  # noqa: E402
@@ -34,7 +39,10 @@ __all__ = ["closed_loop", "diffrax_tsit5", "jax_rk4", "versions"]
 
 
 def versions() -> str:
-    return f"jax {jax.__version__}, diffrax {diffrax.__version__}, devices {jax.devices()}"
+    return (
+        f"jax {jax.__version__}, diffrax {diffrax.__version__}, "
+        f"{len(jax.devices())} CPU devices (batch sharded over them)"
+    )
 
 
 def closed_loop(params: RobotParams, gains: np.ndarray) -> Callable:
@@ -81,7 +89,7 @@ def jax_rk4(params: RobotParams, gains: np.ndarray, X0: np.ndarray, duration: fl
         return jax.lax.fori_loop(0, n_steps, body, x0)
 
     run = jax.jit(jax.vmap(one))
-    return _timed(run, jnp.asarray(X0))
+    return _timed(run, X0)
 
 
 def diffrax_tsit5(
@@ -118,11 +126,23 @@ def diffrax_tsit5(
         return sol.ys[-1], sol.stats["num_accepted_steps"]
 
     run = jax.jit(jax.vmap(one))
-    (final, steps), t_compile, t_run = _timed(run, jnp.asarray(X0))
+    (final, steps), t_compile, t_run = _timed(run, X0)
     return final, float(np.mean(steps)), t_compile, t_run
 
 
+def _sharded(X0: np.ndarray):
+    """The batch split over the CPU devices (rows padded to a multiple of them)."""
+    devices = jax.devices()
+    n = len(X0)
+    pad = (-n) % len(devices)
+    X = np.concatenate([X0, np.repeat(X0[-1:], pad, axis=0)]) if pad else X0
+    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    return jax.device_put(jnp.asarray(X), sharding), n
+
+
 def _timed(run, X0, repeats: int = 3):
+    X0, n = _sharded(np.asarray(X0))
     t0 = time.perf_counter()
     out = jax.block_until_ready(run(X0))
     t_compile = time.perf_counter() - t0
@@ -131,5 +151,5 @@ def _timed(run, X0, repeats: int = 3):
         t0 = time.perf_counter()
         out = jax.block_until_ready(run(X0))
         best = min(best, time.perf_counter() - t0)
-    out = jax.tree_util.tree_map(np.asarray, out)
+    out = jax.tree_util.tree_map(lambda a: np.asarray(a)[:n], out)
     return out, t_compile, best

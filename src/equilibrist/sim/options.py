@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import InitVar, asdict, dataclass
+from dataclasses import InitVar, dataclass, fields
 
 import numpy as np
 
@@ -87,6 +87,12 @@ class _Speller:
             raise ParameterError(
                 f"`{shown}` must be {allowed}: {value!r}", field=shown, value=value
             )
+
+
+def _fields(group: object) -> dict[str, object]:
+    """The fields of an option group as a dict (its fields are plain values: no deep
+    copy, which made :func:`dataclasses.asdict` a third of a small run's cost)."""
+    return {f.name: getattr(group, f.name) for f in fields(group)}  # type: ignore[arg-type]
 
 
 def _is_real(value: object) -> bool:
@@ -219,7 +225,7 @@ class Sampling:
         return None if self.rate is None else 1.0 / self.rate
 
     def to_dict(self) -> dict[str, object]:
-        return asdict(self)
+        return _fields(self)
 
 
 @dataclass(frozen=True)
@@ -262,7 +268,7 @@ class Limits:
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def to_dict(self) -> dict[str, object]:
-        return asdict(self)
+        return _fields(self)
 
 
 @dataclass(frozen=True)
@@ -294,7 +300,7 @@ class Convergence:
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def to_dict(self) -> dict[str, object]:
-        return asdict(self)
+        return _fields(self)
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import cmath
 import dataclasses
+import functools
 import math
 import warnings
 from collections.abc import Mapping
@@ -153,9 +154,25 @@ def step_report(
     ``law``: continuous control by the law with ``gains`` (both loops count); otherwise
     the voltage is constant within each step (the open loop A_u alone).
     """
+    k = None if gains is None or not law else tuple(np.asarray(gains, dtype=float).tolist())
+    report = _report(tuple(getattr(params, f) for f in PARAM_FIELDS), k, float(dt))
+    assert report is not None
+    return report
+
+
+@functools.lru_cache(maxsize=1024)
+def _report(
+    row: tuple[float, ...], gains: tuple[float, ...] | None, dt: float
+) -> StepReport | None:
+    # cached: an engine call checks its step once per distinct robot and gains, and a
+    # sweep calls the engine many times with the same ones
+    try:
+        params = RobotParams(**dict(zip(PARAM_FIELDS, row, strict=True)))
+    except (ParameterError, TypeError, ValueError):
+        return None  # a raw parameter row that is no valid robot: nothing to linearize
     worst: StepReport | None = None
     dt_ok = math.inf
-    for loop, poles in _poles(params, gains if law else None):
+    for loop, poles in _poles(params, None if gains is None else np.array(gains)):
         for lam in poles:
             lam = complex(lam)
             z = lam * dt
@@ -166,13 +183,13 @@ def step_report(
             if worst is None or key > (not worst.stable, worst.error):
                 worst = StepReport(dt, lam, loop, z, err, stable, math.inf)
     assert worst is not None
-    return StepReport(worst.dt, worst.pole, worst.loop, worst.z, worst.error, worst.stable, dt_ok)
+    return dataclasses.replace(worst, dt_ok=dt_ok)
 
 
-def _rows(P: NDArray, K: NDArray | None) -> list[tuple[RobotParams, NDArray | None]]:
+def _rows(P: NDArray, K: NDArray | None) -> list[tuple[tuple, tuple | None]]:
     """Distinct (robot, gains) rows of a batch, at most :data:`MAX_ROWS_CHECKED`."""
     M = P if K is None else np.hstack([P, K])
-    if len(M) and np.all(M == M[0]):
+    if len(M) <= 1 or (M == M[0]).all():
         M = M[:1]
     else:
         if len(M) > MAX_ROWS_CHECKED * 16:
@@ -181,14 +198,7 @@ def _rows(P: NDArray, K: NDArray | None) -> list[tuple[RobotParams, NDArray | No
         if len(M) > MAX_ROWS_CHECKED:
             M = M[np.linspace(0, len(M) - 1, MAX_ROWS_CHECKED).astype(int)]
     n_p = len(PARAM_FIELDS)
-    rows = []
-    for m in M:
-        try:
-            robot = RobotParams(**dict(zip(PARAM_FIELDS, m[:n_p].tolist(), strict=True)))
-        except (ParameterError, TypeError, ValueError):
-            continue  # a raw row that is no valid robot: nothing to linearize
-        rows.append((robot, None if K is None else m[n_p:]))
-    return rows
+    return [(tuple(m[:n_p].tolist()), None if K is None else tuple(m[n_p:].tolist())) for m in M]
 
 
 def check_step(
@@ -234,8 +244,8 @@ def check_step(
     spell = dict(spelling or {})
     name_dt = spell.get("dt", "dt")
     name_method = spell.get("method", "method")
-    rows = _rows(P, K if law else None)
-    reports = [step_report(robot, gains, dt=dt, law=law) for robot, gains in rows]
+    reports = [_report(row, gains, float(dt)) for row, gains in _rows(P, K if law else None)]
+    reports = [r for r in reports if r is not None]
     if not reports:
         return None
     worst = max(reports, key=lambda r: (not r.stable, r.error))
