@@ -15,6 +15,7 @@ nav:
       - Simulate: howto/simulate.md
       - python-control: howto/python-control.md
       - Gymnasium: howto/gymnasium.md
+  - Steps (RK4, Tsit5): steps.md
   - Regions of attraction: regions.md
   - Better controllers: controllers.md
   - Errata: errata.md

@@ -357,24 +357,35 @@ def adaptive_section(p: RobotParams, args: argparse.Namespace) -> None:
     summary = []
     for name in ("paper-slow", "lqr"):
         k = design_gains(name, p)
-        ref, _ = ivp_set(p, k, X0[:n_ref], np.full(n_ref, T), None, method="DOP853",
-                         rtol=1e-12, atol=1e-14)  # fmt: skip
+        ref, _ = ivp_set(
+            p, k, X0[:n_ref], np.full(n_ref, T), None, method="DOP853", rtol=1e-12, atol=1e-14
+        )
         rows: list[tuple[str, float, float, str]] = []
 
-        def engine(s: Sampling):
+        def engine(s: Sampling, k=k, ref=ref):
             t, b = best_of(3, lambda: simulate(p, X0, gains=k, sampling=s, **opts))
             return t, b, max_err(b.final_state[:n_ref], ref)
 
-        t, b, e = engine(Sampling(dt=1e-3))
+        t, _b, e = engine(Sampling(dt=1e-3))
         rows.append(("engine RK4, dt 1 ms", t / n, e, f"{round(T / 1e-3)}"))
         t_ts, b_ts, e_ts = engine(Sampling(method="tsit5"))
-        rows.append(("engine Tsit5, rtol 1e-6 atol 1e-9", t_ts / n, e_ts,
-                     f"{b_ts.steps[:, 0].mean():.1f} (+{b_ts.steps[:, 1].mean():.1f} rejected)"))  # fmt: skip
+        acc, rej = b_ts.steps.mean(axis=0)
+        rows.append(
+            (
+                "engine Tsit5, rtol 1e-6 atol 1e-9",
+                t_ts / n,
+                e_ts,
+                f"{acc:.1f} (+{rej:.1f} rejected)",
+            )
+        )
+        # solve_ivp on the first n_ivp of the reference's states (it is slow)
         t_ivp, (fin_ivp, nfev) = best_of(
             1, lambda k=k: ivp_set(p, k, X0, np.full(n_ivp, T), None, rtol=1e-6, atol=1e-9)
         )
-        rows.append(("scipy solve_ivp RK45, rtol 1e-6 atol 1e-9", t_ivp / n_ivp,
-                     max_err(fin_ivp[:n_ref], ref[:n_ivp]), f"{nfev / 6:.0f} (nfev/6)"))  # fmt: skip
+        e_ivp = max_err(fin_ivp, ref[:n_ivp])
+        rows.append(
+            ("scipy solve_ivp RK45, rtol 1e-6 atol 1e-9", t_ivp / n_ivp, e_ivp, f"{nfev / 6:.0f}")
+        )
         t_dfx = e_dfx = math.nan
         if peers_jax is not None:
             fin, steps, _, t_dfx = peers_jax.diffrax_tsit5(

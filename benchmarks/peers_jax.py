@@ -22,16 +22,14 @@ from collections.abc import Callable
 os.environ.setdefault("JAX_ENABLE_X64", "1")
 # one CPU device per core, so that the batch can be sharded over both cores as the
 # engine's threads are (XLA runs a vmapped while loop on one thread otherwise)
-os.environ.setdefault(
-    "XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
-)
+os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
 
-import diffrax  # noqa: E402
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-from equilibrist.params import RobotParams  # noqa: E402
+from equilibrist.params import RobotParams
 
 jax.config.update("jax_enable_x64", True)
 

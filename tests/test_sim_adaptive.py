@@ -78,7 +78,9 @@ def test_final_states_converge_with_the_tolerance():
     errs = []
     for rtol in (1e-6, 1e-8):
         s = Sampling(method="tsit5", rtol=rtol, atol=rtol * 1e-3)
-        b = simulate(PAPER, X0, gains=K_SLOW, duration=5.0, sampling=s, convergence=Convergence(tol=0.0))
+        b = simulate(
+            PAPER, X0, gains=K_SLOW, duration=5.0, sampling=s, convergence=Convergence(tol=0.0)
+        )
         assert np.all(b.outcome == Outcome.TIMEOUT)
         errs.append(np.abs(b.final_state - ref)[:, REDUCED].max())
         assert b.steps is not None and np.all(b.steps[:, 0] > 5)
@@ -106,8 +108,10 @@ _CASES = {
     "corner slip": (Limits(mu_board=0.2, mu_floor=0.2), "paper-fast"),
     "lift": (Limits(board_half_length=INF, mu_board=INF, mu_floor=INF), "lqr"),
     "roll": (Limits(board_half_length=0.25, mu_board=INF, mu_floor=INF), "lqr-roll"),
-    "diverge": (Limits(board_half_length=INF, mu_board=INF, mu_floor=INF, diverge_limit=9.0),
-                "lqr-roll"),  # fmt: skip
+    "diverge": (
+        Limits(board_half_length=INF, mu_board=INF, mu_floor=INF, diverge_limit=9.0),
+        "lqr-roll",
+    ),
 }
 
 
@@ -220,8 +224,9 @@ def test_serial_and_parallel_paths_agree():
 def test_sampled_hold_intervals_take_few_steps():
     """At 50 Hz each 20 ms hold interval takes one to three steps, where RK4 at 1 ms takes
     20 (the voltage jumps at every sample, so no step crosses one)."""
-    b = simulate(PAPER, _small_tilts(16), gains=K_SLOW, duration=4.0,
-                 sampling=Sampling(rate=50.0, method="tsit5"), convergence=Convergence(tol=0.0))  # fmt: skip
+    sampling = Sampling(rate=50.0, method="tsit5")
+    b = simulate(PAPER, _small_tilts(16), gains=K_SLOW, duration=4.0, sampling=sampling,
+                 convergence=Convergence(tol=0.0))  # fmt: skip
     assert np.all(b.steps[:, 0] <= 3 * 200)
     assert np.all(b.steps[:, 0] >= 200)  # at least one step per interval
 

@@ -126,7 +126,7 @@ def _run(capsys, *argv):
 
 
 def test_cli_simulate_example_warns_in_one_line(capsys, tmp_path):
-    code, out, err = _run(
+    code, _out, err = _run(
         capsys, "simulate", "--controller", "paper-fast", "--alpha0=-0.001897959184",
         "--beta0=-0.02510204082", "--duration", "30", "--dt", "0.1", "--no-plot",
         "--out", str(tmp_path / "o"),
@@ -138,7 +138,7 @@ def test_cli_simulate_example_warns_in_one_line(capsys, tmp_path):
 
 
 def test_cli_region_example_is_refused(capsys, tmp_path):
-    code, out, err = _run(
+    code, _out, err = _run(
         capsys, "region", "slice", "--controller", "lqr", "--x", "alpha:-0.04:0.04:60",
         "--y", "beta:-0.5:0.5:60", "--duration", "20", "--rate", "0", "--dt", "0.1",
         "--no-progress", "--out", str(tmp_path / "r"),
@@ -161,6 +161,6 @@ def test_cli_tsit5_needs_no_fine_dt(capsys, tmp_path):
 
 
 def test_cli_bad_tolerance_is_one_line(capsys, tmp_path):
-    code, out, err = _run(capsys, "simulate", "--method", "tsit5", "--rtol", "0.5",
+    code, _out, err = _run(capsys, "simulate", "--method", "tsit5", "--rtol", "0.5",
                           "--no-plot", "--out", str(tmp_path / "o"))  # fmt: skip
     assert code == 2 and err.startswith("equilibrist: error: `--rtol` must be in")

@@ -1570,8 +1570,25 @@ def _ts_stage7(
         L[O_TF1 + l] = tf
         s = z0 + z1 + z2 + z3 + z4 + z5 + a + b + p
         L[O_CODE1 + l] = event_code(
-            z0, z1, z3, z4, z5, s, sa, ca, nb, tb, nf, tf, R, check_floor, half_len, fall, mu_b,
-            mu_f, big,
+            z0,
+            z1,
+            z3,
+            z4,
+            z5,
+            s,
+            sa,
+            ca,
+            nb,
+            tb,
+            nf,
+            tf,
+            R,
+            check_floor,
+            half_len,
+            fall,
+            mu_b,
+            mu_f,
+            big,
         )
         in_ball = (
             (abs(z0) <= conv_tol)
@@ -1844,8 +1861,25 @@ def _ts_free(L, J, l):
 
 @njit(**_JIT)
 def _ts_stop(
-    L, J, l, code, t_ev, X, U, step, inside, t_enter, hcar, lcar, nsteps, outcome, t_event, F_out,
-    rec, fopt, iopt,
+    L,
+    J,
+    l,
+    code,
+    t_ev,
+    X,
+    U,
+    step,
+    inside,
+    t_enter,
+    hcar,
+    lcar,
+    nsteps,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    fopt,
+    iopt,
 ):
     """End the trajectory of lane ``l`` at its current point with ``code`` at ``t_ev``."""
     i = J[J_TRAJ, l]
@@ -1896,8 +1930,25 @@ def _initial_step(L, l, quant, cont, fopt):
 
 @njit(**_JIT)
 def _at_grid(
-    L, J, l, arrived, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
-    t_event, F_out, rec, ubuf,
+    L,
+    J,
+    l,
+    arrived,
+    X,
+    U,
+    step,
+    inside,
+    t_enter,
+    hcar,
+    lcar,
+    nsteps,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
 ):
     """A lane at grid index J_STEP: just loaded (``arrived`` False) or reached by a step.
 
@@ -1970,7 +2021,22 @@ def _at_grid(
                 L[O_TF + l],
             )
             J[J_JSAVE, l] = j + 1
-    args = (X, U, step, inside, t_enter, hcar, lcar, nsteps, outcome, t_event, F_out, rec, fopt, iopt)
+    args = (
+        X,
+        U,
+        step,
+        inside,
+        t_enter,
+        hcar,
+        lcar,
+        nsteps,
+        outcome,
+        t_event,
+        F_out,
+        rec,
+        fopt,
+        iopt,
+    )
     code = int(L[O_CODE + l])
     if code != TIMEOUT:
         _ts_stop(L, J, l, code, t, *args)
@@ -2005,8 +2071,24 @@ def _at_grid(
 
 @njit(**_JIT)
 def _ts_after_step(
-    L, J, l, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome, t_event,
-    F_out, rec, ubuf,
+    L,
+    J,
+    l,
+    X,
+    U,
+    step,
+    inside,
+    t_enter,
+    hcar,
+    lcar,
+    nsteps,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
 ):
     """Accept or reject the step of lane ``l``; locate an outcome, the entry into the
     ball or convergence inside an accepted step; records; the next step.  Returns False
@@ -2016,7 +2098,22 @@ def _ts_after_step(
     t0 = L[O_T + l]
     quant = fopt[F_QUANT]
     cont = iopt[I_MODE] == MODE_CONTINUOUS
-    args = (X, U, step, inside, t_enter, hcar, lcar, nsteps, outcome, t_event, F_out, rec, fopt, iopt)
+    args = (
+        X,
+        U,
+        step,
+        inside,
+        t_enter,
+        hcar,
+        lcar,
+        nsteps,
+        outcome,
+        t_event,
+        F_out,
+        rec,
+        fopt,
+        iopt,
+    )
     fac = L[O_FAC + l]
     if not (err <= 1.0):
         L[O_NREJ + l] += 1.0
@@ -2101,8 +2198,25 @@ def _ts_after_step(
     if reach:
         J[J_STEP, l] = J[J_BOUND, l]
         return _at_grid(
-            L, J, l, True, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
-            t_event, F_out, rec, ubuf,
+            L,
+            J,
+            l,
+            True,
+            X,
+            U,
+            step,
+            inside,
+            t_enter,
+            hcar,
+            lcar,
+            nsteps,
+            fopt,
+            iopt,
+            outcome,
+            t_event,
+            F_out,
+            rec,
+            ubuf,
         )
     _next_record(L, J, l, fopt, iopt)
     return True
@@ -2199,7 +2313,10 @@ def _ts_commit(L, nl, hold_t, cont):
             | (L[O_INB1 + l] != inside)
             | ((inside != 0.0) & (L[O_TENTER + l] + hold_t <= t1))
             | (L[O_TREC + l] <= t1)
-            | (cont & (_saturation(L[O_U + l], L[O_U0 + l]) != _saturation(L[O_U1 + l], L[O_U0 + l])))
+            | (
+                cont
+                & (_saturation(L[O_U + l], L[O_U0 + l]) != _saturation(L[O_U1 + l], L[O_U0 + l]))
+            )
         )
         special = special | (rej & (hn < HMIN_REL * max(1.0, t0)))
         c = acc & (not special)
@@ -2292,8 +2409,25 @@ def _worker_ts(
                     L[O_NACC + l] = nsteps[i, 0]
                     L[O_NREJ + l] = nsteps[i, 1]
                     if _at_grid(
-                        L, J, l, False, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt,
-                        iopt, outcome, t_event, F_out, rec, ubuf,
+                        L,
+                        J,
+                        l,
+                        False,
+                        X,
+                        U,
+                        step,
+                        inside,
+                        t_enter,
+                        hcar,
+                        lcar,
+                        nsteps,
+                        fopt,
+                        iopt,
+                        outcome,
+                        t_event,
+                        F_out,
+                        rec,
+                        ubuf,
                     ):
                         n_active += 1
         if n_active == 0:
@@ -2305,48 +2439,176 @@ def _worker_ts(
         _ts_stage5(L, nl, quant, cont)
         _ts_stage6(L, nl, quant, cont)
         _ts_stage7(
-            L, nl, quant, cont, rtol, atol, conv_tol, conv_tol_dp, fall, check_floor, half_len,
-            mu_b, mu_f, big,
+            L,
+            nl,
+            quant,
+            cont,
+            rtol,
+            atol,
+            conv_tol,
+            conv_tol_dp,
+            fall,
+            check_floor,
+            half_len,
+            mu_b,
+            mu_f,
+            big,
         )
         _ts_factor(L, nl)
         _ts_commit(L, nl, hold_t, cont)
         for l in range(nl):
             if J[J_TRAJ, l] >= 0 and L[O_SPECIAL + l] != 0.0:
                 if not _ts_after_step(
-                    L, J, l, X, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt,
-                    outcome, t_event, F_out, rec, ubuf,
+                    L,
+                    J,
+                    l,
+                    X,
+                    U,
+                    step,
+                    inside,
+                    t_enter,
+                    hcar,
+                    lcar,
+                    nsteps,
+                    fopt,
+                    iopt,
+                    outcome,
+                    t_event,
+                    F_out,
+                    rec,
+                    ubuf,
                 ):
                     n_active -= 1
 
 
 @njit(parallel=True, **_JIT)
 def run_workers_ts(
-    n_workers, nl, idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt,
-    iopt, outcome, t_event, F_out, rec, ubuf,
+    n_workers,
+    nl,
+    idx,
+    X,
+    P,
+    K,
+    bias,
+    scale,
+    U,
+    step,
+    inside,
+    t_enter,
+    hcar,
+    lcar,
+    nsteps,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
 ):
     """The parallel part of :func:`run_ts`: one :func:`_worker_ts` per thread."""
     for w in prange(n_workers):
         _worker_ts(
-            w, n_workers, nl, idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar,
-            nsteps, fopt, iopt, outcome, t_event, F_out, rec, ubuf,
+            w,
+            n_workers,
+            nl,
+            idx,
+            X,
+            P,
+            K,
+            bias,
+            scale,
+            U,
+            step,
+            inside,
+            t_enter,
+            hcar,
+            lcar,
+            nsteps,
+            fopt,
+            iopt,
+            outcome,
+            t_event,
+            F_out,
+            rec,
+            ubuf,
         )
 
 
 @njit(**_JIT)
 def run_serial_ts(
-    nl, idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt,
-    outcome, t_event, F_out, rec, ubuf,
+    nl,
+    idx,
+    X,
+    P,
+    K,
+    bias,
+    scale,
+    U,
+    step,
+    inside,
+    t_enter,
+    hcar,
+    lcar,
+    nsteps,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
 ):
     """:func:`run_ts` on the calling thread."""
     _worker_ts(
-        0, 1, nl, idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt,
-        iopt, outcome, t_event, F_out, rec, ubuf,
+        0,
+        1,
+        nl,
+        idx,
+        X,
+        P,
+        K,
+        bias,
+        scale,
+        U,
+        step,
+        inside,
+        t_enter,
+        hcar,
+        lcar,
+        nsteps,
+        fopt,
+        iopt,
+        outcome,
+        t_event,
+        F_out,
+        rec,
+        ubuf,
     )
 
 
 def run_ts(
-    idx, X, P, K, bias, scale, U, step, inside, t_enter, hcar, lcar, nsteps, fopt, iopt, outcome,
-    t_event, F_out, rec, ubuf, work=None,
+    idx,
+    X,
+    P,
+    K,
+    bias,
+    scale,
+    U,
+    step,
+    inside,
+    t_enter,
+    hcar,
+    lcar,
+    nsteps,
+    fopt,
+    iopt,
+    outcome,
+    t_event,
+    F_out,
+    rec,
+    ubuf,
+    work=None,
 ):
     """:func:`run` with error-controlled Tsit5 steps (tolerances ``fopt[F_RTOL]``,
     ``fopt[F_ATOL]``).

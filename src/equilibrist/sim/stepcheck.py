@@ -146,9 +146,7 @@ def _poles(params: RobotParams, gains: NDArray | None) -> list[tuple[str, NDArra
     return out
 
 
-def step_report(
-    params: RobotParams, gains: NDArray | None, *, dt: float, law: bool
-) -> StepReport:
+def step_report(params: RobotParams, gains: NDArray | None, *, dt: float, law: bool) -> StepReport:
     """The worst-integrated pole of one robot and law at RK4 step ``dt``.
 
     ``law``: continuous control by the law with ``gains`` (both loops count); otherwise
