@@ -87,7 +87,15 @@ def test_cli_simulate(tmp_path, capsys):
     assert "outcome: timeout at t = 1.000 s" in out
     assert f"wrote {tmp_path / 'trajectory.csv'}" in out
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["options"]["sampling"] == {"dt": 0.001, "rate": 100.0, "delay": 1, "quantization": 0.0}
+    assert s["options"]["sampling"] == {
+        "dt": 0.001,
+        "rate": 100.0,
+        "delay": 1,
+        "quantization": 0.0,
+        "method": "rk4",
+        "rtol": None,
+        "atol": None,
+    }
 
 
 def test_cli_explicit_gains(tmp_path):

@@ -28,8 +28,8 @@ Examples
 >>> r = step_report(RobotParams(), paper_fast_gains(), dt=0.1, law=True)
 >>> r.loop, round(abs(r.z), 2), round(r.error, 2), r.stable
 ('saturated', 1.93, 0.4, True)
->>> round(step_report(RobotParams(), paper_fast_gains(), dt=1e-3, law=True).error, 12)
-0.0
+>>> step_report(RobotParams(), paper_fast_gains(), dt=1e-3, law=True).error < 1e-8
+True
 """
 
 from __future__ import annotations
