@@ -2021,25 +2021,29 @@ def _at_grid(
                 L[O_TF + l],
             )
             J[J_JSAVE, l] = j + 1
-    args = (
-        X,
-        U,
-        step,
-        inside,
-        t_enter,
-        hcar,
-        lcar,
-        nsteps,
-        outcome,
-        t_event,
-        F_out,
-        rec,
-        fopt,
-        iopt,
-    )
     code = int(L[O_CODE + l])
     if code != TIMEOUT:
-        _ts_stop(L, J, l, code, t, *args)
+        _ts_stop(
+            L,
+            J,
+            l,
+            code,
+            t,
+            X,
+            U,
+            step,
+            inside,
+            t_enter,
+            hcar,
+            lcar,
+            nsteps,
+            outcome,
+            t_event,
+            F_out,
+            rec,
+            fopt,
+            iopt,
+        )
         return False
     if not arrived:
         # the ball at a loaded point (a step's end updates it in the step)
@@ -2048,12 +2052,52 @@ def _at_grid(
                 L[O_INSIDE + l] = 1.0
                 L[O_TENTER + l] = t
             if t >= L[O_TENTER + l] + fopt[F_HOLD_TIME]:
-                _ts_stop(L, J, l, CONVERGED, L[O_TENTER + l], *args)
+                _ts_stop(
+                    L,
+                    J,
+                    l,
+                    CONVERGED,
+                    L[O_TENTER + l],
+                    X,
+                    U,
+                    step,
+                    inside,
+                    t_enter,
+                    hcar,
+                    lcar,
+                    nsteps,
+                    outcome,
+                    t_event,
+                    F_out,
+                    rec,
+                    fopt,
+                    iopt,
+                )
                 return False
         else:
             L[O_INSIDE + l] = 0.0
     if s == n_end:
-        _ts_stop(L, J, l, TIMEOUT, n_end * dt, *args)
+        _ts_stop(
+            L,
+            J,
+            l,
+            TIMEOUT,
+            n_end * dt,
+            X,
+            U,
+            step,
+            inside,
+            t_enter,
+            hcar,
+            lcar,
+            nsteps,
+            outcome,
+            t_event,
+            F_out,
+            rec,
+            fopt,
+            iopt,
+        )
         return False
     bound = n_end
     if can_pause and pause_at > s:
@@ -2098,29 +2142,33 @@ def _ts_after_step(
     t0 = L[O_T + l]
     quant = fopt[F_QUANT]
     cont = iopt[I_MODE] == MODE_CONTINUOUS
-    args = (
-        X,
-        U,
-        step,
-        inside,
-        t_enter,
-        hcar,
-        lcar,
-        nsteps,
-        outcome,
-        t_event,
-        F_out,
-        rec,
-        fopt,
-        iopt,
-    )
     fac = L[O_FAC + l]
     if not (err <= 1.0):
         L[O_NREJ + l] += 1.0
         hn = h * min(SAFETY, max(FACTOR_MIN, fac))
         L[O_HP + l] = hn
         if hn < HMIN_REL * max(1.0, t0):
-            _ts_stop(L, J, l, DIVERGED, t0, *args)
+            _ts_stop(
+                L,
+                J,
+                l,
+                DIVERGED,
+                t0,
+                X,
+                U,
+                step,
+                inside,
+                t_enter,
+                hcar,
+                lcar,
+                nsteps,
+                outcome,
+                t_event,
+                F_out,
+                rec,
+                fopt,
+                iopt,
+            )
             return False
         return True
     L[O_NACC + l] += 1.0
@@ -2172,14 +2220,54 @@ def _ts_after_step(
             _records_in_step(L, J, l, J[J_TRAJ, l], t0, h, t_c, -1, rec, quant, cont, fopt, iopt)
         th = 1.0 if t_c >= t1 else max(0.0, (t_c - t0) / h)
         _set_point(L, l, th, h, quant, cont, fopt)
-        _ts_stop(L, J, l, CONVERGED, L[O_TENTER + l], *args)
+        _ts_stop(
+            L,
+            J,
+            l,
+            CONVERGED,
+            L[O_TENTER + l],
+            X,
+            U,
+            step,
+            inside,
+            t_enter,
+            hcar,
+            lcar,
+            nsteps,
+            outcome,
+            t_event,
+            F_out,
+            rec,
+            fopt,
+            iopt,
+        )
         return False
     if t_e < math.inf:
         if save:
             _records_in_step(L, J, l, J[J_TRAJ, l], t0, h, t_e, -1, rec, quant, cont, fopt, iopt)
         th = 1.0 if t_e >= t1 else (t_e - t0) / h
         code = int(_set_point(L, l, th, h, quant, cont, fopt))
-        _ts_stop(L, J, l, code, t_e, *args)
+        _ts_stop(
+            L,
+            J,
+            l,
+            code,
+            t_e,
+            X,
+            U,
+            step,
+            inside,
+            t_enter,
+            hcar,
+            lcar,
+            nsteps,
+            outcome,
+            t_event,
+            F_out,
+            rec,
+            fopt,
+            iopt,
+        )
         return False
     if save:
         bound = J[J_BOUND, l] if reach else -1
