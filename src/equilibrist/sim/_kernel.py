@@ -1269,8 +1269,10 @@ HMIN_REL = 1e-12
     A_TREC,
     A_NACC,
     A_NREJ,
-) = range(N_ROWS, N_ROWS + 25)
-A_KS1 = N_ROWS + 25  # stage j, component c: row A_KS1 + 6 (j - 1) + c
+    A_BKIND,
+    A_FASTB,
+) = range(N_ROWS, N_ROWS + 27)
+A_KS1 = N_ROWS + 27  # stage j, component c: row A_KS1 + 6 (j - 1) + c
 N_AROWS = A_KS1 + 42
 O_H = A_H * LANES
 O_HP = A_HP * LANES
@@ -1292,6 +1294,8 @@ O_SPECIAL = A_SPECIAL * LANES
 O_TREC = A_TREC * LANES
 O_NACC = A_NACC * LANES
 O_NREJ = A_NREJ * LANES
+O_BKIND = A_BKIND * LANES
+O_FASTB = A_FASTB * LANES
 O_KS1 = A_KS1 * LANES
 O_KS2 = O_KS1 + 6 * LANES
 O_KS3 = O_KS2 + 6 * LANES
@@ -2107,6 +2111,7 @@ def _at_grid(
     J[J_BOUND, l] = bound
     J[J_STEP, l] = -1
     L[O_TSEG + l] = bound * dt
+    L[O_BKIND + l] = _bkind(J, l, bound, iopt)
     if L[O_HP + l] <= 0.0:
         L[O_HP + l] = _initial_step(L, l, quant, cont, fopt)
     _next_record(L, J, l, fopt, iopt)
@@ -2392,11 +2397,15 @@ def _ts_commit(L, nl, hold_t, cont):
         t0 = L[O_T + l]
         acc = err <= 1.0
         rej = not acc
-        t1 = L[O_TSEG + l] if L[O_REACH + l] != 0.0 else t0 + h
+        reach = L[O_REACH + l] != 0.0
+        t1 = L[O_TSEG + l] if reach else t0 + h
         inside = L[O_INSIDE + l]
+        hp = L[O_HP + l]
         hn = h * (min(FACTOR_MAX, max(1.0, fac)) if acc else min(SAFETY, max(FACTOR_MIN, fac)))
+        # a step shortened to reach a boundary keeps its proposal
+        hn = max(hn, hp) if acc & reach else hn
         special = acc & (
-            (L[O_REACH + l] != 0.0)
+            (reach & (L[O_BKIND + l] == 0.0))
             | (L[O_CODE1 + l] != float(TIMEOUT))
             | (L[O_INB1 + l] != inside)
             | ((inside != 0.0) & (L[O_TENTER + l] + hold_t <= t1))
@@ -2429,9 +2438,95 @@ def _ts_commit(L, nl, hold_t, cont):
         L[O_TF + l] = L[O_TF1 + l] if c else L[O_TF + l]
         L[O_T + l] = t1 if c else t0
         L[O_LEP + l] = L[O_LE + l] if c else L[O_LEP + l]
-        L[O_HP + l] = hn if c | r else L[O_HP + l]
+        L[O_HP + l] = hn if c | r else hp
         L[O_NACC + l] = L[O_NACC + l] + (1.0 if c else 0.0)
         L[O_NREJ + l] = L[O_NREJ + l] + (1.0 if r else 0.0)
+        L[O_FASTB + l] = 1.0 if c & reach else 0.0
+
+
+@njit(**_JIT)
+def _bkind(J, l, bound, iopt):
+    """1.0 if grid index ``bound`` is a plain control sample of an undelayed sampled law
+    (not the end, no pause, no record there): :func:`_ts_samples` then takes it in the
+    lane loops instead of :func:`_at_grid`."""
+    if iopt[I_MODE] != MODE_SAMPLED or iopt[I_DELAY] != 0:
+        return 0.0
+    if bound >= iopt[I_N_END] or bound != J[J_NSAMP, l] * iopt[I_CTRL_EVERY]:
+        return 0.0
+    if iopt[I_PAUSE_AT] <= iopt[I_N_END] and bound == iopt[I_PAUSE_AT]:
+        return 0.0
+    se = iopt[I_SAVE_EVERY]
+    if se > 0 and J[J_JSAVE, l] < iopt[I_N_SAVE] and J[J_JSAVE, l] * se == bound:
+        return 0.0
+    return 1.0
+
+
+@njit(**_JIT)
+def _ts_samples(L, J, nl, quant, fopt, iopt, ev):
+    """Control samples of the lanes whose step just reached one (:func:`_bkind`), in
+    the lane loops: the law (4.5) at the new state, f, the contact forces and the
+    outcome check there under the new voltage, and the next boundary - what
+    :func:`_at_grid` does, with the same operations.  Returns True if some lane has an
+    outcome at its sample (for :func:`_at_grid`'s caller to stop)."""
+    dt = fopt[F_DT]
+    ce = iopt[I_CTRL_EVERY]
+    n_end = iopt[I_N_END]
+    pause_at = iopt[I_PAUSE_AT]
+    can_pause = pause_at <= n_end
+    n_fast = 0
+    for l in range(nl):
+        if L[O_FASTB + l] != 0.0:
+            n_fast += 1
+            s = J[J_BOUND, l]
+            ns = J[J_NSAMP, l] + 1
+            J[J_NSAMP, l] = ns
+            bound = min(n_end, ns * ce)
+            if can_pause and pause_at > s:
+                bound = min(bound, pause_at)
+            J[J_BOUND, l] = bound
+            L[O_TSEG + l] = bound * dt
+            L[O_BKIND + l] = _bkind(J, l, bound, iopt)
+    if n_fast == 0:
+        return False
+    for l in range(nl):
+        fast = L[O_FASTB + l] != 0.0
+        v = _lane_voltage(
+            L, l, L[O_X0 + l], L[O_X1 + l], L[O_X3 + l], L[O_X4 + l], L[O_X5 + l], quant
+        )
+        L[O_U + l] = v if fast else L[O_U + l]
+    fall, check_floor, half_len, mu_b, mu_f, big = ev
+    _lane_sincos(L, O_X0, nl)
+    any_event = False
+    for l in range(nl):
+        fast = L[O_FASTB + l] != 0.0
+        x0 = L[O_X0 + l]
+        x1 = L[O_X1 + l]
+        x2 = L[O_X2 + l]
+        x3 = L[O_X3 + l]
+        x4 = L[O_X4 + l]
+        x5 = L[O_X5 + l]
+        a, b, p = _lane_accelerations(L, l, x1, x3, x4, x5, L[O_U + l])
+        sa = L[O_SA + l]
+        ca = L[O_CA + l]
+        R = L[O_R + l]
+        nb, tb, nf, tf = forces(
+            x1, x3, x4, a, b, sa, ca, R, L[O_ZC + l], L[O_MM + l], L[O_M0 + l], L[O_G + l]
+        )
+        sm = x0 + x1 + x2 + x3 + x4 + x5 + a + b + p
+        code = event_code(
+            x0, x1, x3, x4, x5, sm, sa, ca, nb, tb, nf, tf, R, check_floor, half_len, fall,
+            mu_b, mu_f, big,
+        )  # fmt: skip
+        L[O_KS1 + C3_ + l] = a if fast else L[O_KS1 + C3_ + l]
+        L[O_KS1 + C4_ + l] = b if fast else L[O_KS1 + C4_ + l]
+        L[O_KS1 + C5_ + l] = p if fast else L[O_KS1 + C5_ + l]
+        L[O_NB + l] = nb if fast else L[O_NB + l]
+        L[O_TB + l] = tb if fast else L[O_TB + l]
+        L[O_NF + l] = nf if fast else L[O_NF + l]
+        L[O_TF + l] = tf if fast else L[O_TF + l]
+        L[O_CODE + l] = code if fast else L[O_CODE + l]
+        any_event = any_event | (fast & (code != float(TIMEOUT)))
+    return any_event
 
 
 @njit(**_JIT)
@@ -2479,6 +2574,8 @@ def _worker_ts(
     hold_t = fopt[F_HOLD_TIME]
     cont = iopt[I_MODE] == MODE_CONTINUOUS
     check_floor = math.isfinite(half_len)
+    sampled = iopt[I_MODE] == MODE_SAMPLED
+    ev = (fall, check_floor, half_len, mu_b, mu_f, big)
     L = np.zeros(N_AROWS * LANES)
     J = np.full((N_JROWS_A, LANES), -1, dtype=np.int64)
     n_next = 0
@@ -2566,6 +2663,35 @@ def _worker_ts(
                     rec,
                     ubuf,
                 ):
+                    n_active -= 1
+        if sampled and _ts_samples(L, J, nl, quant, fopt, iopt, ev):
+            for l in range(nl):
+                code = int(L[O_CODE + l])
+                if L[O_FASTB + l] != 0.0 and code != TIMEOUT:
+                    # an outcome at the sample, under the new voltage: the trajectory
+                    # ends there, at the grid point
+                    J[J_STEP, l] = round(L[O_T + l] / dt)
+                    _ts_stop(
+                        L,
+                        J,
+                        l,
+                        code,
+                        L[O_T + l],
+                        X,
+                        U,
+                        step,
+                        inside,
+                        t_enter,
+                        hcar,
+                        lcar,
+                        nsteps,
+                        outcome,
+                        t_event,
+                        F_out,
+                        rec,
+                        fopt,
+                        iopt,
+                    )
                     n_active -= 1
 
 
