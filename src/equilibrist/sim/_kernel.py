@@ -1917,11 +1917,14 @@ def _initial_step(L, l, quant, cont, fopt):
     d0 = math.sqrt(d0 / 6.0)
     d1 = math.sqrt(d1 / 6.0)
     h0 = 1e-6 if (d0 < 1e-5) | (d1 < 1e-5) else 0.01 * d0 / d1
-    y = np.empty(6)
-    for c in range(6):
-        y[c] = L[O_X0 + c * LANES + l] + h0 * L[O_KS1 + c * LANES + l]
-    _, a, b, p, _, _, _, _, _ = _point(L, l, y[0], y[1], y[2], y[3], y[4], y[5], quant, cont, fopt)
-    f1 = (y[3], y[4], y[5], a, b, p)
+    y0 = L[O_X0 + l] + h0 * L[O_KS1 + l]
+    y1 = L[O_X1 + l] + h0 * L[O_KS1 + C1_ + l]
+    y2 = L[O_X2 + l] + h0 * L[O_KS1 + C2_ + l]
+    y3 = L[O_X3 + l] + h0 * L[O_KS1 + C3_ + l]
+    y4 = L[O_X4 + l] + h0 * L[O_KS1 + C4_ + l]
+    y5 = L[O_X5 + l] + h0 * L[O_KS1 + C5_ + l]
+    _, a, b, p, _, _, _, _, _ = _point(L, l, y0, y1, y2, y3, y4, y5, quant, cont, fopt)
+    f1 = (y3, y4, y5, a, b, p)
     d2 = 0.0
     for c in range(6):
         sc = atol + rtol * abs(L[O_X0 + c * LANES + l])
