@@ -109,7 +109,8 @@ class StepReport:
     stable
         False if RK4 makes this decaying pole grow.
     dt_ok
-        Largest step at which every pole is within :data:`POLE_ERROR_LIMIT`, s.
+        Largest step at which every pole is within :data:`POLE_ERROR_LIMIT`, s (NaN
+        where :func:`check_step` found the step fine and did not need it).
     """
 
     dt: float
@@ -153,35 +154,49 @@ def step_report(params: RobotParams, gains: NDArray | None, *, dt: float, law: b
     the voltage is constant within each step (the open loop A_u alone).
     """
     k = None if gains is None or not law else tuple(np.asarray(gains, dtype=float).tolist())
-    report = _report(tuple(getattr(params, f) for f in PARAM_FIELDS), k, float(dt))
+    row = tuple(getattr(params, f) for f in PARAM_FIELDS)
+    report = _report(row, k, float(dt))
     assert report is not None
-    return report
+    return dataclasses.replace(report, dt_ok=_row_dt_ok(row, k))
 
 
 @functools.lru_cache(maxsize=1024)
-def _report(
-    row: tuple[float, ...], gains: tuple[float, ...] | None, dt: float
-) -> StepReport | None:
+def _row_poles(
+    row: tuple[float, ...], gains: tuple[float, ...] | None
+) -> tuple[tuple[str, tuple[complex, ...]], ...] | None:
     # cached: an engine call checks its step once per distinct robot and gains, and a
     # sweep calls the engine many times with the same ones
     try:
         params = RobotParams(**dict(zip(PARAM_FIELDS, row, strict=True)))
     except (ParameterError, TypeError, ValueError):
         return None  # a raw parameter row that is no valid robot: nothing to linearize
+    poles = _poles(params, None if gains is None else np.array(gains))
+    return tuple((loop, tuple(complex(lam) for lam in lams)) for loop, lams in poles)
+
+
+def _report(
+    row: tuple[float, ...], gains: tuple[float, ...] | None, dt: float
+) -> StepReport | None:
+    """The worst pole of one row (``dt_ok`` left NaN: :func:`_row_dt_ok` costs more)."""
+    loops = _row_poles(row, gains)
+    if loops is None:
+        return None
     worst: StepReport | None = None
-    dt_ok = math.inf
-    for loop, poles in _poles(params, None if gains is None else np.array(gains)):
+    for loop, poles in loops:
         for lam in poles:
-            lam = complex(lam)
             z = lam * dt
             err = rk4_pole_error(z)
             stable = rk4_stable(z)
-            dt_ok = min(dt_ok, _dt_ok(lam))
-            key = (not stable, err)
-            if worst is None or key > (not worst.stable, worst.error):
-                worst = StepReport(dt, lam, loop, z, err, stable, math.inf)
-    assert worst is not None
-    return dataclasses.replace(worst, dt_ok=dt_ok)
+            if worst is None or (not stable, err) > (not worst.stable, worst.error):
+                worst = StepReport(dt, lam, loop, z, err, stable, math.nan)
+    return worst
+
+
+@functools.lru_cache(maxsize=1024)
+def _row_dt_ok(row: tuple[float, ...], gains: tuple[float, ...] | None) -> float:
+    """Largest step at which every pole of the row is within :data:`POLE_ERROR_LIMIT`."""
+    loops = _row_poles(row, gains)
+    return min((_dt_ok(lam) for _, poles in loops or () for lam in poles), default=math.inf)
 
 
 def _rows(P: NDArray, K: NDArray | None) -> list[tuple[tuple, tuple | None]]:
@@ -242,14 +257,16 @@ def check_step(
     spell = dict(spelling or {})
     name_dt = spell.get("dt", "dt")
     name_method = spell.get("method", "method")
-    reports = [_report(row, gains, float(dt)) for row, gains in _rows(P, K if law else None)]
-    reports = [r for r in reports if r is not None]
+    rows = [(row, gains) for row, gains in _rows(P, K if law else None)]
+    reports = [(r, row, gains) for row, gains in rows if (r := _report(row, gains, dt))]
     if not reports:
         return None
-    worst = max(reports, key=lambda r: (not r.stable, r.error))
-    worst = dataclasses.replace(worst, dt_ok=min(r.dt_ok for r in reports))
+    worst = max((r for r, _, _ in reports), key=lambda r: (not r.stable, r.error))
     if worst.stable and worst.error <= POLE_ERROR_LIMIT:
         return worst
+    worst = dataclasses.replace(
+        worst, dt_ok=min(_row_dt_ok(row, gains) for _, row, gains in reports)
+    )
     pole = worst.pole
     shown = f"{pole.real:.4g}" if abs(pole.imag) < 1e-9 * abs(pole) else f"{pole:.4g}"
     head = (
