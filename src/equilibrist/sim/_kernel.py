@@ -579,9 +579,8 @@ def _lane_sincos(L, off, nl):
 def _load_lane(L, J, l, i, X, P, K, bias, scale, U, step, inside, t_enter, dt, iopt):
     """Start (or resume) trajectory ``i`` in lane ``l`` from its carried state.
 
-    Every input is read before the first write to ``L``: interleaved, each write could
-    alias the next read for the compiler and the CPU, and the load took 6x longer
-    (150 ns against 26 ns a trajectory, measured).
+    Every input is read before the first write to ``L`` (interleaved, each write may
+    alias the next read for the compiler).
     """
     b, c, d, e, k, gR, c1, c2, s1, s2, i_pp, a_ap, z_c, mm = coefficients(P, i)
     R = P[i, P_R]
