@@ -1095,7 +1095,7 @@ SERIAL_BELOW = 2 * LANES
 #: Calls with less work than this (trajectory-steps, as estimated by the caller) run on
 #: the calling thread too: a few milliseconds on one core, less than the thread pool's
 #: wake-up costs whenever another process holds a core (the call then waits for the
-#: late thread: 3-7 ms a call measured on a loaded 2-core machine, against 26 us).
+#: late thread: 3-9 ms a call measured on a loaded 2-core machine, against 26 us).
 SERIAL_WORK = 2**17
 
 
