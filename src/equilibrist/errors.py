@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "CoarseStepWarning",
     "DesignError",
     "EquilibristError",
     "EquilibristWarning",
@@ -57,6 +58,14 @@ class OutputError(EquilibristError, OSError):
 class EquilibristWarning(UserWarning):
     """Something the user should know that does not stop the work (the CLI prints it as
     one line ``equilibrist: warning: ...``)."""
+
+
+class CoarseStepWarning(EquilibristWarning):
+    """A fixed integration step is too coarse for the dynamics it integrates.
+
+    Raised as a warning, not an error: the run still happens, but its outcomes may be
+    artifacts of the step (the message gives the number and the step that would do).
+    """
 
 
 def _rebuild(cls, message, field, value):

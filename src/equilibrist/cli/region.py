@@ -36,7 +36,14 @@ from ._common import (
     note,
     robot,
 )
-from .simulate import SPELLING, add_run_options, limits_of, sampling_of
+from .simulate import (
+    SPELLING,
+    add_run_options,
+    check_step_once,
+    limits_of,
+    sampling_of,
+    step_checked,
+)
 
 __all__ = ["register"]
 
@@ -266,7 +273,9 @@ def register(
 
 def _run(args: argparse.Namespace) -> int:
     params = robot(args)
-    return args.region_func(args, params)
+    # the step is checked once per controller, in _config, before any work
+    with step_checked():
+        return args.region_func(args, params)
 
 
 def _config(args: argparse.Namespace, params: RobotParams, controller: str | None = None):
@@ -296,6 +305,7 @@ def _config(args: argparse.Namespace, params: RobotParams, controller: str | Non
     if controller is not None:
         args = argparse.Namespace(**{**vars(args), "controller": controller, "gains": None})
     label, gains = controller_gains(args, params, rate=sampling.rate)
+    check_step_once(params, gains, sampling)
     if duration is None:
         conv = Convergence()
         horizon, settle = default_horizon(

@@ -221,6 +221,10 @@ class Batch:
         Per control sample: measurement, command and applied voltage
         (:class:`Samples`); only from :func:`~equilibrist.sim.loop.simulate_loop` with
         ``record_samples=True``, else None.
+    steps
+        Error-controlled steps only (``sampling.method == "tsit5"``): accepted and
+        rejected steps of each trajectory, shape ``(N, 2)``; None for RK4, whose steps
+        are ``t_event / dt``.
     """
 
     outcome: NDArray[np.int8]
@@ -236,6 +240,7 @@ class Batch:
     save_every: int | None = None
     options: dict[str, Any] = field(default_factory=dict)
     samples: Samples | None = None
+    steps: NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return int(self.outcome.shape[0])
