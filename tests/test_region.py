@@ -648,11 +648,17 @@ def test_cli_unreachable_scheduler_is_one_line(tmp_path, capsys, monkeypatch):
     from equilibrist.region import runner
 
     monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT", 0.5)
+    out = tmp_path / "new" / "out"
     line = _one_line_error(
         capsys,
-        ["region", "montecarlo", "--n", "4", "--scheduler", "tcp://127.0.0.1:1", *_FAST],
-    )
+        [
+            "region", "montecarlo", "--n", "4", "--scheduler", "tcp://127.0.0.1:1",
+            "--out", str(out), *_FAST,
+        ],
+    )  # fmt: skip
     assert "`--scheduler` 'tcp://127.0.0.1:1': no Dask scheduler answered within 0.5 s" in line
+    # nothing was computed, so nothing is left: not even the folders the run created
+    assert not (tmp_path / "new").exists()
 
 
 def test_cli_help_texts(capsys):

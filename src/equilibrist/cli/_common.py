@@ -13,10 +13,11 @@ for every file.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -266,6 +267,17 @@ class Outputs:
         except OutputError as err:
             raise OutputError(f"`--out`: {err}") from None
         return self.folder
+
+    @contextlib.contextmanager
+    def working(self) -> Iterator[Path]:
+        """Create the folder for work that writes into it as it goes (resumable
+        chunks); if the work fails, remove the folders created that it left empty."""
+        folder = self.create()
+        try:
+            yield folder
+        except BaseException:
+            self.discard()
+            raise
 
     def discard(self) -> None:
         """Remove the folders this object created, if they are empty."""

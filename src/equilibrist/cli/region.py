@@ -412,8 +412,10 @@ def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
         out=args.out,
     )
     _start(args, n)
-    chunks = out.create() / "chunks"
-    res = region_slice(cfg, x=args.x, y=args.y, base=base, **_run_options(args, chunks))
+    with out.working() as folder:
+        res = region_slice(
+            cfg, x=args.x, y=args.y, base=base, **_run_options(args, folder / "chunks")
+        )
     names = {int(o): o.name.lower() for o in Outcome}
     axes = (coordinate_index(res.axes[0]), coordinate_index(res.axes[1]))
     theory = {}
@@ -576,11 +578,16 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
         max_hours=_max_hours(args),
     )
     _start(args, args.n)
-    chunks = out.create() / "chunks"
     lo, hi = args.box
-    res = recoverable_fraction(
-        cfg, lows=lo, highs=hi, n=args.n, seed=args.seed, **_run_options(args, chunks)
-    )
+    with out.working() as folder:
+        res = recoverable_fraction(
+            cfg,
+            lows=lo,
+            highs=hi,
+            n=args.n,
+            seed=args.seed,
+            **_run_options(args, folder / "chunks"),
+        )
     print(
         f"recoverable fraction {res.fraction:.4f} ({res.converged}/{res.n}), "
         f"{res.confidence:.0%} CI [{res.ci_low:.4f}, {res.ci_high:.4f}]; "
