@@ -13,8 +13,9 @@ New controllers register with :func:`register_controller`.
 Examples
 --------
 >>> from equilibrist import RobotParams
->>> controller_names()
-('paper-slow', 'paper-fast', 'lqr', 'dlqr', 'saturation-aware', 'mpc')
+>>> controller_names()  # doctest: +NORMALIZE_WHITESPACE
+('paper-slow', 'paper-fast', 'lqr', 'dlqr', 'saturation-aware', 'robust',
+ 'robust-integral', 'mpc')
 >>> k = design_gains("paper-slow", RobotParams())
 >>> round(float(k[0]), 3)
 -64.058
@@ -109,6 +110,27 @@ def _saturation_aware(params: RobotParams, rate: float | None) -> NDArray[np.flo
     return saturation_aware_gains(params)
 
 
+def _robust(params: RobotParams, rate: float | None) -> NDArray[np.float64]:
+    from .design.robust import robust_gains
+
+    return robust_gains(params, rate)
+
+
+def _robust_integral(params: RobotParams, **options: object) -> object:
+    from .design.integral import flywheel_integral_gain
+    from .design.robust import robust_gains
+    from .sim.integral import IntegralFeedback
+
+    k = robust_gains(params)
+    return IntegralFeedback(
+        k,
+        flywheel_integral_gain(params, k),
+        rate=float(options["rate"]),  # type: ignore[arg-type]
+        u0=params.u0,
+        outputs=options.get("outputs", REDUCED_STATE_NAMES),  # type: ignore[arg-type]
+    )
+
+
 def _mpc(params: RobotParams, **options: object) -> object:
     from .sim.mpc import MPCController
 
@@ -137,6 +159,17 @@ CONTROLLERS: dict[str, ControllerSpec] = {
             "saturation-aware",
             "full voltage on the unstable mode, calm elsewhere (docs/controllers.md)",
             gains=_saturation_aware,
+        ),
+        ControllerSpec(
+            "robust",
+            "gains chosen on sampled robots, +-20 % on 12 parameters (docs/robustness.md)",
+            gains=_robust,
+        ),
+        ControllerSpec(
+            "robust-integral",
+            "robust gains + integral action on the flywheel speed (bias compensation)",
+            runtime=_robust_integral,
+            needs_rate=True,
         ),
         ControllerSpec(
             "mpc",

@@ -11,13 +11,13 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import EquilibristError
-from . import compare, demo, design, params, region, reproduce, simulate
+from . import compare, demo, design, params, region, reproduce, robust, simulate
 from ._common import Parser, UsageError
 
 __all__ = ["build_parser", "main"]
 
 #: The commands in the order ``--help`` lists them.
-COMMANDS = (demo, reproduce, params, design, simulate, region, compare)
+COMMANDS = (demo, reproduce, params, design, simulate, region, compare, robust)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,6 +53,7 @@ _LIST_OPTIONS = frozenset(
         "--direction",
         "--base",
         "--box",
+        "--sweep",
     }
 )
 

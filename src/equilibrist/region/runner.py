@@ -34,6 +34,7 @@ from ..sim.options import Convergence, Limits, Sampling
 __all__ = [
     "MAX_STATES",
     "ProgressBar",
+    "RowInputs",
     "RunConfig",
     "evaluate",
     "run_folder",
@@ -106,15 +107,83 @@ class RunConfig:
         return max(1, round(self.duration / self.sampling.dt))
 
 
-def _fingerprint(config: RunConfig, states: NDArray[np.float64], chunk_size: int) -> str:
+@dataclass(frozen=True, eq=False)
+class RowInputs:
+    """Per-trajectory inputs that replace the robot and the errors of a :class:`RunConfig`.
+
+    A Monte Carlo over robots and sensor errors (:mod:`equilibrist.robust`) gives every
+    initial state its own robot and its own constant and proportional measurement
+    errors of section 6; the controller (the gains) stays that of the config.
+
+    Attributes
+    ----------
+    params
+        Parameter matrix, shape (N, 15), columns :data:`~equilibrist.params.PARAM_FIELDS`
+        (None: ``config.params`` for every row).
+    bias, proportional
+        Constant and proportional errors in state order (alpha, beta, alpha', beta',
+        phi'), shape (N, 5) each (None: ``config.errors`` for every row).
+    """
+
+    params: NDArray[np.float64] | None = None
+    bias: NDArray[np.float64] | None = None
+    proportional: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.bias is None) != (self.proportional is None):
+            raise ParameterError("`bias` and `proportional` must be given together")
+        for name, width in (("params", 15), ("bias", 5), ("proportional", 5)):
+            a = getattr(self, name)
+            if a is not None:
+                a = np.ascontiguousarray(a, dtype=float)
+                if a.ndim != 2 or a.shape[1] != width or not np.all(np.isfinite(a)):
+                    raise ParameterError(
+                        f"`{name}` must be a finite array of shape (N, {width}), got {a.shape}",
+                        field=name,
+                    )
+                object.__setattr__(self, name, a)
+        sizes = {a.shape[0] for a in (self.params, self.bias) if a is not None}
+        if len(sizes) > 1:
+            raise ParameterError(f"`params` and `bias` must have as many rows: {sorted(sizes)}")
+
+    def __len__(self) -> int:
+        a = self.params if self.params is not None else self.bias
+        return 0 if a is None else int(a.shape[0])
+
+    def take(self, a: int, b: int) -> RowInputs:
+        """Rows a..b-1."""
+        return RowInputs(
+            *(None if x is None else x[a:b] for x in (self.params, self.bias, self.proportional))
+        )
+
+    def digest(self, h: Any) -> None:
+        """Feed the arrays to a hashlib object (part of the run's fingerprint)."""
+        for name in ("params", "bias", "proportional"):
+            a = getattr(self, name)
+            h.update(name.encode() + (b"-" if a is None else a.tobytes()))
+
+
+def _fingerprint(
+    config: RunConfig,
+    states: NDArray[np.float64],
+    chunk_size: int,
+    rows: RowInputs | None = None,
+) -> str:
     h = hashlib.sha256()
     h.update(json.dumps(config.to_json(), sort_keys=True, default=repr).encode())
     h.update(np.ascontiguousarray(states, dtype=np.float64).tobytes())
     h.update(str(chunk_size).encode())
+    if rows is not None:
+        rows.digest(h)
     return h.hexdigest()
 
 
-def _run_chunk(config: RunConfig, states: NDArray[np.float64], threads: int | None) -> NDArray:
+def _run_chunk(
+    config: RunConfig,
+    states: NDArray[np.float64],
+    threads: int | None,
+    rows: RowInputs | None = None,
+) -> NDArray:
     """Outcome labels of one chunk (module-level so Dask can pickle it)."""
     from ..sim import simulate
 
@@ -122,7 +191,17 @@ def _run_chunk(config: RunConfig, states: NDArray[np.float64], threads: int | No
         import numba
 
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    batch = simulate(config.params, states, **config.simulate_kwargs())
+    kwargs = config.simulate_kwargs()
+    params: Any = config.params
+    if rows is not None:
+        if rows.params is not None:
+            params = rows.params
+        if rows.bias is not None:
+            kwargs["errors"] = [
+                MeasurementErrors(*b, *p)
+                for b, p in zip(rows.bias.tolist(), rows.proportional.tolist(), strict=True)
+            ]
+    batch = simulate(params, states, **kwargs)
     return batch.outcome.astype(np.int8)
 
 
@@ -165,6 +244,7 @@ def evaluate(
     progress: bool = True,
     description: str = "simulating",
     on_chunk: Callable[[int], None] | None = None,
+    rows: RowInputs | None = None,
 ) -> NDArray[np.int8]:
     """Outcome label of every initial state, chunk by chunk, resumable.
 
@@ -192,6 +272,9 @@ def evaluate(
     on_chunk
         Called with the chunk index after each chunk is stored (tests use it to
         interrupt a run).
+    rows
+        Per-trajectory robots and measurement errors (:class:`RowInputs`, one row per
+        initial state), part of the fingerprint; None: those of ``config``.
 
     Returns
     -------
@@ -204,6 +287,8 @@ def evaluate(
     n = states.shape[0]
     if n > MAX_STATES:
         raise ParameterError(f"`states` holds {n} initial states; at most {MAX_STATES:.0e}")
+    if rows is not None and len(rows) != n:
+        raise ParameterError(f"`rows` must have one row per initial state ({n}): {len(rows)}")
     distributed = scheduler is not None or workers is not None
     if chunk_size is None:
         cores = 1 if distributed else (os.cpu_count() or 1)
@@ -217,7 +302,7 @@ def evaluate(
     folder = None
     todo: list[int] = []
     if out_dir is not None:
-        fp = _fingerprint(config, states, chunk_size)
+        fp = _fingerprint(config, states, chunk_size, rows)
         folder = run_folder(out_dir, fp)
         _prepare_folder(folder, fp, {"n": n, "chunk_size": chunk_size, "config": config.to_json()})
         for ci, (a, b) in enumerate(bounds):
@@ -243,11 +328,12 @@ def evaluate(
         if not todo:
             pass
         elif distributed:
-            _run_dask(config, states, bounds, todo, scheduler, workers, store, bar)
+            _run_dask(config, states, bounds, todo, scheduler, workers, store, bar, rows)
         else:
             for ci in todo:
                 a, b = bounds[ci]
-                store(ci, _run_chunk(config, states[a:b], None))
+                part = None if rows is None else rows.take(a, b)
+                store(ci, _run_chunk(config, states[a:b], None, part))
                 bar.advance(b - a)
     return labels
 
@@ -257,7 +343,7 @@ def _len(bounds: Sequence[tuple[int, int]], ci: int) -> int:
     return b - a
 
 
-def _run_dask(config, states, bounds, todo, scheduler, workers, store, bar) -> None:
+def _run_dask(config, states, bounds, todo, scheduler, workers, store, bar, rows=None) -> None:
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:  # pragma: no cover - depends on the environment
@@ -283,7 +369,8 @@ def _run_dask(config, states, bounds, todo, scheduler, workers, store, bar) -> N
         futures = {}
         for ci in todo:
             a, b = bounds[ci]
-            fut = client.submit(_run_chunk, config, states[a:b], 1, pure=False)
+            part = None if rows is None else rows.take(a, b)
+            fut = client.submit(_run_chunk, config, states[a:b], 1, part, pure=False)
             futures[fut] = ci
         for fut in as_completed(futures):
             ci = futures[fut]

@@ -26,6 +26,7 @@ memoryless law use :func:`~equilibrist.sim.simulate`.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -80,7 +81,7 @@ def _gains_of(controller: object, n: int) -> NDArray[np.float64]:
 
 
 def simulate_loop(
-    params: RobotParams,
+    params: RobotParams | Sequence[RobotParams],
     x0: ArrayLike,
     controller: Controller,
     *,
@@ -104,8 +105,9 @@ def simulate_loop(
     Parameters
     ----------
     params
-        Robot parameters (one robot for the whole batch: the measurement and the
-        controller are built for it).
+        Robot parameters: one robot for the whole batch, or one per trajectory (the
+        plants of a Monte Carlo over robots, :mod:`equilibrist.robust`; the measurement
+        and the controller are then built for a nominal robot of the caller's choice).
     x0
         Initial states ``(alpha, beta, phi, alpha', beta', phi')``, shape (6,) or (N, 6).
     controller
@@ -153,12 +155,15 @@ def simulate_loop(
     >>> b.outcome_names
     ['timeout']
     """
-    if not isinstance(params, RobotParams):
-        raise ParameterError(
-            f"`params` must be one RobotParams, got {type(params).__name__}", field="params"
-        )
     X0 = validated_x0(x0)
     n = X0.shape[0]
+    per_row = isinstance(params, Sequence) and all(isinstance(p, RobotParams) for p in params)
+    if not (isinstance(params, RobotParams) or (per_row and len(params) == n)):
+        raise ParameterError(
+            f"`params` must be one RobotParams or a sequence of {n} (one plant per "
+            f"trajectory), got {type(params).__name__}",
+            field="params",
+        )
     for name, obj in (("controller", controller), ("measurement", measurement)):
         if obj is not None and not (callable(obj) and callable(getattr(obj, "reset", None))):
             raise ParameterError(

@@ -1,0 +1,293 @@
+"""``equilibrist robust`` and ``equilibrist robust-design``: robots that are not nominal.
+
+``robust`` runs :func:`equilibrist.robust.analysis.robust_analysis` (Monte Carlo over
+robots drawn from the robot file's ``[tolerance]`` table, initial states and sensor
+errors, on the engine, resumable, optionally on Dask) and writes robust.json,
+robust.md, robust.csv (one row per run), sweep.csv and robust.png (success against the
+uniform tolerance p).  ``robust-design`` runs the scenario optimization of the ``robust``
+gains (:func:`equilibrist.robust.design.design_robust`) for the robot file and stores
+them where the registry finds them (:func:`equilibrist.design.robust.store_design`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+from typing import Any
+
+from ..errors import ParameterError
+from ..registry import controller_names
+from ._common import Outputs, count, float_list, name_list, note, robot_and_tolerances
+from .simulate import add_run_options, limits_of, sampling_of
+
+__all__ = ["register"]
+
+#: ``--out`` when not given.
+DEFAULT_OUT = "robust-out"
+DEFAULT_DESIGN_OUT = "robust-design-out"
+
+
+def _fraction(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and 0 < v < 1):
+        raise argparse.ArgumentTypeError(
+            f"expected a relative tolerance in (0, 1), e.g. 0.2 for +-20 %, got {text!r}"
+        )
+    return v
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    from ..region.runner import MAX_STATES
+    from ..robust.analysis import DEFAULT_CONTROLLERS, DEFAULT_SWEEP
+    from .region import _DEFAULT_BOX, _box
+
+    p = sub.add_parser(
+        "robust",
+        parents=[common],
+        help="Monte Carlo over robots within tolerance: success, sensitivity, margins",
+        description="How do controllers designed for the robot in the file fare on robots "
+        "drawn from its [tolerance] table (default: +-20 %% uniform on M, m, J, J_m, J_u, J0, "
+        "m0, c1, c2, l, a, R of the section 7 robot)? Success with exact intervals, outcome "
+        "classes, the share recoverable in principle and the success among those, the "
+        "parameters that hurt most, linear margins at the plant input, and success against "
+        "a uniform tolerance p. Chunks are kept in OUT/chunks, so an interrupted run resumes.",
+    )
+    add_run_options(p, duration=40.0, rate=1000.0)
+    p.add_argument(
+        "--controllers",
+        type=name_list(controller_names(linear_only=True), "linear controllers"),
+        default=list(DEFAULT_CONTROLLERS),
+        metavar="NAME,...",
+        help=f"comma-separated registered linear laws (default {','.join(DEFAULT_CONTROLLERS)})",
+    )
+    p.add_argument(
+        "--tolerance",
+        type=_fraction,
+        default=None,
+        metavar="P",
+        help="uniform +-P on the twelve parameters instead of the file's [tolerance] table",
+    )
+    p.add_argument(
+        "--n", type=count, default=2000, help=f"robots, 1 to {MAX_STATES:.0e} (default 2000)"
+    )
+    p.add_argument("--seed", type=int, default=1, help="seed of the draws, >= 0 (default 1)")
+    p.add_argument(
+        "--alpha0", type=float, default=0.02, help="initial tilt from rest, rad (default 0.02)"
+    )
+    p.add_argument(
+        "--box",
+        type=_box,
+        default=None,
+        metavar="NAME=LO:HI,...",
+        help=f"draw each run's initial state in this box instead of --alpha0, e.g. {_DEFAULT_BOX}",
+    )
+    p.add_argument(
+        "--camera",
+        action="store_true",
+        help="the static errors of the section 6 camera of `compare` (misalignment: alpha "
+        "bias -1 mrad, beta +15 mrad; 2 %% / 1 %% scale errors); use with --rate 100 --delay 1",
+    )
+    p.add_argument(
+        "--sweep",
+        type=float_list(None, "tolerances p in (0, 1)"),
+        default=list(DEFAULT_SWEEP),
+        metavar="P,...",
+        help=f"uniform tolerances of the success-against-p curve (default "
+        f"{','.join(f'{v:g}' for v in DEFAULT_SWEEP)}; 0 alone: no sweep)",
+    )
+    p.add_argument(
+        "--sweep-n", type=count, default=1000, help="robots per sweep point (default 1000)"
+    )
+    p.add_argument(
+        "--level",
+        type=float,
+        default=0.99,
+        help="success level among recoverable runs for the largest p (default 0.99)",
+    )
+    p.add_argument(
+        "--margins-n", type=count, default=200, help="robots for the margin spread (default 200)"
+    )
+    p.add_argument(
+        "--out", metavar="DIR", default=DEFAULT_OUT, help=f"output folder (default ./{DEFAULT_OUT})"
+    )
+    p.add_argument("--workers", type=int, default=None, help="start a local Dask cluster")
+    p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+    d = sub.add_parser(
+        "robust-design",
+        parents=[common],
+        help="choose the `robust` gains for a robot file by scenario optimization (minutes)",
+        description="Differential evolution over the five gains, each candidate scored on "
+        "robots drawn from the file's [tolerance] table on the nonlinear saturated model "
+        "(docs/robustness.md). The result is written to OUT/design.json and stored in the "
+        "design cache, where `--controller robust` finds it for this robot.",
+    )
+    d.add_argument("--tolerance", type=_fraction, default=None, metavar="P",
+                   help="uniform +-P on the twelve parameters instead of the file's table")
+    d.add_argument("--n-train", type=count, default=None, help="training robots (default 300)")
+    d.add_argument("--maxiter", type=count, default=None, help="generations (default 60)")
+    d.add_argument("--seed", type=int, default=None, help="seed of the training robots")
+    d.add_argument("--out", metavar="DIR", default=DEFAULT_DESIGN_OUT,
+                   help=f"output folder (default ./{DEFAULT_DESIGN_OUT})")
+    d.add_argument("--no-store", action="store_true", help="do not store the design in the cache")
+    d.set_defaults(func=run_design)
+
+
+def _tolerances(args: argparse.Namespace):
+    from ..design.robust import ROBUST_PARAMETERS, default_tolerances
+    from ..tolerance import uniform_tolerances
+
+    params, tol = robot_and_tolerances(args)
+    if args.tolerance is not None:
+        tol = uniform_tolerances(args.tolerance, ROBUST_PARAMETERS).check(params)
+    elif not tol:
+        if args.params is not None:
+            raise ParameterError(
+                f"`--params` {args.params!r} has no [tolerance] table: add one or give "
+                "--tolerance P",
+                field="--params",
+            )
+        tol = default_tolerances()
+    return params, tol
+
+
+def _csv(header: list[str], rows: list[list[Any]]) -> bytes:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(header)
+    w.writerows(rows)
+    return buf.getvalue().encode()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``equilibrist robust``; every option and ``--out`` are checked before any work."""
+    from dataclasses import replace
+
+    from ..errors import check_seed
+    from ..robust.analysis import MonteCarlo, robust_analysis
+
+    params, tol = _tolerances(args)
+    check_seed(args.seed, "--seed")
+    if abs(args.alpha0) >= math.pi / 2 or not math.isfinite(args.alpha0):
+        raise ParameterError(f"`--alpha0` must be in (-pi/2, pi/2) rad: {args.alpha0!r}")
+    sweep = [] if args.sweep == [0.0] else args.sweep
+    for v in sweep:
+        if not 0 < v < 1:
+            raise ParameterError(f"`--sweep` values must be in (0, 1): {v!r}", field="--sweep")
+    if not 0 < args.level <= 1:
+        raise ParameterError(f"`--level` must be in (0, 1]: {args.level!r}", field="--level")
+    if args.workers is not None and args.workers < 1:
+        raise ParameterError(f"`--workers` must be >= 1: {args.workers!r}", field="--workers")
+    sampling = sampling_of(args, params)
+    errors = None
+    if args.camera:
+        from ..analysis.camera import MeasurementErrors
+        from ..compare import default_camera
+        from ..sim.measurement import CameraMeasurement
+
+        cam, errs, _ = default_camera(params)
+        static = CameraMeasurement(params, cam, errors=errs).static_errors()
+        errors = replace(
+            static, dp_alpha=errs.dp_alpha, dp_beta=errs.dp_beta, dpbar_phi=errs.dpbar_phi
+        )
+        assert isinstance(errors, MeasurementErrors)
+    try:
+        mc = MonteCarlo(
+            n=args.n,
+            seed=args.seed,
+            initial=(args.alpha0, 0.0, 0.0, 0.0, 0.0, 0.0),
+            box=None if args.box is None else (tuple(args.box[0]), tuple(args.box[1])),
+            errors=errors,
+            duration=args.duration,
+            sampling=sampling,
+            limits=limits_of(args),
+        )
+    except ParameterError as err:
+        name = {"n": "--n", "duration": "--duration"}.get(err.field or "", err.field)
+        raise ParameterError(f"`{name}`: {err}", field=name) from None
+    out = Outputs(args.out, ("robust.json", "robust.md", "robust.csv", "sweep.csv", "robust.png"))
+    chunks = out.create() / "chunks"
+    res = robust_analysis(
+        params,
+        tol,
+        controllers=args.controllers,
+        monte_carlo=mc,
+        sweep=sweep,
+        sweep_n=args.sweep_n,
+        level=args.level,
+        n_margins=args.margins_n,
+        out_dir=chunks,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+    )
+    from ..viz.robust_plot import sweep_png
+
+    text = res.to_markdown()
+    print(text)
+    header, rows = res.csv_rows()
+    sweep_rows = [
+        [r["controller"], pt["p"], pt["n"], pt["n_recoverable"], pt["success"],
+         pt["success_recoverable"], *pt["ci_recoverable"]]
+        for r in res.rows for pt in r["sweep"]
+    ]
+    out.write(
+        {
+            "robust.json": (json.dumps(res.to_json(), indent=2, default=float) + "\n").encode(),
+            "robust.md": (text + "\n").encode(),
+            "robust.csv": _csv(header, rows),
+            "sweep.csv": _csv(
+                ["controller", "p", "n", "n_recoverable", "success", "success_recoverable",
+                 "ci_low", "ci_high"],
+                sweep_rows,
+            ),
+            "robust.png": sweep_png(res),
+        }
+    )
+    return 0
+
+
+def run_design(args: argparse.Namespace) -> int:
+    """Run ``equilibrist robust-design``: optimize, write design.json, store the gains."""
+    from dataclasses import replace
+
+    from ..design.robust import store_design
+    from ..robust.design import DesignOptions, design_robust
+
+    params, tol = _tolerances(args)
+    changes = {
+        k: v
+        for k, v in (("n_train", args.n_train), ("maxiter", args.maxiter), ("seed", args.seed))
+        if v is not None
+    }
+    try:
+        opts = replace(DesignOptions(), **changes)
+    except ParameterError as err:
+        name = "--" + str(err.field).replace("_", "-")
+        raise ParameterError(f"`{name}`: {err}", field=name) from None
+    out = Outputs(args.out, ("design.json",))
+
+    def progress(gen: int, score: float) -> None:
+        note(f"generation {gen}/{opts.maxiter}: training score {score:.4f}")
+
+    res = design_robust(params, tol, options=opts, progress=progress)
+    data = res.to_json()
+    print(
+        "robust gains k = "
+        + ", ".join(f"{g:.6g}" for g in res.gains)
+        + f"; training score {res.score:.4f}, worst linear decay {res.linear_worst:.3g} 1/s, "
+        f"{res.seconds:.0f} s"
+    )
+    out.write({"design.json": (json.dumps(data, indent=2, default=float) + "\n").encode()})
+    if not args.no_store:
+        path = store_design(params, data)
+        print(f"stored {path}")
+    return 0
