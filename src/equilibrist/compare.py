@@ -448,6 +448,7 @@ class Comparison:
     budgets: dict[str, dict[str, Any]]
     loose_ball: dict[str, float]
     camera: dict[str, Any]
+    robustness: dict[str, Any] | None = None
 
     def row(self, scenario: str, controller: str) -> dict[str, Any]:
         """The row of ``controller`` in ``scenario``."""
@@ -510,6 +511,8 @@ class Comparison:
             f"bias/camera: recovered = inside the loose ball {self.loose_ball} (a bias leaves "
             "a constant flywheel speed, E4).",
         ]
+        if self.robustness is not None:
+            lines += ["", *robustness_lines(self.robustness)]
         for r in self.rows:
             t = r.get("mpc_timing")
             if t and t.get("n"):
@@ -519,6 +522,37 @@ class Comparison:
                     f"{1e3 * t['max']:.3f} ms over {t['n']} QPs."
                 )
         return "\n".join(lines)
+
+
+def robustness_lines(data: dict[str, Any]) -> list[str]:
+    """The robustness section of the table: success among recoverable robots against p."""
+    ps = [float(p) for p in data["sweep"]]
+    mc = data["monte_carlo"]
+    lines = [
+        f"Robustness (robots drawn within +-p on {', '.join(data['parameters'])}; start "
+        f"{mc['initial']}, {mc['duration']:g} s at {mc['sampling']['rate']} Hz; every "
+        "controller designed on the nominal robot): converged share of the robots that are "
+        "recoverable in principle [95% CI].",
+        "",
+        "| controller | " + " | ".join(f"p = {p:g}" for p in ps) + " | largest p at "
+        f"{data['level']:g} |",
+        "|---|" + "---|" * (len(ps) + 1),
+    ]
+    for r in data["rows"]:
+        cells = [
+            f"{pt['success_recoverable']:.3f} [{pt['ci_recoverable'][0]:.3f}, "
+            f"{pt['ci_recoverable'][1]:.3f}]"
+            if pt["success_recoverable"] is not None
+            else "n/a"
+            for pt in r["sweep"]
+        ]
+        lp = r["largest_p"]
+        lines.append(
+            f"| {r['controller']} | " + " | ".join(cells) + f" | {lp['passes_up_to']:g} |"
+        )
+    n = data["rows"][0]["sweep"][0]["n"] if data["rows"] and data["rows"][0]["sweep"] else 0
+    lines.append(f"({n} robots per p.)")
+    return lines
 
 
 # ---------------------------------------------------------------------------- experiment
@@ -535,6 +569,8 @@ def compare(
     cache_dir: str | os.PathLike[str] | None = None,
     progress: bool = False,
     on_row: Callable[[dict[str, Any]], None] | None = None,
+    tolerances: Any = None,
+    robust_n: int = 500,
 ) -> Comparison:
     """Measure every controller in every scenario (see the module docstring).
 
@@ -563,6 +599,14 @@ def compare(
         measurement (region, box fraction, push) of each row.
     on_row
         Called with each row after it is measured and stored (not for kept rows).
+    tolerances
+        :class:`~equilibrist.tolerance.Tolerances`: also measure the success of the
+        linear laws among ``controllers`` on robots drawn within +-p of ``params`` on the
+        parameters they name (:func:`~equilibrist.robust.analysis.robust_analysis`, p on
+        its default grid, alpha0 = 0.02 rad, 40 s at ``rate``); None: no robustness
+        section.
+    robust_n
+        Robots per p of the robustness section.
 
     Returns
     -------
@@ -587,6 +631,17 @@ def compare(
         if not isinstance(b, Budget):
             raise ParameterError(f"`{name}` must be a Budget, got {type(b).__name__}", field=name)
     seed = check_seed(seed)
+    if tolerances is not None:
+        from .tolerance import Tolerances
+
+        if not isinstance(tolerances, Tolerances) or not tolerances:
+            raise ParameterError(
+                "`tolerances` must be Tolerances naming at least one parameter",
+                field="tolerances",
+            )
+        tolerances.check(params)
+        if not isinstance(robust_n, int) or robust_n < 1:
+            raise ParameterError(f"`robust_n` must be >= 1: {robust_n!r}", field="robust_n")
     cache = RowCache(cache_dir)
     limits = (largest_along(params, (1, 0, 0, 0, 0)), largest_along(params, (0, 1, 0, 0, 0)))
     inputs = {
@@ -654,6 +709,24 @@ def compare(
             rows.append(row)
             if on_row is not None:
                 on_row(row)
+    robustness = None
+    linear = [n for n in controllers if get_controller(n).linear]
+    if tolerances is not None and linear:
+        from pathlib import Path
+
+        from .robust.analysis import MonteCarlo, robust_analysis
+
+        res = robust_analysis(
+            params,
+            tolerances,
+            controllers=linear,
+            monte_carlo=MonteCarlo(n=robust_n, sampling=Sampling(dt=DT, rate=rate)),
+            sweep_n=robust_n,
+            n_margins=min(50, robust_n),
+            out_dir=None if cache_dir is None else Path(cache_dir) / "robust",
+            progress=progress,
+        )
+        robustness = res.to_json()
     cam, errors, noise = default_camera(params)
     return Comparison(
         rows=rows,
@@ -663,4 +736,5 @@ def compare(
         budgets={"engine": asdict(engine_budget), "loop": asdict(loop_budget)},
         loose_ball=asdict(LOOSE_BALL),
         camera={"setup": asdict(cam), "errors": asdict(errors), **noise},
+        robustness=robustness,
     )

@@ -88,6 +88,18 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help=f"output folder: compare.md, compare.json and the finished rows in rows/ "
         f"(default ./{DEFAULT_OUT})",
     )
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=None,
+        metavar="P",
+        help="add a robustness section: success of the linear laws on robots drawn within "
+        "+-P (uniform, 0 < P < 1) of the twelve uncertain parameters and against p = 0.05 "
+        "... 0.3 (equilibrist robust); also writes robustness.png",
+    )
+    p.add_argument(
+        "--robust-n", type=count, default=500, help="robots per p of that section (default 500)"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -131,7 +143,22 @@ def run(args: argparse.Namespace) -> int:
         n_box=args.n_box_loop,
         duration=args.loop_duration,
     )
-    out = Outputs(args.out, ("compare.md", "compare.json"))
+    tolerances = None
+    if args.tolerance is not None:
+        import math
+
+        from ..design.robust import ROBUST_PARAMETERS
+        from ..errors import ParameterError
+        from ..tolerance import uniform_tolerances
+
+        if not (math.isfinite(args.tolerance) and 0 < args.tolerance < 1):
+            raise ParameterError(
+                f"`--tolerance` must be in (0, 1): {args.tolerance!r}", field="--tolerance"
+            )
+        if args.robust_n < 1:
+            raise ParameterError(f"`--robust-n` must be >= 1: {args.robust_n}", field="--robust-n")
+        tolerances = uniform_tolerances(args.tolerance, ROBUST_PARAMETERS).check(params)
+    out = Outputs(args.out, ("compare.md", "compare.json", "robustness.png"))
     rows = out.create() / "rows"
     res = compare(
         params,
@@ -144,15 +171,18 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         cache_dir=rows,
         progress=not args.no_progress,
+        tolerances=tolerances,
+        robust_n=args.robust_n,
     )
     text = res.to_markdown()
     print(text)
-    out.write(
-        {
-            "compare.md": (text + "\n").encode(),
-            "compare.json": (
-                json.dumps(res.to_json(), indent=2, default=json_default) + "\n"
-            ).encode(),
-        }
-    )
+    files = {
+        "compare.md": (text + "\n").encode(),
+        "compare.json": (json.dumps(res.to_json(), indent=2, default=json_default) + "\n").encode(),
+    }
+    if res.robustness is not None:
+        from ..viz.robust_plot import sweep_png
+
+        files["robustness.png"] = sweep_png(res.robustness)
+    out.write(files)
     return 0

@@ -227,6 +227,14 @@ def register(
     p.add_argument(
         "--seed", type=int, default=0, help="seed of the samples, integer >= 0 (default 0)"
     )
+    p.add_argument(
+        "--tolerance",
+        default=None,
+        metavar="P|table",
+        help="give every sample its own robot, drawn within +-P (uniform, 0 < P < 1) of the "
+        "twelve uncertain parameters, or from the robot file's [tolerance] table ('table'); "
+        "the controller stays designed on the nominal robot (default: the nominal robot)",
+    )
     p.set_defaults(region_func=_cmd_montecarlo)
 
     p = sub.add_parser(
@@ -446,11 +454,21 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
     if args.seed < 0:
         raise ParameterError(f"`--seed` must be >= 0: {args.seed}", field="--seed", value=args.seed)
     cfg = _config(args, params)
+    tolerances = _montecarlo_tolerances(args, params)
     out = Outputs(args.out, ("montecarlo.json",))
     chunks = out.create() / "chunks"
     lo, hi = args.box
+    extra = {}
+    if tolerances is not None:
+        from ..params import PARAM_FIELDS
+        from ..region.runner import RowInputs
+        from ..tolerance import sample_robots
+
+        robots = sample_robots(params, tolerances, args.n, seed=args.seed)
+        matrix = np.array([[getattr(r, f) for f in PARAM_FIELDS] for r in robots])
+        extra["rows"] = RowInputs(params=matrix)
     res = recoverable_fraction(
-        cfg, lows=lo, highs=hi, n=args.n, seed=args.seed, **_run_options(args, chunks)
+        cfg, lows=lo, highs=hi, n=args.n, seed=args.seed, **_run_options(args, chunks), **extra
     )
     print(
         f"recoverable fraction {res.fraction:.4f} ({res.converged}/{res.n}), "
@@ -467,9 +485,39 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
         "confidence": res.confidence,
         "counts": res.counts,
         "config": cfg.to_json(),
+        "tolerances": None if tolerances is None else tolerances.to_toml(),
     }
     out.write({"montecarlo.json": _json_bytes(data)})
     return 0
+
+
+def _montecarlo_tolerances(args: argparse.Namespace, params: RobotParams):
+    """The tolerances of ``--tolerance`` (None: the nominal robot for every sample)."""
+    if args.tolerance is None:
+        return None
+    from ..design.robust import ROBUST_PARAMETERS
+    from ..tolerance import uniform_tolerances
+    from ._common import robot_and_tolerances
+
+    if args.tolerance == "table":
+        _, tol = robot_and_tolerances(args)
+        if not tol:
+            raise ParameterError(
+                "`--tolerance table` needs a robot file with a [tolerance] table (--params)",
+                field="--tolerance",
+            )
+        return tol
+    try:
+        p = float(args.tolerance)
+    except ValueError:
+        p = math.nan
+    if not (math.isfinite(p) and 0 < p < 1):
+        raise ParameterError(
+            f"`--tolerance` must be a relative bound in (0, 1) or 'table': {args.tolerance!r}",
+            field="--tolerance",
+            value=args.tolerance,
+        )
+    return uniform_tolerances(p, ROBUST_PARAMETERS).check(params)
 
 
 def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:

@@ -174,8 +174,15 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import check_seed
     from ..robust.analysis import MonteCarlo, robust_analysis
 
+    from ..region.runner import MAX_STATES
+
     params, tol = _tolerances(args)
     check_seed(args.seed, "--seed")
+    for name, v in (("--n", args.n), ("--sweep-n", args.sweep_n)):
+        if not 1 <= v <= MAX_STATES:
+            raise ParameterError(f"`{name}` must be in [1, {MAX_STATES:.0e}]: {v}", field=name)
+    if args.margins_n < 0:
+        raise ParameterError(f"`--margins-n` must be >= 0: {args.margins_n}", field="--margins-n")
     if abs(args.alpha0) >= math.pi / 2 or not math.isfinite(args.alpha0):
         raise ParameterError(f"`--alpha0` must be in (-pi/2, pi/2) rad: {args.alpha0!r}")
     sweep = [] if args.sweep == [0.0] else args.sweep
@@ -210,9 +217,8 @@ def run(args: argparse.Namespace) -> int:
             sampling=sampling,
             limits=limits_of(args),
         )
-    except ParameterError as err:
-        name = {"n": "--n", "duration": "--duration"}.get(err.field or "", err.field)
-        raise ParameterError(f"`{name}`: {err}", field=name) from None
+    except ParameterError as err:  # the options were checked above but for the box
+        raise ParameterError(f"`--box`/`--duration`: {err}", field=err.field) from None
     out = Outputs(args.out, ("robust.json", "robust.md", "robust.csv", "sweep.csv", "robust.png"))
     chunks = out.create() / "chunks"
     res = robust_analysis(

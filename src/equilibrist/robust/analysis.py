@@ -328,8 +328,9 @@ class RobustResult:
                 ", ".join(f"{n} {s:.2f}" for n, s in sens["top"]) if sens and sens["top"] else "-"
             )
             m = r["margins"]["nominal"]
+            high = "inf" if m["gain_high"] is None else _f(m["gain_high"], ".3g")
             gm = (
-                f"({_f(m['gain_low'], '.3g')}, {_f(m['gain_high'], '.3g')})"
+                f"({_f(m['gain_low'], '.3g')}, {high})"
                 if m["stable"]
                 else "unstable"
             )

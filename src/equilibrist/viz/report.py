@@ -232,12 +232,53 @@ def _json_for_script(obj: Any) -> str:
     return text.replace("</", "<\\/").replace("<!--", "<\\!--")
 
 
+def _robustness(data: Mapping[str, Any]) -> str:
+    """The robustness section: one row per controller and the success-against-p plot."""
+    from .robust_plot import sweep_png
+
+    c = data.get("confidence", 0.95)
+    out = [
+        '<table id="robustness-table"><thead><tr><th>controller</th>'
+        f"<th>success [{c:.0%} CI]</th><th>recoverable</th>"
+        f"<th>success among recoverable [{c:.0%} CI]</th><th>worst parameters</th>"
+        f"<th>largest p at {data.get('level', 0.99):g}</th></tr></thead><tbody>"
+    ]
+    for r in data["rows"]:
+        sens = r.get("sensitivity") or {}
+        worst = ", ".join(f"{n} {s:.2f}" for n, s in sens.get("top", [])) or "-"
+        lp = r.get("largest_p") or {}
+        largest = "-" if not lp else f"{lp['passes_up_to']:g}"
+        sr = r["success_recoverable"]
+        out.append(
+            f'<tr data-name="{html.escape(r["controller"])}">'
+            f"<td><code>{html.escape(r['controller'])}</code></td>"
+            f'<td class="num">{r["success"]:.4f} [{r["ci"][0]:.4f}, {r["ci"][1]:.4f}]</td>'
+            f'<td class="num">{r["recoverable_share"]:.4f}</td>'
+            f'<td class="num">{_fmt(sr, ".4f")} [{r["ci_recoverable"][0]:.4f}, '
+            f'{r["ci_recoverable"][1]:.4f}]</td><td>{html.escape(worst)}</td>'
+            f'<td class="num">{largest}</td></tr>'
+        )
+    out.append("</tbody></table>")
+    mc = data.get("monte_carlo", {})
+    out.append(
+        f'<p class="meta">{mc.get("n")} robots drawn from the tolerances '
+        f"{html.escape(str(data.get('tolerances')))}, start {mc.get('initial')}, "
+        f"{mc.get('duration')} s at {mc.get('sampling', {}).get('rate')} Hz; every controller "
+        "designed on the nominal robot. Recoverable: the start lies inside the robot's own "
+        "null-controllable slab.</p>"
+    )
+    if any(r.get("sweep") for r in data["rows"]):
+        out.append(_figures({"success against the uniform tolerance p": sweep_png(data)}))
+    return "\n".join(out)
+
+
 def report_html(
     params: RobotParams,
     *,
     repro_rows: Sequence[ReproRow] | None = None,
     trajectories: Mapping[str, Trajectory] | None = None,
     plots: Mapping[str, str | os.PathLike[str] | bytes] | None = None,
+    robustness: Mapping[str, Any] | None = None,
     title: str = "Robot-equilibrist",
     description: str | None = None,
     fps: float = 60.0,
@@ -291,6 +332,11 @@ def report_html(
         f"<div><h3>Derived coefficients</h3>{_coefficients_table(params)}</div>"
         "</div></section>"
     )
+    if robustness is not None:
+        sections.append(
+            '<section id="robustness"><h2>Robustness: robots within tolerance</h2>'
+            f"{_robustness(robustness)}</section>"
+        )
     if plots:
         sections.append(f'<section id="plots"><h2>Plots</h2>{_figures(plots)}</section>')
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
@@ -315,6 +361,7 @@ def write_report(
     repro_rows: Sequence[ReproRow] | None = None,
     trajectories: Mapping[str, Trajectory] | None = None,
     plots: Mapping[str, str | os.PathLike[str] | bytes] | None = None,
+    robustness: Mapping[str, Any] | None = None,
     title: str = "Robot-equilibrist",
     description: str | None = None,
     fps: float = 60.0,
@@ -339,6 +386,11 @@ def write_report(
     plots
         ``{caption: PNG path or PNG bytes}``, embedded as base64 (e.g. from
         :func:`~equilibrist.viz.plots.trajectory_png`).
+    robustness
+        A robust analysis, :meth:`RobustResult.to_json()
+        <equilibrist.robust.analysis.RobustResult.to_json>`: a table per controller
+        (success, share recoverable, success among those, worst parameters, largest
+        tolerance p at the level) and the plot of success against p.
     title, description
         Page heading and an optional introductory paragraph.
     fps, max_frames
@@ -371,6 +423,7 @@ def write_report(
         repro_rows=repro_rows,
         trajectories=trajectories,
         plots=plots,
+        robustness=robustness,
         title=title,
         description=description,
         fps=fps,
