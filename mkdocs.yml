@@ -17,6 +17,7 @@ nav:
       - Gymnasium: howto/gymnasium.md
   - Regions of attraction: regions.md
   - Better controllers: controllers.md
+  - Robustness: robustness.md
   - Errata: errata.md
   - Architecture: architecture.md
   - API reference:
@@ -27,6 +28,7 @@ nav:
       - design: api/design.md
       - sim: api/sim.md
       - region: api/region.md
+      - robust: api/robust.md
       - viz: api/viz.md
       - interop: api/interop.md
       - experiments: api/experiments.md

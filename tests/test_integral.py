@@ -53,13 +53,26 @@ def _phi_dot_settles(batch, threshold=0.1):
 def test_bias_leaves_the_e4_speed_and_integral_action_removes_it():
     k = lqr_gains(P)
     e = MeasurementErrors(d_alpha=1e-3)
-    plain = simulate_loop(P, X0, StateFeedback(k), measurement=IdealMeasurement(errors=e),
-                          duration=40.0, sampling=SAMPLING)
+    plain = simulate_loop(
+        P,
+        X0,
+        StateFeedback(k),
+        measurement=IdealMeasurement(errors=e),
+        duration=40.0,
+        sampling=SAMPLING,
+    )
     # without integral action the flywheel keeps the corrected (6.5) speed
     assert plain.final_state[0, 5] == pytest.approx(float(bias_flywheel_speed(P, k, e)), rel=1e-3)
     ctl = IntegralFeedback(k, flywheel_integral_gain(P, k), rate=100.0, u0=P.u0)
-    fixed = simulate_loop(P, X0, ctl, measurement=IdealMeasurement(errors=e), duration=40.0,
-                          sampling=SAMPLING, save_every=10)
+    fixed = simulate_loop(
+        P,
+        X0,
+        ctl,
+        measurement=IdealMeasurement(errors=e),
+        duration=40.0,
+        sampling=SAMPLING,
+        save_every=10,
+    )
     assert fixed.outcome_names == ["converged"]  # the *true* state in the 1e-3 ball
     assert _phi_dot_settles(fixed) < 30.0
 
@@ -72,8 +85,7 @@ def test_camera_in_the_loop_robust_integral_brings_the_flywheel_to_rest():
     static = meas.static_errors()
     assert static.d_alpha == pytest.approx(-1e-3, rel=1e-3)
     ctl = make_controller("robust-integral", P, rate=100.0, delay=1, outputs=meas.outputs)
-    b = simulate_loop(P, X0, ctl, measurement=meas, duration=40.0, sampling=SAMPLING,
-                      save_every=10)
+    b = simulate_loop(P, X0, ctl, measurement=meas, duration=40.0, sampling=SAMPLING, save_every=10)
     assert b.outcome_names == ["converged"]
     assert _phi_dot_settles(b) < 30.0
     # the integral holds the voltage the biases would ask for: k_I I = -k . bias
@@ -82,19 +94,25 @@ def test_camera_in_the_loop_robust_integral_brings_the_flywheel_to_rest():
         -float(np.dot(k[:2], [static.d_alpha, static.d_beta])), rel=0.05
     )
     # without the integral the same loop keeps the flywheel spinning
-    plain = simulate_loop(P, X0, StateFeedback(k), measurement=IdealMeasurement(errors=static),
-                          duration=40.0, sampling=SAMPLING)
+    plain = simulate_loop(
+        P,
+        X0,
+        StateFeedback(k),
+        measurement=IdealMeasurement(errors=static),
+        duration=40.0,
+        sampling=SAMPLING,
+    )
     assert abs(plain.final_state[0, 5]) > 0.1
 
 
 def test_integral_action_on_robots_within_tolerance():
     """One plant per trajectory in the loop: +-10 % robots, the camera's biases."""
-    robots = sample_robots(P, uniform_tolerances(0.1, ("M", "J", "c1", "c2", "l", "R")), 16,
-                           seed=2)
+    robots = sample_robots(P, uniform_tolerances(0.1, ("M", "J", "c1", "c2", "l", "R")), 16, seed=2)
     meas = IdealMeasurement(errors=CameraMeasurement(P, CAMERA).static_errors())
     ctl = make_controller("robust-integral", P, rate=100.0, delay=1)
-    b = simulate_loop(robots, np.tile(X0, (16, 1)), ctl, measurement=meas, duration=40.0,
-                      sampling=SAMPLING)
+    b = simulate_loop(
+        robots, np.tile(X0, (16, 1)), ctl, measurement=meas, duration=40.0, sampling=SAMPLING
+    )
     assert np.all(b.outcome == 1)
     np.testing.assert_allclose(b.params[:, 10], [r.c2 for r in robots])
 
@@ -105,5 +123,6 @@ def test_integral_feedback_checks_its_inputs():
     with pytest.raises(ParameterError, match="`u0`"):
         IntegralFeedback(lqr_gains(P), -0.4, rate=100.0, u0=0.0)
     with pytest.raises(ParameterError, match="sequence of 2"):
-        simulate_loop([P], np.zeros((2, 6)), StateFeedback(lqr_gains(P)), duration=1.0,
-                      sampling=SAMPLING)
+        simulate_loop(
+            [P], np.zeros((2, 6)), StateFeedback(lqr_gains(P)), duration=1.0, sampling=SAMPLING
+        )

@@ -68,8 +68,9 @@ def test_row_inputs_equal_direct_simulation_and_resume(tmp_path):
     np.testing.assert_array_equal(labels, direct)
     assert len(set(labels.tolist())) >= 2
     seen: list[int] = []
-    again = evaluate(CFG, X, rows=rows, chunk_size=7, out_dir=tmp_path, on_chunk=seen.append,
-                     progress=False)
+    again = evaluate(
+        CFG, X, rows=rows, chunk_size=7, out_dir=tmp_path, on_chunk=seen.append, progress=False
+    )
     assert seen == [] and np.array_equal(again, labels)
     # other rows are another run (another fingerprint folder), not the kept chunks
     _, other = _rows(30, seed=4)
@@ -147,8 +148,13 @@ def test_robust_analysis_small_run_is_consistent():
     tol = uniform_tolerances(0.2, TWELVE)
     mc = MonteCarlo(n=120, seed=5, duration=20.0)
     res = robust_analysis(
-        P, tol, controllers=["paper-slow", "lqr"], monte_carlo=mc, sweep=(0.05, 0.2),
-        sweep_n=60, n_margins=20,
+        P,
+        tol,
+        controllers=["paper-slow", "lqr"],
+        monte_carlo=mc,
+        sweep=(0.05, 0.2),
+        sweep_n=60,
+        n_margins=20,
     )
     slow, lqr = res.row("paper-slow"), res.row("lqr")
     # the same robots and starts for every controller: recoverable share is shared
@@ -165,8 +171,13 @@ def test_robust_analysis_small_run_is_consistent():
     assert np.all(np.abs(res.samples["deviations"]) <= 0.2 + 1e-12)
     # the success counted here is the engine's, run for run
     robots = sample_robots(P, tol, 120, seed=5)
-    b = simulate(robots, np.tile(mc.initial, (120, 1)), gains=lqr_gains(P), duration=20.0,
-                 sampling=Sampling(rate=1000.0))
+    b = simulate(
+        robots,
+        np.tile(mc.initial, (120, 1)),
+        gains=lqr_gains(P),
+        duration=20.0,
+        sampling=Sampling(rate=1000.0),
+    )
     assert lqr["converged"] == int(np.sum(b.outcome == 1))
     header, rows = res.csv_rows()
     assert header[-2:] == ["paper-slow", "lqr"] and len(rows) == 120
@@ -185,8 +196,7 @@ def test_robust_analysis_small_run_is_consistent():
 )
 def test_robust_analysis_refuses_bad_input(kwargs, fragment):
     with pytest.raises(ParameterError) as err:
-        robust_analysis(P, uniform_tolerances(0.1, TWELVE), monte_carlo=MonteCarlo(n=5),
-                        **kwargs)
+        robust_analysis(P, uniform_tolerances(0.1, TWELVE), monte_carlo=MonteCarlo(n=5), **kwargs)
     assert fragment in str(err.value)
 
 

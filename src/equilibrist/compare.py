@@ -547,9 +547,7 @@ def robustness_lines(data: dict[str, Any]) -> list[str]:
             for pt in r["sweep"]
         ]
         lp = r["largest_p"]
-        lines.append(
-            f"| {r['controller']} | " + " | ".join(cells) + f" | {lp['passes_up_to']:g} |"
-        )
+        lines.append(f"| {r['controller']} | " + " | ".join(cells) + f" | {lp['passes_up_to']:g} |")
     n = data["rows"][0]["sweep"][0]["n"] if data["rows"] and data["rows"][0]["sweep"] else 0
     lines.append(f"({n} robots per p.)")
     return lines

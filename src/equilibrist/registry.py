@@ -162,7 +162,8 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         ),
         ControllerSpec(
             "robust",
-            "gains chosen on sampled robots, +-20 % on 12 parameters (docs/robustness.md)",
+            "gains chosen on robots sampled within +-0.2 (relative) of 12 parameters "
+            "(docs/robustness.md)",
             gains=_robust,
         ),
         ControllerSpec(

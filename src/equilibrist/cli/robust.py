@@ -130,13 +130,22 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "(docs/robustness.md). The result is written to OUT/design.json and stored in the "
         "design cache, where `--controller robust` finds it for this robot.",
     )
-    d.add_argument("--tolerance", type=_fraction, default=None, metavar="P",
-                   help="uniform +-P on the twelve parameters instead of the file's table")
+    d.add_argument(
+        "--tolerance",
+        type=_fraction,
+        default=None,
+        metavar="P",
+        help="uniform +-P on the twelve parameters instead of the file's table",
+    )
     d.add_argument("--n-train", type=count, default=None, help="training robots (default 300)")
     d.add_argument("--maxiter", type=count, default=None, help="generations (default 60)")
     d.add_argument("--seed", type=int, default=None, help="seed of the training robots")
-    d.add_argument("--out", metavar="DIR", default=DEFAULT_DESIGN_OUT,
-                   help=f"output folder (default ./{DEFAULT_DESIGN_OUT})")
+    d.add_argument(
+        "--out",
+        metavar="DIR",
+        default=DEFAULT_DESIGN_OUT,
+        help=f"output folder (default ./{DEFAULT_DESIGN_OUT})",
+    )
     d.add_argument("--no-store", action="store_true", help="do not store the design in the cache")
     d.set_defaults(func=run_design)
 
@@ -172,9 +181,8 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from ..errors import check_seed
-    from ..robust.analysis import MonteCarlo, robust_analysis
-
     from ..region.runner import MAX_STATES
+    from ..robust.analysis import MonteCarlo, robust_analysis
 
     params, tol = _tolerances(args)
     check_seed(args.seed, "--seed")
@@ -241,9 +249,17 @@ def run(args: argparse.Namespace) -> int:
     print(text)
     header, rows = res.csv_rows()
     sweep_rows = [
-        [r["controller"], pt["p"], pt["n"], pt["n_recoverable"], pt["success"],
-         pt["success_recoverable"], *pt["ci_recoverable"]]
-        for r in res.rows for pt in r["sweep"]
+        [
+            r["controller"],
+            pt["p"],
+            pt["n"],
+            pt["n_recoverable"],
+            pt["success"],
+            pt["success_recoverable"],
+            *pt["ci_recoverable"],
+        ]
+        for r in res.rows
+        for pt in r["sweep"]
     ]
     out.write(
         {
@@ -251,8 +267,16 @@ def run(args: argparse.Namespace) -> int:
             "robust.md": (text + "\n").encode(),
             "robust.csv": _csv(header, rows),
             "sweep.csv": _csv(
-                ["controller", "p", "n", "n_recoverable", "success", "success_recoverable",
-                 "ci_low", "ci_high"],
+                [
+                    "controller",
+                    "p",
+                    "n",
+                    "n_recoverable",
+                    "success",
+                    "success_recoverable",
+                    "ci_low",
+                    "ci_high",
+                ],
                 sweep_rows,
             ),
             "robust.png": sweep_png(res),

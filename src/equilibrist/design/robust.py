@@ -47,7 +47,18 @@ __all__ = [
 #: The parameters the shipped design is toleranced on (gamma, u0 and g are exact: the
 #: gear ratio and the supply voltage are known, gravity is gravity).
 ROBUST_PARAMETERS: tuple[str, ...] = (
-    "M", "m", "J", "J_m", "J_u", "J0", "m0", "c1", "c2", "l", "a", "R",
+    "M",
+    "m",
+    "J",
+    "J_m",
+    "J_u",
+    "J0",
+    "m0",
+    "c1",
+    "c2",
+    "l",
+    "a",
+    "R",
 )
 #: Relative half-width of the uniform tolerance of the shipped design.
 DEFAULT_TOLERANCE: float = 0.2
@@ -66,7 +77,8 @@ def default_tolerances():
 
 
 def cache_dir() -> Path:
-    """Folder of stored designs: ``$EQUILIBRIST_CACHE/robust`` or ``~/.cache/equilibrist/robust``."""
+    """Folder of stored designs: ``$EQUILIBRIST_CACHE/robust``, else
+    ``~/.cache/equilibrist/robust``."""
     root = os.environ.get(CACHE_ENV)
     base = Path(root) if root else Path.home() / ".cache" / "equilibrist"
     return base / "robust"
@@ -109,7 +121,9 @@ def store_design(params: RobotParams, design: Mapping[str, Any]) -> Path:
     return path
 
 
-def robust_gains(params: RobotParams | None = None, rate: float | None = None) -> NDArray[np.float64]:
+def robust_gains(
+    params: RobotParams | None = None, rate: float | None = None
+) -> NDArray[np.float64]:
     """The ``robust`` gains for ``params`` (module docstring); ``rate`` is not used.
 
     Raises

@@ -138,8 +138,11 @@ class MonteCarlo:
         object.__setattr__(self, "initial", tuple(x0.tolist()))
         if self.box is not None:
             lo, hi = (np.asarray(b, dtype=float) for b in self.box)
-            if lo.shape != (6,) or hi.shape != (6,) or np.any(hi < lo) or not np.all(
-                np.isfinite(np.r_[lo, hi])
+            if (
+                lo.shape != (6,)
+                or hi.shape != (6,)
+                or np.any(hi < lo)
+                or not np.all(np.isfinite(np.r_[lo, hi]))
             ):
                 raise ParameterError(
                     f"`box` must be two full states low <= high: {self.box!r}", field="box"
@@ -303,10 +306,19 @@ class RobustResult:
                 return clean(v.tolist())
             return v
 
-        d = {k: getattr(self, k) for k in (
-            "rows", "nominal", "tolerances", "monte_carlo", "sweep", "level", "confidence",
-            "parameters",
-        )}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "rows",
+                "nominal",
+                "tolerances",
+                "monte_carlo",
+                "sweep",
+                "level",
+                "confidence",
+                "parameters",
+            )
+        }
         return clean(d)
 
     def to_markdown(self) -> str:
@@ -320,20 +332,17 @@ class RobustResult:
             "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in self.rows:
-            fails = ", ".join(
-                f"{k} {v}" for k, v in r["counts"].items() if v and k != "converged"
-            ) or "none"
+            fails = (
+                ", ".join(f"{k} {v}" for k, v in r["counts"].items() if v and k != "converged")
+                or "none"
+            )
             sens = r.get("sensitivity")
             worst = (
                 ", ".join(f"{n} {s:.2f}" for n, s in sens["top"]) if sens and sens["top"] else "-"
             )
             m = r["margins"]["nominal"]
             high = "inf" if m["gain_high"] is None else _f(m["gain_high"], ".3g")
-            gm = (
-                f"({_f(m['gain_low'], '.3g')}, {high})"
-                if m["stable"]
-                else "unstable"
-            )
+            gm = f"({_f(m['gain_low'], '.3g')}, {high})" if m["stable"] else "unstable"
             lp = r["largest_p"]
             lp_text = (
                 f"{lp['passes_up_to']:.3g}"
@@ -373,7 +382,12 @@ class RobustResult:
         header = [
             "run",
             *(f"d_{p}" for p in self.parameters),
-            "alpha0", "beta0", "phi0", "alpha_dot0", "beta_dot0", "phi_dot0",
+            "alpha0",
+            "beta0",
+            "phi0",
+            "alpha_dot0",
+            "beta_dot0",
+            "phi_dot0",
             "recoverable",
             *names,
         ]
@@ -393,7 +407,9 @@ class RobustResult:
 
 
 def _f(v: float | None, spec: str) -> str:
-    return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+    return (
+        "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+    )
 
 
 def robust_analysis(
@@ -489,7 +505,9 @@ def robust_analysis(
             raise ParameterError(f"`{name}` must be {allowed}: {v!r}", field=name, value=v)
     for p in sweep:
         uniform_tolerances(p, tolerances.names).check(nominal)
-    gains = {n: design_gains(n, nominal, rate=mc.sampling.rate, option="controllers") for n in names}
+    gains = {
+        n: design_gains(n, nominal, rate=mc.sampling.rate, option="controllers") for n in names
+    }
 
     robots = sample_robots(nominal, tolerances, mc.n, seed=mc.seed)
     states, bias, prop = _draws(mc, mc.n)
@@ -501,11 +519,17 @@ def robust_analysis(
         rs = sample_robots(nominal, uniform_tolerances(p, tolerances.names), sweep_n, seed=mc.seed)
         st, b, pr = _draws(mc, sweep_n)
         Ps = np.array([[getattr(r, f) for f in PARAM_FIELDS] for r in rs])
-        sweep_sets.append((p, RowInputs(params=Ps, bias=b, proportional=pr), st, _recoverable(rs, st)))
+        sweep_sets.append(
+            (p, RowInputs(params=Ps, bias=b, proportional=pr), st, _recoverable(rs, st))
+        )
 
     total = len(names) * (mc.n + len(sweep) * sweep_n)
-    opts = {"out_dir": None if out_dir is None else Path(out_dir), "workers": workers,
-            "scheduler": scheduler, "progress": False}
+    opts = {
+        "out_dir": None if out_dir is None else Path(out_dir),
+        "workers": workers,
+        "scheduler": scheduler,
+        "progress": False,
+    }
     dev = deviations(robots, nominal)[:, [PARAM_FIELDS.index(t) for t in tolerances.names]]
     result_rows: list[dict[str, Any]] = []
     outcomes: dict[str, NDArray] = {}
@@ -544,9 +568,22 @@ def robust_analysis(
                 lab = evaluate(cfg, st, rows=rows_p, **opts)
                 bar.advance(sweep_n)
                 s = _summary(lab, rec_p, confidence)
-                points.append({"p": p, **{k: s[k] for k in (
-                    "n", "success", "ci", "n_recoverable", "success_recoverable", "ci_recoverable"
-                )}})
+                points.append(
+                    {
+                        "p": p,
+                        **{
+                            k: s[k]
+                            for k in (
+                                "n",
+                                "success",
+                                "ci",
+                                "n_recoverable",
+                                "success_recoverable",
+                                "ci_recoverable",
+                            )
+                        },
+                    }
+                )
             row["sweep"] = points
             row["largest_p"] = _largest_p(points, level) if points else None
             result_rows.append(row)

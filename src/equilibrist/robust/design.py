@@ -13,11 +13,12 @@ saturated closed loop itself:
    (:func:`~equilibrist.tolerance.sample_robots`); the same robots score every
    candidate (common random numbers, so differences between candidates are not
    sampling noise);
-2. find gains that stabilize every training robot's linearization as well as possible
-   (minimize the worst spectral abscissa of A_u + B_u k over them, Nelder-Mead from
-   the nominal LQR gains): the linear robust design, k_lin;
-   then parametrize k = k_lin * exp(theta) componentwise, theta in a box (the signs
-   are kept: they are the signs that stabilize (4.4));
+2. parametrize k = k_c * exp(theta) componentwise, theta in the box [-1.5, 1.5]^5
+   (each gain within a factor 4.5 of the centre's; the signs are kept: they are the
+   signs that stabilize (4.4)), with the centre k_c the nominal LQR gains
+   (``center="lqr"``) or the linear robust gains (``center="linear"``: the gains
+   minimizing the worst spectral abscissa of A_u + B_u k over the training robots,
+   Nelder-Mead from LQR);
 3. score a candidate by simulating every training robot from each design start
    (``starts``: tilts alpha0 from rest; ``edge_starts``: tilts near the robot's own
    limit; 1 kHz, ``duration`` s) on the engine and
@@ -34,6 +35,13 @@ saturated closed loop itself:
 
 Held-out robots (another seed) give the figures (:func:`equilibrist.robust.analysis.
 robust_analysis`); the training score is optimistic by construction.
+
+The defaults of :class:`DesignOptions` made the shipped gains
+(:data:`equilibrist.design.robust.ROBUST_GAINS`).  Variants that measured worse on
+held-out robots (docs/robustness.md): the linear robust centre (its loop is slow to
+settle: 88 % at alpha0 = 0.02 rad), extra starts near each robot's own limit (the
+optimizer then trades settling for reach: 84 %), and soft instead of hard linear
+constraints (0.65 % of held-out robots linearly unstable).
 """
 
 from __future__ import annotations
@@ -90,20 +98,24 @@ class DesignOptions:
         Of :func:`scipy.optimize.differential_evolution` (population popsize x 5).
     optimizer_seed
         Seed of the optimizer.
+    center
+        Centre of the search box: ``"linear"`` (the linear robust gains of stage 1) or
+        ``"lqr"`` (the nominal LQR gains).
     """
 
-    n_train: int = 300
+    n_train: int = 400
     seed: int = 20260
-    starts: tuple[float, ...] = (0.02,)
-    edge_starts: tuple[float, ...] = (0.9, 0.97)
+    starts: tuple[float, ...] = (0.02, 0.01)
+    edge_starts: tuple[float, ...] = ()
     duration: float = 40.0
     rate: float = 1000.0
     decay: float = 0.02
     nominal_alpha0: float = 0.030
-    bound: float = 3.0
-    popsize: int = 8
-    maxiter: int = 80
+    bound: float = 1.5
+    popsize: int = 6
+    maxiter: int = 120
     optimizer_seed: int = 0
+    center: str = "lqr"
 
     def __post_init__(self) -> None:
         for name, ok, allowed in (
@@ -125,6 +137,10 @@ class DesignOptions:
                 )
         check_seed(self.seed)
         check_seed(self.optimizer_seed, "optimizer_seed")
+        if self.center not in ("linear", "lqr"):
+            raise ParameterError(
+                f"`center` must be 'linear' or 'lqr': {self.center!r}", field="center"
+            )
         if not (self.starts or self.edge_starts):
             raise ParameterError("`starts` and `edge_starts` must not both be empty")
         object.__setattr__(self, "starts", tuple(float(a) for a in self.starts))
@@ -227,7 +243,9 @@ class _Scorer:
         for r in range(restarts):
             th0 = np.zeros(5) if r == 0 else best[1] + rng.normal(0.0, 0.3, 5)
             res = minimize(
-                worst, th0, method="Nelder-Mead",
+                worst,
+                th0,
+                method="Nelder-Mead",
                 options={"maxiter": 2000, "xatol": 1e-4, "fatol": 1e-6},
             )
             if res.fun < best[0]:
@@ -324,7 +342,8 @@ def design_robust(
         )
     robots = sample_robots(nominal, tolerances, opts.n_train, seed=opts.seed)
     scorer = _Scorer(nominal, robots, opts)
-    scorer.base = scorer.linear_base()
+    if opts.center == "linear":
+        scorer.base = scorer.linear_base()
     history: list[float] = []
     t0 = time.perf_counter()
 

@@ -64,8 +64,10 @@ class InputMargins:
     delay_margin: float
 
     def to_json(self) -> dict[str, Any]:
-        return {k: (v if not isinstance(v, float) or math.isfinite(v) else None)
-                for k, v in asdict(self).items()}
+        return {
+            k: (v if not isinstance(v, float) or math.isfinite(v) else None)
+            for k, v in asdict(self).items()
+        }
 
 
 def loop_transfer(params: RobotParams, gains: ArrayLike):

@@ -255,7 +255,7 @@ def _robustness(data: Mapping[str, Any]) -> str:
             f'<td class="num">{r["success"]:.4f} [{r["ci"][0]:.4f}, {r["ci"][1]:.4f}]</td>'
             f'<td class="num">{r["recoverable_share"]:.4f}</td>'
             f'<td class="num">{_fmt(sr, ".4f")} [{r["ci_recoverable"][0]:.4f}, '
-            f'{r["ci_recoverable"][1]:.4f}]</td><td>{html.escape(worst)}</td>'
+            f"{r['ci_recoverable'][1]:.4f}]</td><td>{html.escape(worst)}</td>"
             f'<td class="num">{largest}</td></tr>'
         )
     out.append("</tbody></table>")

@@ -46,7 +46,8 @@ def sweep_png(result: Any, *, title: str = "") -> bytes:
     ax.legend(fontsize=8, loc="lower left")
     mc = data.get("monte_carlo", {})
     start = mc.get("initial")
-    ax.set_title(title or f"success against tolerance (start {start}, {mc.get('duration')} s)",
-                 fontsize=9)
+    ax.set_title(
+        title or f"success against tolerance (start {start}, {mc.get('duration')} s)", fontsize=9
+    )
     fig.tight_layout()
     return render(lambda fh: fig.savefig(fh, format="png"))

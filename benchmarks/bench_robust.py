@@ -1,0 +1,193 @@
+"""Robust analysis: the targets of issue 12 and the speed of a 10,000-robot run.
+
+Targets (robots drawn from +-p uniform on M, m, J, J_m, J_u, J0, m0, c1, c2, l, a, R of
+the section 7 robot, seed 1 - not the design's training seed 20260 - 1 kHz, 40 s):
+
+* p = 20 %, alpha0 = 0.02 rad: success of ``robust`` among the robots recoverable in
+  principle (the start inside the robot's own null-controllable slab), with its exact
+  95 % interval, beside ``lqr`` and ``saturation-aware``;
+* p = 20 %, alpha0 = 0.01 rad; p = 10 %, alpha0 = 0.02 rad;
+* the section 6 camera's static errors (misalignment: alpha bias -1 mrad, beta +15 mrad,
+  2 %/1 % scale errors) at 100 Hz with one sample of delay, p = 10 %: ``robust`` on the
+  engine, and ``robust-integral`` (integral action on the flywheel speed) in the Python
+  loop with the flywheel's speed after 30 s;
+* the nominal robot from alpha0 = 0.030 rad (92 % of its 0.03244 rad limit).
+
+Speed: one ``robust_analysis`` of 10,000 robots at p = 20 % (two controllers, no sweep)
+in this process, the same on a local Dask cluster of two single-threaded workers
+(outcomes compared run by run), and the peer a user would otherwise write - a Python
+loop calling ``simulate`` once per robot - on a subset, as a ratio per trajectory.
+
+Run::
+
+    PYTHONPATH=src python benchmarks/bench_robust.py            # a few minutes
+    PYTHONPATH=src python benchmarks/bench_robust.py --quick    # smaller samples
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from equilibrist import RobotParams
+from equilibrist.analysis.camera import CameraSetup
+from equilibrist.design.robust import ROBUST_PARAMETERS, robust_gains
+from equilibrist.registry import make_controller
+from equilibrist.robust.analysis import MonteCarlo, clopper_pearson, robust_analysis
+from equilibrist.sim import Sampling, simulate
+from equilibrist.sim.loop import simulate_loop
+from equilibrist.sim.measurement import CameraMeasurement, IdealMeasurement
+from equilibrist.tolerance import sample_robots, uniform_tolerances
+
+P = RobotParams()
+CAMERA = CameraSetup(z1=P.a, z2=P.l, h=3.0, k=400.0, delta2=1e-3, delta3=5e-4)
+
+
+def _camera_errors():
+    """The static errors of the camera of `compare` (its bias scenario)."""
+    from dataclasses import replace
+
+    static = CameraMeasurement(P, CAMERA).static_errors()
+    return replace(static, dp_alpha=0.02, dp_beta=0.02, dpbar_phi=0.01)
+
+
+def _line(label, row):
+    lo, hi = row["ci_recoverable"]
+    return (
+        f"  {label:<34} {row['controller']:<17} {row['success_recoverable']:.4f} "
+        f"[{lo:.4f}, {hi:.4f}] of {row['n_recoverable']} recoverable "
+        f"({row['recoverable_share']:.3f} of {row['n']}); failures "
+        + (
+            ", ".join(f"{k} {v}" for k, v in row["counts"].items() if v and k != "converged")
+            or "none"
+        )
+    )
+
+
+def targets(n: int) -> None:
+    print(f"targets ({n} robots each, seed 1; success among recoverable [95% CI])")
+    cases = [
+        ("p=0.2, alpha0=0.02", 0.2, 0.02, Sampling(rate=1000.0), None),
+        ("p=0.2, alpha0=0.01", 0.2, 0.01, Sampling(rate=1000.0), None),
+        ("p=0.1, alpha0=0.02", 0.1, 0.02, Sampling(rate=1000.0), None),
+        (
+            "p=0.1, camera 100 Hz delay 1",
+            0.1,
+            0.02,
+            Sampling(rate=100.0, delay=1),
+            _camera_errors(),
+        ),
+    ]
+    for label, p, a0, sampling, errors in cases:
+        t0 = time.perf_counter()
+        mc = MonteCarlo(n=n, seed=1, initial=(a0, 0, 0, 0, 0, 0), sampling=sampling, errors=errors)
+        res = robust_analysis(
+            P,
+            uniform_tolerances(p, ROBUST_PARAMETERS),
+            controllers=["lqr", "saturation-aware", "robust"],
+            monte_carlo=mc,
+            sweep=(),
+            n_margins=0,
+        )
+        for row in res.rows:
+            print(_line(label, row))
+        print(f"    ({time.perf_counter() - t0:.1f} s)")
+    # robust-integral in the loop: the camera's errors, one plant per trajectory
+    n_loop = min(n, 2000)
+    robots = sample_robots(P, uniform_tolerances(0.1, ROBUST_PARAMETERS), n_loop, seed=1)
+    from equilibrist.analysis.null_controllable import null_controllable_value
+
+    x0 = np.zeros((n_loop, 6))
+    x0[:, 0] = 0.02
+    rec = np.array(
+        [abs(float(null_controllable_value(r, x0[0, [0, 1, 3, 4, 5]]))) < 1 for r in robots]
+    )
+    t0 = time.perf_counter()
+    ctl = make_controller("robust-integral", P, rate=100.0, delay=1)
+    b = simulate_loop(
+        robots,
+        x0,
+        ctl,
+        measurement=IdealMeasurement(errors=_camera_errors()),
+        duration=40.0,
+        sampling=Sampling(rate=100.0, delay=1),
+        save_every=100,
+    )
+    ok = b.outcome == 1
+    k = int((ok & rec).sum())
+    lo, hi = clopper_pearson(k, int(rec.sum()))
+    phid = np.abs(b.records[:, :, 6])
+    at30 = round(30.0 / (100 * 1e-3))
+    # converged runs stopped before 30 s have NaN rows after the stop (at rest)
+    slow30 = np.where(np.isnan(phid[:, at30:]), 0.0, phid[:, at30:]).max(axis=1) < 0.1
+    print(
+        f"  {'p=0.1, camera, integral (loop)':<34} {'robust-integral':<17} {k / rec.sum():.4f} "
+        f"[{lo:.4f}, {hi:.4f}] of {int(rec.sum())} recoverable; |phi'| < 0.1 rad/s from 30 s "
+        f"on: {np.mean(slow30[rec]):.4f} ({time.perf_counter() - t0:.1f} s)"
+    )
+    x = np.zeros((1, 6))
+    x[0, 0] = 0.030
+    b = simulate(P, x, gains=robust_gains(P), duration=40.0, sampling=Sampling(rate=1000.0))
+    print(
+        f"  nominal robot from alpha0 = 0.030 rad: {b.outcome_names[0]} at t = {b.t_event[0]:.2f} s"
+    )
+
+
+def speed(n: int, n_peer: int) -> None:
+    tol = uniform_tolerances(0.2, ROBUST_PARAMETERS)
+    mc = MonteCarlo(n=n, seed=7)
+    print(
+        f"\nspeed: {n} robots at p = 0.2, alpha0 = 0.02, 40 s at 1 kHz, controllers lqr, "
+        f"robust (load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores)"
+    )
+    kw = dict(controllers=["lqr", "robust"], monte_carlo=mc, sweep=(), n_margins=0)
+    robust_analysis(P, tol, **{**kw, "monte_carlo": MonteCarlo(n=64, seed=7)})  # compile
+    t0 = time.perf_counter()
+    single = robust_analysis(P, tol, **kw)
+    t_single = time.perf_counter() - t0
+    runs = 2 * n
+    print(f"  this process (numba threads): {t_single:.1f} s, {runs / t_single:,.0f} runs/s")
+    try:
+        import distributed  # noqa: F401
+
+        t0 = time.perf_counter()
+        dist = robust_analysis(P, tol, **kw, workers=2)
+        t_dist = time.perf_counter() - t0
+        same = all(
+            np.array_equal(single.samples["outcome"][c], dist.samples["outcome"][c])
+            for c in ("lqr", "robust")
+        )
+        print(
+            f"  local Dask cluster, 2 workers: {t_dist:.1f} s (start-up included); "
+            f"outcomes identical run by run: {same}"
+        )
+    except ImportError:
+        print("  Dask not installed: pip install 'equilibrist[dask]'")
+    robots = sample_robots(P, tol, n_peer, seed=7)
+    x0 = np.array([0.02, 0, 0, 0, 0, 0])
+    k = robust_gains(P)
+    t0 = time.perf_counter()
+    for r in robots:
+        simulate(r, x0, gains=k, duration=40.0, sampling=Sampling(rate=1000.0))
+    t_peer = (time.perf_counter() - t0) / n_peer
+    t_ours = t_single / runs
+    print(
+        f"  peer (Python loop, one simulate() per robot, {n_peer} robots): "
+        f"{1e3 * t_peer:.2f} ms per run against {1e3 * t_ours:.3f} ms: "
+        f"{t_peer / t_ours:.1f}x"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    targets(500 if args.quick else 4000)
+    speed(2000 if args.quick else 10000, 50 if args.quick else 200)
+
+
+if __name__ == "__main__":
+    main()

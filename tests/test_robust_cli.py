@@ -1,0 +1,177 @@
+"""The robust commands and the tolerance options of compare and region montecarlo."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+import tomli_w
+
+from equilibrist import RobotParams
+from equilibrist.cli import main
+from equilibrist.compare import Budget, compare
+from equilibrist.tolerance import uniform_tolerances
+
+P = RobotParams()
+FAST = ["--duration", "10", "--dt", "0.002", "--rate", "250", "--no-progress"]
+
+
+def test_robust_command_writes_every_output(tmp_path, capsys):
+    out = tmp_path / "r"
+    code = main(
+        [
+            "robust",
+            "--n",
+            "40",
+            "--sweep",
+            "0.05,0.2",
+            "--sweep-n",
+            "30",
+            "--margins-n",
+            "5",
+            "--controllers",
+            "paper-slow,lqr",
+            *FAST,
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "| lqr |" in printed and "wrote" in printed
+    data = json.loads((out / "robust.json").read_text())
+    assert [r["controller"] for r in data["rows"]] == ["paper-slow", "lqr"]
+    assert data["monte_carlo"]["n"] == 40 and data["sweep"] == [0.05, 0.2]
+    rows = list(csv.reader((out / "robust.csv").read_text().splitlines()))
+    assert rows[0][-2:] == ["paper-slow", "lqr"] and len(rows) == 41
+    sweep = list(csv.reader((out / "sweep.csv").read_text().splitlines()))
+    assert len(sweep) == 1 + 2 * 2
+    assert (out / "robust.png").read_bytes().startswith(b"\x89PNG")
+    assert (out / "chunks").is_dir()  # resumable
+
+
+def test_robust_uses_the_files_tolerance_table(tmp_path, capsys):
+    robot = tmp_path / "robot.toml"
+    robot.write_text(tomli_w.dumps({**P.to_dict(), "tolerance": {"c2": 0.01}}))
+    out = tmp_path / "r"
+    assert (
+        main(
+            [
+                "robust",
+                "--params",
+                str(robot),
+                "--n",
+                "20",
+                "--sweep",
+                "0",
+                "--controllers",
+                "paper-slow",
+                *FAST,
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    data = json.loads((out / "robust.json").read_text())
+    assert data["tolerances"] == {"c2": 0.01} and data["parameters"] == ["c2"]
+    assert data["rows"][0]["sweep"] == [] and data["rows"][0]["largest_p"] is None
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["--n", "0"], "`--n` must be in [1"),
+        (["--tolerance", "1.5"], "relative tolerance in (0, 1)"),
+        (["--controllers", "mpc"], "--controllers"),
+        (["--sweep", "0.5,2"], "`--sweep` values must be in (0, 1)"),
+        (["--level", "0"], "`--level` must be in (0, 1]"),
+        (["--seed", "-1"], "`--seed`"),
+        (["--alpha0", "2"], "`--alpha0`"),
+    ],
+)
+def test_robust_mistakes_are_one_line(tmp_path, capsys, argv, fragment):
+    out = tmp_path / "o"
+    code = main(["robust", *argv, "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and fragment in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()  # nothing written before the options are checked
+
+
+def test_robust_needs_a_tolerance_for_a_file_without_one(tmp_path, capsys):
+    robot = tmp_path / "robot.toml"
+    robot.write_text(tomli_w.dumps(P.to_dict()))
+    code = main(["robust", "--params", str(robot), "--out", str(tmp_path / "o")])
+    assert code == 2 and "has no [tolerance] table" in capsys.readouterr().err
+
+
+def test_robust_gains_for_another_robot_need_a_design(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("EQUILIBRIST_CACHE", str(tmp_path / "cache"))
+    robot = tmp_path / "robot.toml"
+    robot.write_text(tomli_w.dumps({**P.to_dict(), "M": 2.2}))
+    code = main(
+        ["simulate", "--params", str(robot), "--controller", "robust", "--out", str(tmp_path / "s")]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and "equilibrist robust-design" in err
+
+
+def test_robust_design_command_stores_what_the_registry_finds(tmp_path, capsys, monkeypatch):
+    from equilibrist.design.robust import cached_design
+    from equilibrist.registry import design_gains
+
+    monkeypatch.setenv("EQUILIBRIST_CACHE", str(tmp_path / "cache"))
+    other = RobotParams(M=2.2)
+    robot = tmp_path / "robot.toml"
+    robot.write_text(tomli_w.dumps({**other.to_dict(), "tolerance": {"c2": 0.05, "R": 0.05}}))
+    out = tmp_path / "d"
+    code = main(
+        [
+            "robust-design",
+            "--params",
+            str(robot),
+            "--n-train",
+            "6",
+            "--maxiter",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0, capsys.readouterr().err
+    data = json.loads((out / "design.json").read_text())
+    assert data["tolerances"] == {"R": 0.05, "c2": 0.05}
+    stored = cached_design(other)
+    assert stored is not None and stored["gains"] == data["gains"]
+    assert design_gains("robust", other).tolist() == data["gains"]
+
+
+def test_compare_gains_a_robustness_section():
+    res = compare(
+        P,
+        controllers=["lqr"],
+        scenarios=["ideal"],
+        engine_budget=Budget(duration=10.0, n_scan=4, bisect_steps=2, n_box=20),
+        tolerances=uniform_tolerances(0.2, ("c2", "R")),
+        robust_n=40,
+    )
+    rob = res.robustness
+    assert rob is not None and rob["rows"][0]["controller"] == "lqr"
+    text = res.to_markdown()
+    assert "Robustness (robots drawn within +-p on c2, R" in text
+    assert text.count("| lqr |") == 1 and "p = 0.3" in text
+
+
+def test_region_montecarlo_with_a_tolerance(tmp_path, capsys):
+    out = tmp_path / "m"
+    code = main(
+        ["region", "montecarlo", "--n", "30", "--tolerance", "0.2", *FAST, "--out", str(out)]
+    )
+    assert code == 0
+    data = json.loads((out / "montecarlo.json").read_text())
+    assert data["tolerances"]["c2"] == 0.2 and data["n"] == 30
+    code = main(
+        ["region", "montecarlo", "--n", "30", "--tolerance", "table", *FAST, "--out", str(out)]
+    )
+    assert code == 2 and "[tolerance] table" in capsys.readouterr().err
