@@ -17,6 +17,9 @@ def test_run_demo_writes_everything(tmp_path):
     html = res.files["report.html"].read_text()
     assert "k2_slow" in html and "erratum" in html
     assert "http://" not in html and "https://" not in html
+    # the robustness section: a row per controller and the success-against-p plot
+    assert 'id="robustness"' in html and 'data-name="robust"' in html
+    assert "success against the uniform tolerance p" in html
 
 
 @pytest.mark.slow

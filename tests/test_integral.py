@@ -28,7 +28,7 @@ CAMERA = CameraSetup(z1=P.a, z2=P.l, h=3.0, k=400.0, delta2=1e-3, delta3=5e-4)
 
 
 def test_integral_gain_places_a_stable_slow_mode():
-    for k in (lqr_gains(P), robust_gains(P)):
+    for k in (lqr_gains(P), robust_gains(P), robust_gains(P, rate=100.0)):
         kI = flywheel_integral_gain(P, k, rate=0.3)
         # (I2): k_I = -sigma_I (c2 - c1 k5) / c1
         assert kI == pytest.approx(-0.3 * (P.c2 - P.c1 * k[4]) / P.c1)
@@ -89,7 +89,7 @@ def test_camera_in_the_loop_robust_integral_brings_the_flywheel_to_rest():
     assert b.outcome_names == ["converged"]
     assert _phi_dot_settles(b) < 30.0
     # the integral holds the voltage the biases would ask for: k_I I = -k . bias
-    k = robust_gains(P)
+    k = robust_gains(P, rate=100.0)
     assert ctl.integral_gain * ctl.integral[0] == pytest.approx(
         -float(np.dot(k[:2], [static.d_alpha, static.d_beta])), rel=0.05
     )

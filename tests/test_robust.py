@@ -209,3 +209,56 @@ def test_monte_carlo_options_are_checked():
         MonteCarlo(error_spread=MeasurementErrors(d_alpha=-1e-3))
     with pytest.raises(ParameterError, match="tolerances"):
         robust_analysis(P, uniform_tolerances(0.1, ()), monte_carlo=MonteCarlo(n=5))
+
+
+# ----------------------------------------------------------- the design's constraints
+def test_sampled_radius_agrees_with_the_continuous_loop_and_with_simulation():
+    from equilibrist.design.lqr import discretize
+    from equilibrist.robust.design import sampled_radius
+
+    A, B = voltage_state_space(P)
+    k = lqr_gains(P)
+    # no delay, 1 kHz: radius = exp(T * max Re eig) to O(T^2)
+    r = sampled_radius(k, [discretize(A, B, 1e-3)], 0)[0, 0]
+    assert 1e3 * np.log(r) == pytest.approx(_abscissa(P, k), rel=1e-3)
+    # 100 Hz with one frame of delay: stable for LQR, unstable for 3.6 x its k1
+    high = np.array([-4848.21, 328.528, -1650.54, 145.997, -2.53771])
+    r_lqr, r_high = sampled_radius(np.vstack([k, high]), [discretize(A, B, 1e-2)], 1)[:, 0]
+    assert r_lqr < 1 < r_high
+    x0 = np.array([0.01, 0, 0, 0, 0, 0])
+    run = {"duration": 40.0, "sampling": Sampling(rate=100.0, delay=1)}
+    assert simulate(P, x0, gains=k, **run).outcome_names == ["converged"]
+    assert simulate(P, x0, gains=high, **run).outcome_names != ["converged"]
+
+
+@pytest.mark.parametrize("sampled", [False, True])
+def test_shipped_robust_gains_keep_the_design_constraints(sampled):
+    from equilibrist.design.lqr import discretize
+    from equilibrist.design.robust import default_tolerances, robust_gains
+    from equilibrist.robust.design import (
+        SAMPLED_OPTIONS,
+        DesignOptions,
+        sampled_radius,
+        spectral_abscissa,
+    )
+
+    opts = SAMPLED_OPTIONS if sampled else DesignOptions()
+    tol = default_tolerances()
+    robots = sample_robots(P, tol, opts.n_train, seed=opts.seed)
+    plants = [voltage_state_space(r) for r in robots]
+    A = np.array([a for a, _ in plants])
+    B = np.array([b[:, 0] for _, b in plants])
+    k = robust_gains(P, rate=100.0 if sampled else 1000.0)
+    assert spectral_abscissa(k, A, B).max() <= -opts.decay
+    if sampled:
+        T = 1.0 / opts.sampled_rate
+        near = sample_robots(P, tol.widened(opts.sampled_scale), opts.n_train, seed=opts.seed)
+        ds = [discretize(*voltage_state_space(r), T) for r in near]
+        assert sampled_radius(k, ds, opts.sampled_delay).max() <= np.exp(-opts.decay * T)
+    else:  # the fast gains cannot hold the 100 Hz loop with one frame of delay
+        from equilibrist.design.lqr import discretize as d
+
+        assert sampled_radius(k, [d(*voltage_state_space(P), 0.01)], 1)[0, 0] > 1
+    x0 = np.array([opts.nominal_alpha0, 0, 0, 0, 0, 0])
+    b = simulate(P, x0, gains=k, duration=40.0, sampling=Sampling(rate=1000.0))
+    assert b.outcome_names == ["converged"]  # 0.030 rad: 92 % of the 0.03244 rad limit

@@ -48,6 +48,8 @@ def test_robust_command_writes_every_output(tmp_path, capsys):
     sweep = list(csv.reader((out / "sweep.csv").read_text().splitlines()))
     assert len(sweep) == 1 + 2 * 2
     assert (out / "robust.png").read_bytes().startswith(b"\x89PNG")
+    html = (out / "robust.html").read_text()
+    assert 'id="robustness"' in html and 'data-name="lqr"' in html
     assert (out / "chunks").is_dir()  # resumable
 
 
@@ -159,7 +161,7 @@ def test_compare_gains_a_robustness_section():
     rob = res.robustness
     assert rob is not None and rob["rows"][0]["controller"] == "lqr"
     text = res.to_markdown()
-    assert "Robustness (robots drawn within +-p on c2, R" in text
+    assert "Robustness (robots drawn within +-p on R, c2" in text
     assert text.count("| lqr |") == 1 and "p = 0.3" in text
 
 

@@ -56,6 +56,7 @@ def run_demo(
     alpha0_slow: float = 0.002,
     alpha0_fast: float = 0.0005,
     animations: bool = True,
+    robust_n: int = 300,
 ) -> DemoResult:
     """Reproduce, design, simulate and write the report, plots and animations.
 
@@ -71,6 +72,10 @@ def run_demo(
         ``equilibrist region table``).
     animations
         Also write ``slow.mp4`` and ``fast.gif``.
+    robust_n
+        Robots per tolerance of the report's robustness section (+-5 ... 30 % uniform
+        on the twelve uncertain parameters, :func:`~equilibrist.robust.robust_analysis`;
+        a few seconds); 0: no such section.
     """
     from .viz import animation_bytes, report_html, trajectory_png
 
@@ -110,11 +115,26 @@ def run_demo(
         f"{alpha0_fast} rad: {outcomes['paper-fast']} at t = {b_fast.t_event[0]:.2f} s. "
         "Nonlinear model (1.6), drive (4.1), saturated law (4.5), 1 kHz sampled control."
     )
+    robustness = None
+    if robust_n:
+        from .design.robust import default_tolerances
+        from .robust.analysis import MonteCarlo, robust_analysis
+
+        names = ["paper-slow", "lqr"] + (["robust"] if params == RobotParams() else [])
+        robustness = robust_analysis(
+            params,
+            default_tolerances(),
+            controllers=names,
+            monte_carlo=MonteCarlo(n=robust_n),
+            sweep_n=robust_n,
+            n_margins=min(50, robust_n),
+        ).to_json()
     content["report.html"] = report_html(
         params,
         repro_rows=rows,
         trajectories={"paper-slow": (t_s, x_s, u_s), "paper-fast": (t_f, x_f, u_f)},
         plots={"paper-slow": content["slow.png"], "paper-fast": content["fast.png"]},
+        robustness=robustness,
         description=desc,
     ).encode("utf-8")
     out = Path(out_dir)

@@ -121,7 +121,7 @@ def _robust_integral(params: RobotParams, **options: object) -> object:
     from .design.robust import robust_gains
     from .sim.integral import IntegralFeedback
 
-    k = robust_gains(params)
+    k = robust_gains(params, float(options["rate"]))  # type: ignore[arg-type]
     return IntegralFeedback(
         k,
         flywheel_integral_gain(params, k),

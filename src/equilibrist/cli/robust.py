@@ -137,14 +137,20 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         metavar="P",
         help="uniform +-P on the twelve parameters instead of the file's table",
     )
-    d.add_argument("--n-train", type=count, default=None, help="training robots (default 300)")
-    d.add_argument("--maxiter", type=count, default=None, help="generations (default 60)")
+    d.add_argument("--n-train", type=count, default=None, help="training robots (default 400)")
+    d.add_argument("--maxiter", type=count, default=None, help="generations (default 40)")
     d.add_argument("--seed", type=int, default=None, help="seed of the training robots")
     d.add_argument(
         "--out",
         metavar="DIR",
         default=DEFAULT_DESIGN_OUT,
         help=f"output folder (default ./{DEFAULT_DESIGN_OUT})",
+    )
+    d.add_argument(
+        "--sampled",
+        action="store_true",
+        help="the design for slow sampled control (used below 500 Hz): also keep the 100 Hz "
+        "loop with one frame of delay stable over robots within half the tolerance",
     )
     d.add_argument("--no-store", action="store_true", help="do not store the design in the cache")
     d.set_defaults(func=run_design)
@@ -227,7 +233,10 @@ def run(args: argparse.Namespace) -> int:
         )
     except ParameterError as err:  # the options were checked above but for the box
         raise ParameterError(f"`--box`/`--duration`: {err}", field=err.field) from None
-    out = Outputs(args.out, ("robust.json", "robust.md", "robust.csv", "sweep.csv", "robust.png"))
+    out = Outputs(
+        args.out,
+        ("robust.json", "robust.md", "robust.csv", "sweep.csv", "robust.png", "robust.html"),
+    )
     chunks = out.create() / "chunks"
     res = robust_analysis(
         params,
@@ -243,6 +252,7 @@ def run(args: argparse.Namespace) -> int:
         scheduler=args.scheduler,
         progress=not args.no_progress,
     )
+    from ..viz.report import report_html
     from ..viz.robust_plot import sweep_png
 
     text = res.to_markdown()
@@ -280,6 +290,11 @@ def run(args: argparse.Namespace) -> int:
                 sweep_rows,
             ),
             "robust.png": sweep_png(res),
+            "robust.html": report_html(
+                params,
+                robustness=res.to_json(),
+                title="Robot-equilibrist: robots within tolerance",
+            ).encode("utf-8"),
         }
     )
     return 0
@@ -290,7 +305,7 @@ def run_design(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from ..design.robust import store_design
-    from ..robust.design import DesignOptions, design_robust
+    from ..robust.design import SAMPLED_OPTIONS, DesignOptions, design_robust
 
     params, tol = _tolerances(args)
     changes = {
@@ -299,7 +314,7 @@ def run_design(args: argparse.Namespace) -> int:
         if v is not None
     }
     try:
-        opts = replace(DesignOptions(), **changes)
+        opts = replace(SAMPLED_OPTIONS if args.sampled else DesignOptions(), **changes)
     except ParameterError as err:
         name = "--" + str(err.field).replace("_", "-")
         raise ParameterError(f"`{name}`: {err}", field=name) from None
@@ -318,6 +333,6 @@ def run_design(args: argparse.Namespace) -> int:
     )
     out.write({"design.json": (json.dumps(data, indent=2, default=float) + "\n").encode()})
     if not args.no_store:
-        path = store_design(params, data)
+        path = store_design(params, data, "sampled" if args.sampled else "fast")
         print(f"stored {path}")
     return 0

@@ -6,17 +6,19 @@ loop over robots drawn from a nominal robot and its tolerances
 layer, so the search is in :mod:`equilibrist.robust`).  That search takes minutes, so a
 lookup never runs it:
 
-* for the section 7 robot the gains of the shipped design are returned
-  (:data:`ROBUST_GAINS`: :data:`DEFAULT_TOLERANCE` = +-20 % uniform on
-  :data:`ROBUST_PARAMETERS`, the options of
-  :class:`~equilibrist.robust.design.DesignOptions`; docs/robustness.md gives the run);
-* for any other robot, the design stored by ``equilibrist robust design --params FILE``
+* for the section 7 robot the gains of the shipped designs are returned
+  (:data:`ROBUST_GAINS`, :data:`ROBUST_GAINS_SAMPLED`: :data:`DEFAULT_TOLERANCE` =
+  +-20 % uniform on :data:`ROBUST_PARAMETERS`; docs/robustness.md gives the runs);
+* for any other robot, the design stored by ``equilibrist robust-design --params FILE``
   (or :func:`store_design`) in the design cache (:func:`cache_dir`), keyed by a
-  fingerprint of the robot's parameters;
+  fingerprint of the robot's parameters and the regime;
 * otherwise :class:`~equilibrist.errors.DesignError` says which command makes one.
 
-The gains do not depend on the control rate (they were scored at 1 kHz; the camera
-scenario at 100 Hz with one sample of delay is measured in docs/robustness.md).
+Two regimes (:func:`regime`): for continuous control or rates of at least
+:data:`SAMPLED_BELOW` the gains scored at 1 kHz (:data:`ROBUST_GAINS`); below it the
+gains also constrained to keep the 100 Hz loop with one sample of delay (the section 6
+camera) stable (:data:`ROBUST_GAINS_SAMPLED`) - the fast gains' delay margin is too
+small for it.  Like ``dlqr``, the gains thus depend on the rate the caller gives.
 """
 
 from __future__ import annotations
@@ -36,10 +38,13 @@ from ..params import RobotParams
 __all__ = [
     "DEFAULT_TOLERANCE",
     "ROBUST_GAINS",
+    "ROBUST_GAINS_SAMPLED",
     "ROBUST_PARAMETERS",
+    "SAMPLED_BELOW",
     "cache_dir",
     "cached_design",
     "default_tolerances",
+    "regime",
     "robust_gains",
     "store_design",
 ]
@@ -62,9 +67,33 @@ ROBUST_PARAMETERS: tuple[str, ...] = (
 )
 #: Relative half-width of the uniform tolerance of the shipped design.
 DEFAULT_TOLERANCE: float = 0.2
-#: k1..k5 of the shipped design for the section 7 robot at DEFAULT_TOLERANCE
-#: (``equilibrist robust design``, defaults; see docs/robustness.md).
-ROBUST_GAINS: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+#: Control rates below this (Hz) get the sampled design (:data:`ROBUST_GAINS_SAMPLED`).
+SAMPLED_BELOW: float = 500.0
+#: k1..k5 of the shipped design for the section 7 robot at DEFAULT_TOLERANCE, for fast
+#: control (1 kHz, or continuous): ``design_robust(RobotParams(), default_tolerances())``
+#: with the default :class:`~equilibrist.robust.design.DesignOptions`
+#: (``equilibrist robust-design``; 82 s on the 2-core machine, training score 0.9710,
+#: worst training decay 0.169 1/s; docs/robustness.md).
+ROBUST_GAINS: tuple[float, ...] = (
+    -4848.210666982801,
+    328.5276411675535,
+    -1650.542973560935,
+    145.99705509027123,
+    -2.537705013222848,
+)
+#: k1..k5 of the shipped design for slow sampled control (the section 6 camera: 100 Hz,
+#: one frame of delay): the same search, also constrained to keep the 100 Hz loop with
+#: one sample of delay stable over +-10 % robots
+#: (``options=SAMPLED_OPTIONS``, ``equilibrist robust-design --sampled``; 72 s, training
+#: score 0.8991).  Smaller gains: the fast design's k1 = -4848 V/rad destabilizes that
+#: loop even for the nominal robot.
+ROBUST_GAINS_SAMPLED: tuple[float, ...] = (
+    -1891.6180100168547,
+    122.44437099245674,
+    -528.204032052336,
+    45.77540702804539,
+    -1.524057704689453,
+)
 #: Environment variable naming the design cache folder.
 CACHE_ENV = "EQUILIBRIST_CACHE"
 
@@ -76,6 +105,11 @@ def default_tolerances():
     return uniform_tolerances(DEFAULT_TOLERANCE, ROBUST_PARAMETERS)
 
 
+def regime(rate: float | None) -> str:
+    """``"fast"`` for continuous control or ``rate >= SAMPLED_BELOW``, else ``"sampled"``."""
+    return "fast" if rate is None or rate >= SAMPLED_BELOW else "sampled"
+
+
 def cache_dir() -> Path:
     """Folder of stored designs: ``$EQUILIBRIST_CACHE/robust``, else
     ``~/.cache/equilibrist/robust``."""
@@ -84,38 +118,40 @@ def cache_dir() -> Path:
     return base / "robust"
 
 
-def _key(params: RobotParams) -> str:
+def _key(params: RobotParams, kind: str) -> str:
     from ..rowcache import fingerprint
 
-    return fingerprint({"robust-design-for": params.to_dict()})
+    return fingerprint({"robust-design-for": params.to_dict(), "regime": kind})
 
 
-def _path(params: RobotParams) -> Path:
-    return cache_dir() / f"{_key(params)[:16]}.json"
+def _path(params: RobotParams, kind: str) -> Path:
+    return cache_dir() / f"{kind}-{_key(params, kind)[:16]}.json"
 
 
-def cached_design(params: RobotParams) -> dict[str, Any] | None:
-    """The stored design for ``params`` (a dict with ``gains``), or None."""
+def cached_design(params: RobotParams, kind: str = "fast") -> dict[str, Any] | None:
+    """The stored design of regime ``kind`` for ``params`` (a dict with ``gains``), or None."""
     try:
-        data = json.loads(_path(params).read_text())
+        data = json.loads(_path(params, kind).read_text())
     except (OSError, ValueError):
         return None
-    if not isinstance(data, dict) or data.get("key") != _key(params):
+    if not isinstance(data, dict) or data.get("key") != _key(params, kind):
         return None
     g = np.asarray(data.get("gains", []), dtype=float)
     return data if g.shape == (5,) and np.all(np.isfinite(g)) else None
 
 
-def store_design(params: RobotParams, design: Mapping[str, Any]) -> Path:
-    """Keep a design (a dict with ``gains``) for ``params`` in :func:`cache_dir`."""
+def store_design(params: RobotParams, design: Mapping[str, Any], kind: str = "fast") -> Path:
+    """Keep a design (a dict with ``gains``) of regime ``kind`` for ``params``."""
     from ..fileio import atomic_write_bytes, make_folder
 
+    if kind not in ("fast", "sampled"):
+        raise DesignError(f"`kind` must be 'fast' or 'sampled': {kind!r}")
     g = np.asarray(design["gains"], dtype=float)
     if g.shape != (5,) or not np.all(np.isfinite(g)):
         raise DesignError(f"a robust design needs 5 finite gains, got {g.tolist()}")
-    path = _path(params)
+    path = _path(params, kind)
     make_folder(path.parent)
-    data = {"key": _key(params), "params": params.to_dict(), **dict(design)}
+    data = {"key": _key(params, kind), "params": params.to_dict(), "regime": kind, **dict(design)}
     data["gains"] = g.tolist()
     atomic_write_bytes(path, (json.dumps(data, indent=2, default=float) + "\n").encode())
     return path
@@ -124,7 +160,7 @@ def store_design(params: RobotParams, design: Mapping[str, Any]) -> Path:
 def robust_gains(
     params: RobotParams | None = None, rate: float | None = None
 ) -> NDArray[np.float64]:
-    """The ``robust`` gains for ``params`` (module docstring); ``rate`` is not used.
+    """The ``robust`` gains for ``params`` at the control rate ``rate`` (module docstring).
 
     Raises
     ------
@@ -136,15 +172,20 @@ def robust_gains(
     >>> k = robust_gains(RobotParams())
     >>> bool(k[0] < 0 and k[4] < 0)
     True
+    >>> bool(abs(robust_gains(RobotParams(), rate=100.0)[0]) < abs(k[0]))
+    True
     """
     p = RobotParams() if params is None else params
+    kind = regime(rate)
     if p == RobotParams():
-        return np.array(ROBUST_GAINS, dtype=float)
-    stored = cached_design(p)
+        return np.array(ROBUST_GAINS if kind == "fast" else ROBUST_GAINS_SAMPLED, dtype=float)
+    stored = cached_design(p, kind)
     if stored is not None:
         return np.asarray(stored["gains"], dtype=float)
+    flag = "" if kind == "fast" else " --sampled"
     raise DesignError(
-        "no `robust` design for this robot (only the section 7 robot ships one): run "
-        "`equilibrist robust design --params FILE` once (minutes; it uses the file's "
-        f"[tolerance] table), which stores the gains in {str(cache_dir())!r}"
+        f"no `robust` design ({kind} control, rate {rate!r} Hz) for this robot (only the "
+        f"section 7 robot ships one): run `equilibrist robust-design --params FILE{flag}` "
+        "once (minutes; it uses the file's [tolerance] table), which stores the gains in "
+        f"{str(cache_dir())!r}"
     )

@@ -26,8 +26,9 @@ saturated closed loop itself:
    null-controllable slab (:mod:`~equilibrist.analysis.null_controllable`);
 4. constrain: every training robot's linear closed loop A_u + B_u k must be stable
    with decay rate at least ``decay`` (the scenario version of linear robust
-   stability over the tolerance), and the nominal robot must recover from
-   ``nominal_alpha0``; a candidate that breaks the linear constraint is rejected
+   stability over the tolerance), and so must its loop sampled at ``sampled_rate``
+   with ``sampled_delay`` samples of delay (the camera's 100 Hz and one frame); the
+   nominal robot must recover from ``nominal_alpha0``; a candidate that breaks the linear constraint is rejected
    without being simulated;
 5. maximize with :func:`scipy.optimize.differential_evolution` (derivative-free: the
    score is a count, piecewise constant in k), the whole population of a generation
@@ -64,7 +65,14 @@ from ..sim import Sampling, simulate
 from ..sim.core import params_matrix
 from ..tolerance import Tolerances, sample_robots
 
-__all__ = ["DesignOptions", "RobustDesign", "design_robust", "spectral_abscissa"]
+__all__ = [
+    "SAMPLED_OPTIONS",
+    "DesignOptions",
+    "RobustDesign",
+    "design_robust",
+    "sampled_radius",
+    "spectral_abscissa",
+]
 
 
 @dataclass(frozen=True)
@@ -101,6 +109,13 @@ class DesignOptions:
     center
         Centre of the search box: ``"linear"`` (the linear robust gains of stage 1) or
         ``"lqr"`` (the nominal LQR gains).
+    sampled_rate, sampled_delay
+        The linear constraint also holds for the loop sampled at this rate (Hz) with
+        this many samples of delay (the section 6 camera: 100 Hz, one frame): spectral
+        radius of the zero-order-hold, delayed closed loop at most exp(-decay / rate)
+        for every training robot drawn from the tolerances times ``sampled_scale``
+        (0.5: the +-10 % of the camera target for +-20 % tolerances; the same draws,
+        scaled).  None: continuous only.
     """
 
     n_train: int = 400
@@ -113,9 +128,12 @@ class DesignOptions:
     nominal_alpha0: float = 0.030
     bound: float = 1.5
     popsize: int = 6
-    maxiter: int = 120
+    maxiter: int = 40
     optimizer_seed: int = 0
     center: str = "lqr"
+    sampled_rate: float | None = None
+    sampled_delay: int = 1
+    sampled_scale: float = 0.5
 
     def __post_init__(self) -> None:
         for name, ok, allowed in (
@@ -126,6 +144,7 @@ class DesignOptions:
             ("decay", math.isfinite(self.decay) and self.decay >= 0, ">= 0 (1/s)"),
             ("nominal_alpha0", 0 <= self.nominal_alpha0 < 0.5, "in [0, 0.5) rad"),
             ("bound", math.isfinite(self.bound) and self.bound > 0, "> 0"),
+            ("sampled_scale", 0 < self.sampled_scale <= 1, "in (0, 1]"),
             ("popsize", isinstance(self.popsize, int) and self.popsize >= 2, "an integer >= 2"),
             ("maxiter", isinstance(self.maxiter, int) and self.maxiter >= 1, "an integer >= 1"),
         ):
@@ -145,6 +164,11 @@ class DesignOptions:
             raise ParameterError("`starts` and `edge_starts` must not both be empty")
         object.__setattr__(self, "starts", tuple(float(a) for a in self.starts))
         object.__setattr__(self, "edge_starts", tuple(float(f) for f in self.edge_starts))
+
+
+#: Options of the shipped sampled design (the section 6 camera: 100 Hz, one frame of
+#: delay; the sampled constraint over +-10 % robots for +-20 % tolerances).
+SAMPLED_OPTIONS = DesignOptions(sampled_rate=100.0, sampled_delay=1, sampled_scale=0.5)
 
 
 @dataclass(frozen=True)
@@ -199,11 +223,43 @@ def spectral_abscissa(
     return np.linalg.eigvals(Acl).real.max(axis=-1)
 
 
+def sampled_radius(
+    gains: NDArray[np.float64],
+    plants: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    delay: int,
+) -> NDArray[np.float64]:
+    """Spectral radius of the sampled, delayed closed loops, shape (S, N).
+
+    For x_{j+1} = A_d x_j + B_d u_j (zero-order hold) and u_j = k . x_{j - delay}, the
+    state (x_j, u_{j-1}, ..., u_{j-delay}) obeys a (5 + delay)-square linear map; its
+    spectral radius < 1 is stability of the sampled loop.
+    """
+    K = np.atleast_2d(gains)
+    n = 5 + delay
+    out = np.empty((K.shape[0], len(plants)))
+    for i, (Ad, Bd) in enumerate(plants):
+        M = np.zeros((K.shape[0], n, n))
+        M[:, :5, :5] = Ad
+        if delay == 0:
+            M[:, :5, :5] += Bd[:, 0][None, :, None] * K[:, None, :]
+        else:
+            M[:, :5, 5 + delay - 1] = Bd[:, 0]  # the oldest command acts now
+            M[:, 5, :5] = K  # the newest command enters the queue
+            for d in range(1, delay):
+                M[:, 5 + d, 5 + d - 1] = 1.0
+        out[:, i] = np.abs(np.linalg.eigvals(M)).max(axis=1)
+    return out
+
+
 class _Scorer:
     """The objective of :func:`design_robust` (picklable state, vectorized call)."""
 
     def __init__(
-        self, nominal: RobotParams, robots: Sequence[RobotParams], opts: DesignOptions
+        self,
+        nominal: RobotParams,
+        robots: Sequence[RobotParams],
+        opts: DesignOptions,
+        sampled_robots: Sequence[RobotParams] = (),
     ) -> None:
         self.opts = opts
         self.lqr = lqr_gains(nominal)
@@ -224,6 +280,12 @@ class _Scorer:
         self.Prow = np.tile(self.P, (len(tilts), 1))
         self.sampling = Sampling(rate=opts.rate)
         self.evaluations = 0
+        self.sampled = None
+        if opts.sampled_rate is not None:
+            from ..design.lqr import discretize
+
+            T = 1.0 / opts.sampled_rate
+            self.sampled = [discretize(*voltage_state_space(r), T) for r in sampled_robots]
 
     def linear_base(self, restarts: int = 4) -> NDArray[np.float64]:
         """Stage 1: gains minimizing the worst training spectral abscissa.
@@ -264,6 +326,11 @@ class _Scorer:
         K = self.gains(np.atleast_2d(theta))
         S, m = K.shape[0], self.x0.shape[0]
         lin = spectral_abscissa(K, self.A, self.B)
+        if self.sampled is not None:
+            # a decay rate in continuous time, read off the sampled loop's radius
+            rate = self.opts.sampled_rate
+            radius = sampled_radius(K, self.sampled, self.opts.sampled_delay)
+            lin = np.maximum(lin, rate * np.log(np.maximum(radius, 1e-300)))
         feasible = np.flatnonzero(lin.max(axis=1) <= -self.opts.decay)
         score = np.zeros(S)
         nominal_ok = np.zeros(S, dtype=bool)
@@ -341,7 +408,12 @@ def design_robust(
             field="tolerances",
         )
     robots = sample_robots(nominal, tolerances, opts.n_train, seed=opts.seed)
-    scorer = _Scorer(nominal, robots, opts)
+    sampled = (
+        sample_robots(nominal, tolerances.widened(opts.sampled_scale), opts.n_train, seed=opts.seed)
+        if opts.sampled_rate is not None
+        else []
+    )
+    scorer = _Scorer(nominal, robots, opts, sampled)
     if opts.center == "linear":
         scorer.base = scorer.linear_base()
     history: list[float] = []
