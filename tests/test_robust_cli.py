@@ -162,7 +162,7 @@ def test_compare_gains_a_robustness_section():
     assert rob is not None and rob["rows"][0]["controller"] == "lqr"
     text = res.to_markdown()
     assert "Robustness (robots drawn within +-p on R, c2" in text
-    assert text.count("| lqr |") == 1 and "p = 0.3" in text
+    assert text.split("Robustness (")[1].count("| lqr |") == 1 and "p = 0.3" in text
 
 
 def test_region_montecarlo_with_a_tolerance(tmp_path, capsys):
