@@ -81,9 +81,22 @@ def targets(n: int) -> None:
             _camera_errors(),
         ),
     ]
+    from equilibrist.compare import LOOSE_BALL
+    from equilibrist.sim import Convergence
+
     for label, p, a0, sampling, errors in cases:
         t0 = time.perf_counter()
-        mc = MonteCarlo(n=n, seed=1, initial=(a0, 0, 0, 0, 0, 0), sampling=sampling, errors=errors)
+        # with a bias the plain law cannot enter the strict ball (the flywheel keeps the
+        # E4 speed): there "converged" is compare's loose ball
+        ball = Convergence() if errors is None else LOOSE_BALL
+        mc = MonteCarlo(
+            n=n,
+            seed=1,
+            initial=(a0, 0, 0, 0, 0, 0),
+            sampling=sampling,
+            errors=errors,
+            convergence=ball,
+        )
         res = robust_analysis(
             P,
             uniform_tolerances(p, ROBUST_PARAMETERS),

@@ -166,6 +166,7 @@ def test_robust_analysis_small_run_is_consistent():
     lo, hi = lqr["ci"]
     assert lo < lqr["success"] < hi
     assert [pt["p"] for pt in lqr["sweep"]] == [0.05, 0.2]
+    assert sum(b["n"] for b in lqr["by_slab_position"]) == lqr["n_recoverable"]
     assert lqr["sweep"][0]["success_recoverable"] >= lqr["sweep"][1]["success_recoverable"]
     assert res.samples["deviations"].shape == (120, 12)
     assert np.all(np.abs(res.samples["deviations"]) <= 0.2 + 1e-12)
@@ -262,3 +263,22 @@ def test_shipped_robust_gains_keep_the_design_constraints(sampled):
     x0 = np.array([opts.nominal_alpha0, 0, 0, 0, 0, 0])
     b = simulate(P, x0, gains=k, duration=40.0, sampling=Sampling(rate=1000.0))
     assert b.outcome_names == ["converged"]  # 0.030 rad: 92 % of the 0.03244 rad limit
+
+
+def test_slab_position_with_a_dead_time():
+    from equilibrist.analysis.null_controllable import largest_along, unstable_voltage_mode
+    from equilibrist.robust.analysis import recoverable, slab_position
+
+    limit = largest_along(P, (1, 0, 0, 0, 0))
+    assert limit == pytest.approx(0.03244, abs=1e-5)
+    x = np.zeros((1, 6))
+    x[0, 0] = limit
+    assert slab_position([P], x)[0] == pytest.approx(1.0, rel=1e-12)
+    # one frame at 100 Hz with the motor off: the mode grows by e^{lam T} = 1.034 first,
+    # so the limit from rest is 0.03137 rad (docs/controllers.md)
+    lam, _ = unstable_voltage_mode(P)
+    x[0, 0] = limit * np.exp(-lam * 0.01)
+    assert x[0, 0] == pytest.approx(0.03137, abs=1e-5)
+    assert slab_position([P], x, dead_time=0.01)[0] == pytest.approx(1.0, rel=1e-12)
+    x[0, 0] *= 1.001
+    assert not recoverable([P], x, dead_time=0.01)[0] and recoverable([P], x)[0]

@@ -44,11 +44,12 @@ from ..params import RobotParams
 
 __all__ = ["DEFAULT_INTEGRAL_RATE", "flywheel_integral_gain", "integral_closed_loop"]
 
-#: Default sigma_I of (I2), 1/s: the flywheel's speed error decays like e^{-0.3 t}
-#: (below 0.1 rad/s within 30 s of a 1 mrad bias for the robust gains, measured in
-#: docs/robustness.md), slow against the balancing loop (its slowest mode about
-#: -1 1/s), so the integral barely changes how the robot recovers.
-DEFAULT_INTEGRAL_RATE: float = 0.3
+#: Default sigma_I of (I2), 1/s: slow against the balancing loop, so that the integral
+#: barely changes how the robot recovers, and fast enough to bring the flywheel below
+#: 0.1 rad/s within 30 s; chosen among 0.1, 0.2, 0.3, 0.4 1/s on 600 robots at +-10 %
+#: with the camera's errors at 100 Hz (docs/robustness.md: 0.1 leaves most runs still
+#: drifting at 40 s, 0.3 and 0.4 let more flywheels exceed 0.1 rad/s after 30 s).
+DEFAULT_INTEGRAL_RATE: float = 0.2
 
 
 def integral_closed_loop(

@@ -16,9 +16,8 @@ Per controller it reports
 * the success probability (converged runs / runs) with the exact Clopper-Pearson
   interval (:func:`scipy.stats.binomtest`), and the outcome classes;
 * the share of runs that start inside their own robot's null-controllable slab
-  (recoverable in principle by *some* admissible voltage,
-  :func:`~equilibrist.analysis.null_controllable.null_controllable_value`) and the
-  success among those, with its interval;
+  (recoverable in principle by *some* admissible voltage, :func:`recoverable`; with a
+  delay, after the motor's dead time) and the success among those, with its interval;
 * which parameters' errors hurt most (:mod:`~equilibrist.robust.sensitivity`, on the
   failures of recoverable runs);
 * the linear margins at the plant input for the nominal robot and their spread over
@@ -30,6 +29,7 @@ Per controller it reports
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from collections.abc import Sequence
@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..analysis.camera import MeasurementErrors
-from ..analysis.null_controllable import null_controllable_value
+from ..analysis.null_controllable import unstable_voltage_mode
 from ..errors import ParameterError, check_seed
 from ..params import PARAM_FIELDS, RobotParams
 from ..region.runner import MAX_STATES, ProgressBar, RowInputs, RunConfig, evaluate
@@ -59,7 +59,9 @@ __all__ = [
     "MonteCarlo",
     "RobustResult",
     "clopper_pearson",
+    "recoverable",
     "robust_analysis",
+    "slab_position",
 ]
 
 #: Controllers analysed by default.
@@ -205,11 +207,43 @@ def _draws(mc: MonteCarlo, n: int) -> tuple[NDArray, NDArray | None, NDArray | N
     return states, bias, prop
 
 
-def _recoverable(robots: Sequence[RobotParams], states: NDArray) -> NDArray[np.bool_]:
-    red = reduced(states)
-    return np.array(
-        [abs(float(null_controllable_value(r, x))) < 1.0 for r, x in zip(robots, red, strict=True)]
-    )
+def slab_position(
+    robots: Sequence[RobotParams], states: NDArray, *, dead_time: float = 0.0
+) -> NDArray[np.float64]:
+    """Where each start lies in its robot's null-controllable slab: 0 at rest, 1 at the edge.
+
+    |lam w . x| / u0 (:func:`~equilibrist.analysis.null_controllable.
+    null_controllable_value`); with a delay the motor is off for the first ``dead_time``
+    s (the engine's rule: u = 0 until the first delayed command), during which the
+    unstable mode grows as e^{lam t}, so the value is multiplied by e^{lam dead_time} -
+    exact for the linear plant.  Below 1: recoverable in principle.
+    """
+    out = np.empty(len(robots))
+    for i, (r, x) in enumerate(zip(robots, reduced(states), strict=True)):
+        lam, w = unstable_voltage_mode(r)
+        out[i] = abs(lam * float(w @ x) / r.u0) * np.exp(lam * dead_time)
+    return out
+
+
+def recoverable(
+    robots: Sequence[RobotParams], states: NDArray, *, dead_time: float = 0.0
+) -> NDArray[np.bool_]:
+    """Whether each start is recoverable in principle: :func:`slab_position` < 1."""
+    return slab_position(robots, states, dead_time=dead_time) < 1.0
+
+
+#: Bins of the slab position for the success near the edge.
+EDGE_BINS: tuple[float, ...] = (0.0, 0.5, 0.8, 0.9, 0.95, 1.0)
+
+
+def _by_edge(labels: NDArray, position: NDArray) -> list[dict[str, Any]]:
+    out = []
+    for lo, hi in itertools.pairwise(EDGE_BINS):
+        sel = (position >= lo) & (position < hi)
+        n = int(sel.sum())
+        k = int(np.sum(labels[sel] == _CONVERGED))
+        out.append({"range": [lo, hi], "n": n, "success": k / n if n else None})
+    return out
 
 
 def _quantiles(values: NDArray) -> dict[str, float | None]:
@@ -224,7 +258,10 @@ def _margins(nominal, robots, gains, n_margins) -> dict[str, Any]:
     sub = robots[:n_margins]
     ms = [input_margins(r, gains) for r in sub]
     stable = np.array([m.stable for m in ms])
-    spread: dict[str, Any] = {"n": len(sub), "stable_fraction": float(stable.mean())}
+    spread: dict[str, Any] = {
+        "n": len(sub),
+        "stable_fraction": float(stable.mean()) if len(sub) else None,
+    }
     for name in ("gain_low", "gain_high", "phase_margin", "delay_margin"):
         spread[name] = _quantiles(np.array([getattr(m, name) for m in ms], dtype=float))
     return {"nominal": nom, "spread": spread}
@@ -266,9 +303,10 @@ class RobustResult:
     Attributes
     ----------
     rows
-        One dict per controller: controller, gains, the summary of :func:`_summary`
-        (success, ci, counts, recoverable share, success among recoverable, ci),
-        sensitivity, margins, sweep (one point per p) and largest_p.
+        One dict per controller: controller, gains, success, ci, counts,
+        recoverable share, success among recoverable and its ci, by_slab_position
+        (success in bins of :func:`slab_position`, :data:`EDGE_BINS`), sensitivity,
+        margins, sweep (one point per p) and largest_p.
     nominal, tolerances, monte_carlo, sweep, level, confidence
         The inputs.
     parameters
@@ -356,7 +394,7 @@ class RobustResult:
                 f"[{r['ci_recoverable'][0]:.4f}, {r['ci_recoverable'][1]:.4f}] | {fails} | "
                 f"{worst} | {gm} | {_f(m['phase_margin'], '.3g')} | "
                 f"{_f(None if m['delay_margin'] is None else 1e3 * m['delay_margin'], '.3g')} | "
-                f"{r['margins']['spread']['stable_fraction']:.3f} | {lp_text} |"
+                f"{_f(r['margins']['spread']['stable_fraction'], '.3f')} | {lp_text} |"
             )
         mc = self.monte_carlo
         lines += [
@@ -388,6 +426,7 @@ class RobustResult:
             "alpha_dot0",
             "beta_dot0",
             "phi_dot0",
+            "slab_position",
             "recoverable",
             *names,
         ]
@@ -399,6 +438,7 @@ class RobustResult:
                     i,
                     *(f"{v:.6g}" for v in s["deviations"][i]),
                     *(f"{v:.6g}" for v in s["states"][i]),
+                    f"{s['slab_position'][i]:.6g}",
                     int(s["recoverable"][i]),
                     *(label[int(s["outcome"][c][i])] for c in names),
                 ]
@@ -511,7 +551,10 @@ def robust_analysis(
 
     robots = sample_robots(nominal, tolerances, mc.n, seed=mc.seed)
     states, bias, prop = _draws(mc, mc.n)
-    rec = _recoverable(robots, states)
+    period = mc.sampling.period or 0.0
+    dead = mc.sampling.delay * period
+    position = slab_position(robots, states, dead_time=dead)
+    rec = position < 1.0
     P = np.array([[getattr(r, f) for f in PARAM_FIELDS] for r in robots])
     rows_in = RowInputs(params=P, bias=bias, proportional=prop)
     sweep_sets = []
@@ -520,7 +563,12 @@ def robust_analysis(
         st, b, pr = _draws(mc, sweep_n)
         Ps = np.array([[getattr(r, f) for f in PARAM_FIELDS] for r in rs])
         sweep_sets.append(
-            (p, RowInputs(params=Ps, bias=b, proportional=pr), st, _recoverable(rs, st))
+            (
+                p,
+                RowInputs(params=Ps, bias=b, proportional=pr),
+                st,
+                recoverable(rs, st, dead_time=dead),
+            )
         )
 
     total = len(names) * (mc.n + len(sweep) * sweep_n)
@@ -552,6 +600,7 @@ def robust_analysis(
                 "controller": name,
                 "gains": [float(g) for g in gains[name]],
                 **_summary(labels, rec, confidence),
+                "by_slab_position": _by_edge(labels, position),
             }
             fail = (labels != _CONVERGED)[rec].astype(float)
             if rec.sum() >= 20:
@@ -596,5 +645,11 @@ def robust_analysis(
         level=level,
         confidence=confidence,
         parameters=tolerances.names,
-        samples={"deviations": dev, "states": states, "recoverable": rec, "outcome": outcomes},
+        samples={
+            "deviations": dev,
+            "states": states,
+            "recoverable": rec,
+            "slab_position": position,
+            "outcome": outcomes,
+        },
     )

@@ -28,8 +28,8 @@ saturated closed loop itself:
    with decay rate at least ``decay`` (the scenario version of linear robust
    stability over the tolerance), and so must its loop sampled at ``sampled_rate``
    with ``sampled_delay`` samples of delay (the camera's 100 Hz and one frame); the
-   nominal robot must recover from ``nominal_alpha0``; a candidate that breaks the linear constraint is rejected
-   without being simulated;
+   nominal robot must recover from ``nominal_alpha0``; a candidate that breaks the
+   linear constraint is rejected without being simulated;
 5. maximize with :func:`scipy.optimize.differential_evolution` (derivative-free: the
    score is a count, piecewise constant in k), the whole population of a generation
    simulated in one engine call (``vectorized=True``).
