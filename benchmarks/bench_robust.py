@@ -107,17 +107,21 @@ def targets(n: int) -> None:
         )
         for row in res.rows:
             print(_line(label, row))
+            bins = ", ".join(
+                f"[{b['range'][0]:g}, {b['range'][1]:g}): {b['success']:.3f} (n={b['n']})"
+                for b in row["by_slab_position"]
+                if b["n"]
+            )
+            print(f"      by slab position: {bins}")
         print(f"    ({time.perf_counter() - t0:.1f} s)")
     # robust-integral in the loop: the camera's errors, one plant per trajectory
     n_loop = min(n, 2000)
     robots = sample_robots(P, uniform_tolerances(0.1, ROBUST_PARAMETERS), n_loop, seed=1)
-    from equilibrist.analysis.null_controllable import null_controllable_value
+    from equilibrist.robust.analysis import recoverable
 
     x0 = np.zeros((n_loop, 6))
     x0[:, 0] = 0.02
-    rec = np.array(
-        [abs(float(null_controllable_value(r, x0[0, [0, 1, 3, 4, 5]]))) < 1 for r in robots]
-    )
+    rec = recoverable(robots, x0, dead_time=0.01)  # the motor is off for one frame
     t0 = time.perf_counter()
     ctl = make_controller("robust-integral", P, rate=100.0, delay=1)
     b = simulate_loop(

@@ -282,3 +282,32 @@ def test_slab_position_with_a_dead_time():
     assert slab_position([P], x, dead_time=0.01)[0] == pytest.approx(1.0, rel=1e-12)
     x[0, 0] *= 1.001
     assert not recoverable([P], x, dead_time=0.01)[0] and recoverable([P], x)[0]
+
+
+# ----------------------------------------------------------- the registry's `robust`
+def test_robust_through_the_python_control_adapter_and_the_gym_env():
+    from equilibrist.registry import design_gains
+
+    ct = pytest.importorskip("control")
+    gym = pytest.importorskip("gymnasium")
+    from equilibrist.interop.control import closed_loop
+    from equilibrist.interop.gym import EquilibristEnv
+
+    k = design_gains("robust", P, rate=1000.0)
+    sys = closed_loop(P, k)
+    lin = ct.linearize(sys, np.zeros(6), np.zeros(0))
+    A, B = voltage_state_space(P)
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(lin.A)[np.abs(np.linalg.eigvals(lin.A)) > 1e-9]),
+        np.sort_complex(np.linalg.eigvals(A + B @ k[None, :])),
+        rtol=1e-5,
+    )
+    env = EquilibristEnv(control_rate=250.0)
+    k_env = design_gains("robust", P, rate=250.0)  # below 500 Hz: the sampled design
+    obs, _ = env.reset(seed=3)
+    for _ in range(env.max_episode_steps):
+        obs, _, term, trunc, info = env.step(np.clip(np.atleast_1d(obs @ k_env), -12, 12))
+        if term or trunc:
+            break
+    assert trunc and not term and abs(obs[0]) < 0.01, info
+    assert gym is not None

@@ -98,8 +98,8 @@ def first_order_indices(
     >>> rng = np.random.default_rng(0)
     >>> X = rng.uniform(-1, 1, (20000, 2))
     >>> s = first_order_indices(X, (X[:, 0] > 0.6).astype(float), ["a", "b"])
-    >>> round(float(s.indices[0]), 2), round(float(s.indices[1]), 2)
-    (0.67, 0.0)
+    >>> round(float(s.indices[0]), 2), round(float(s.indices[1]), 3)
+    (0.99, 0.0)
     """
     X = np.asarray(X, dtype=float)
     y = np.asarray(y, dtype=float)
