@@ -245,7 +245,7 @@ def test_shipped_robust_gains_keep_the_design_constraints(sampled):
 
     opts = SAMPLED_OPTIONS if sampled else DesignOptions()
     tol = default_tolerances()
-    robots = sample_robots(P, tol, opts.n_train, seed=opts.seed)
+    robots = sample_robots(P, tol.widened(opts.tolerance_scale), opts.n_train, seed=opts.seed)
     plants = [voltage_state_space(r) for r in robots]
     A = np.array([a for a, _ in plants])
     B = np.array([b[:, 0] for _, b in plants])
@@ -261,7 +261,8 @@ def test_shipped_robust_gains_keep_the_design_constraints(sampled):
 
         assert sampled_radius(k, [d(*voltage_state_space(P), 0.01)], 1)[0, 0] > 1
     x0 = np.array([opts.nominal_alpha0, 0, 0, 0, 0, 0])
-    b = simulate(P, x0, gains=k, duration=40.0, sampling=Sampling(rate=1000.0))
+    sampling = Sampling(rate=opts.rate, delay=opts.delay)
+    b = simulate(P, x0, gains=k, duration=40.0, sampling=sampling)
     assert b.outcome_names == ["converged"]  # 0.030 rad: 92 % of the 0.03244 rad limit
 
 

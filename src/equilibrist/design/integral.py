@@ -46,9 +46,10 @@ __all__ = ["DEFAULT_INTEGRAL_RATE", "flywheel_integral_gain", "integral_closed_l
 
 #: Default sigma_I of (I2), 1/s: slow against the balancing loop, so that the integral
 #: barely changes how the robot recovers, and fast enough to bring the flywheel below
-#: 0.1 rad/s within 30 s; chosen among 0.1, 0.2, 0.3, 0.4 1/s on 600 robots at +-10 %
-#: with the camera's errors at 100 Hz (docs/robustness.md: 0.1 leaves most runs still
-#: drifting at 40 s, 0.3 and 0.4 let more flywheels exceed 0.1 rad/s after 30 s).
+#: 0.1 rad/s within 30 s.  Measured with the sampled ``robust`` gains on 600 robots at
+#: +-10 % with the camera's errors at 100 Hz and one frame of delay
+#: (docs/robustness.md): 0.1 leaves 91 % still settling at 40 s; 0.2, 0.3, 0.4 and
+#: 0.6 all converge every run with the flywheel below 0.1 rad/s after 30 s.
 DEFAULT_INTEGRAL_RATE: float = 0.2
 
 

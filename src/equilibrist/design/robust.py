@@ -82,17 +82,17 @@ ROBUST_GAINS: tuple[float, ...] = (
     -2.537705013222848,
 )
 #: k1..k5 of the shipped design for slow sampled control (the section 6 camera: 100 Hz,
-#: one frame of delay): the same search, also constrained to keep the 100 Hz loop with
-#: one sample of delay stable over +-10 % robots
-#: (``options=SAMPLED_OPTIONS``, ``equilibrist robust-design --sampled``; 72 s, training
-#: score 0.8991).  Smaller gains: the fast design's k1 = -4848 V/rad destabilizes that
-#: loop even for the nominal robot.
+#: one frame of delay): the same search with ``options=SAMPLED_OPTIONS`` - runs scored
+#: at 100 Hz with one sample of delay on robots within +-10 %, whose sampled loops must
+#: be stable too (``equilibrist robust-design --sampled``; 123 s, training score 1.0,
+#: worst training decay 0.553 1/s).  Smaller gains: the fast design's k1 = -4848 V/rad
+#: destabilizes that loop even for the nominal robot.
 ROBUST_GAINS_SAMPLED: tuple[float, ...] = (
-    -1891.6180100168547,
-    122.44437099245674,
-    -528.204032052336,
-    45.77540702804539,
-    -1.524057704689453,
+    -1331.532588748985,
+    91.97696607788603,
+    -573.9122331394981,
+    53.36697727042003,
+    -1.9245110446285227,
 )
 #: Environment variable naming the design cache folder.
 CACHE_ENV = "EQUILIBRIST_CACHE"

@@ -93,8 +93,11 @@ class DesignOptions:
         robot's *own* unstable mode for long enough).
     duration
         Horizon of each run, s.
-    rate
-        Control rate, Hz (RK4 step 1 ms).
+    rate, delay
+        Control rate (Hz, RK4 step 1 ms) and delay (samples) of the scored runs.
+    tolerance_scale
+        The training robots are drawn from the tolerances times this factor (0.5: the
+        +-10 % of the camera target for +-20 % tolerances).
     decay
         Required decay rate of every training robot's linear closed loop, 1/s:
         max Re eig(A_u + B_u k) <= -decay.
@@ -124,6 +127,8 @@ class DesignOptions:
     edge_starts: tuple[float, ...] = ()
     duration: float = 40.0
     rate: float = 1000.0
+    delay: int = 0
+    tolerance_scale: float = 1.0
     decay: float = 0.02
     nominal_alpha0: float = 0.030
     bound: float = 1.5
@@ -145,6 +150,8 @@ class DesignOptions:
             ("nominal_alpha0", 0 <= self.nominal_alpha0 < 0.5, "in [0, 0.5) rad"),
             ("bound", math.isfinite(self.bound) and self.bound > 0, "> 0"),
             ("sampled_scale", 0 < self.sampled_scale <= 1, "in (0, 1]"),
+            ("tolerance_scale", 0 < self.tolerance_scale <= 1, "in (0, 1]"),
+            ("delay", isinstance(self.delay, int) and self.delay >= 0, "an integer >= 0"),
             ("popsize", isinstance(self.popsize, int) and self.popsize >= 2, "an integer >= 2"),
             ("maxiter", isinstance(self.maxiter, int) and self.maxiter >= 1, "an integer >= 1"),
         ):
@@ -167,8 +174,16 @@ class DesignOptions:
 
 
 #: Options of the shipped sampled design (the section 6 camera: 100 Hz, one frame of
-#: delay; the sampled constraint over +-10 % robots for +-20 % tolerances).
-SAMPLED_OPTIONS = DesignOptions(sampled_rate=100.0, sampled_delay=1, sampled_scale=0.5)
+#: delay): runs scored at 100 Hz with one sample of delay on robots within half the
+#: tolerances (+-10 % for +-20 %), whose sampled loops must be stable as well.
+SAMPLED_OPTIONS = DesignOptions(
+    rate=100.0,
+    delay=1,
+    tolerance_scale=0.5,
+    sampled_rate=100.0,
+    sampled_delay=1,
+    sampled_scale=0.5,
+)
 
 
 @dataclass(frozen=True)
@@ -278,7 +293,7 @@ class _Scorer:
         self.x0 = np.zeros((alpha0.size, 6))
         self.x0[:, 0] = alpha0
         self.Prow = np.tile(self.P, (len(tilts), 1))
-        self.sampling = Sampling(rate=opts.rate)
+        self.sampling = Sampling(rate=opts.rate, delay=opts.delay)
         self.evaluations = 0
         self.sampled = None
         if opts.sampled_rate is not None:
@@ -407,7 +422,9 @@ def design_robust(
             "`tolerances` must name at least one parameter: a robust design needs them",
             field="tolerances",
         )
-    robots = sample_robots(nominal, tolerances, opts.n_train, seed=opts.seed)
+    robots = sample_robots(
+        nominal, tolerances.widened(opts.tolerance_scale), opts.n_train, seed=opts.seed
+    )
     sampled = (
         sample_robots(nominal, tolerances.widened(opts.sampled_scale), opts.n_train, seed=opts.seed)
         if opts.sampled_rate is not None
