@@ -45,6 +45,16 @@ def test_paper_slow_fragility_numbers():
     assert _abscissa(replace(P, c2=P.c2 * 1.0005), k) < 0
 
 
+def test_paper_slow_gain_margin_is_where_a5_vanishes():
+    """Scaling the input by g turns c2 - c1 k5 into c2 - g c1 k5: a real root crosses 0
+    at g = c2 / (c1 k5) = 0.99931 - python-control's lower gain margin, to 1e-6."""
+    pytest.importorskip("control")
+    k = paper_slow_gains(P)
+    m = input_margins(P, k)
+    assert m.gain_low == pytest.approx(P.c2 / (P.c1 * k[4]), abs=1e-6)
+    assert m.gain_low == pytest.approx(0.99931, abs=1e-5) and m.gain_high < 1.0025
+
+
 # ----------------------------------------------------------- per-row chunked runner
 def _rows(n, seed=3):
     robots = sample_robots(P, uniform_tolerances(0.1, TWELVE), n, seed=seed)
