@@ -322,3 +322,22 @@ def test_robust_through_the_python_control_adapter_and_the_gym_env():
             break
     assert trunc and not term and abs(obs[0]) < 0.01, info
     assert gym is not None
+
+
+def test_without_python_control_the_margins_are_left_out(monkeypatch):
+    """The default install has no python-control: the analysis (and the demo) still run."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "control", None)  # import control -> ImportError
+    res = robust_analysis(
+        P,
+        uniform_tolerances(0.1, TWELVE),
+        controllers=["lqr"],
+        monte_carlo=MonteCarlo(n=10, duration=5.0),
+        sweep=(),
+        n_margins=10,
+    )
+    m = res.row("lqr")["margins"]
+    assert m["nominal"] is None and "pip install 'equilibrist[control]'" in m["note"]
+    assert m["spread"]["stable_fraction"] == 1.0  # eigenvalues need no python-control
+    assert "n/a (python-control)" in res.to_markdown()

@@ -253,15 +253,32 @@ def _quantiles(values: NDArray) -> dict[str, float | None]:
     return {f"q{int(100 * q):02d}": float(np.quantile(v, q)) for q in _QUANTILES}
 
 
+#: Why the margins may be missing.
+MARGINS_NEED_CONTROL = (
+    "gain, phase and delay margins need python-control: pip install 'equilibrist[control]'"
+)
+
+
 def _margins(nominal, robots, gains, n_margins) -> dict[str, Any]:
-    nom = input_margins(nominal, gains).to_json()
+    """Margins of the nominal loop and their spread; the stable share needs only numpy."""
+    from ..model.linear import voltage_state_space
+
     sub = robots[:n_margins]
-    ms = [input_margins(r, gains) for r in sub]
-    stable = np.array([m.stable for m in ms])
+    k = np.asarray(gains, dtype=float)
+    stable = np.zeros(len(sub), dtype=bool)
+    for i, r in enumerate(sub):
+        A, B = voltage_state_space(r)
+        stable[i] = np.linalg.eigvals(A + B @ k[None, :]).real.max() < 0
     spread: dict[str, Any] = {
         "n": len(sub),
         "stable_fraction": float(stable.mean()) if len(sub) else None,
     }
+    try:
+        import control  # noqa: F401
+    except ImportError:
+        return {"nominal": None, "spread": spread, "note": MARGINS_NEED_CONTROL}
+    nom = input_margins(nominal, gains).to_json()
+    ms = [input_margins(r, gains) for r in sub]
     for name in ("gain_low", "gain_high", "phase_margin", "delay_margin"):
         spread[name] = _quantiles(np.array([getattr(m, name) for m in ms], dtype=float))
     return {"nominal": nom, "spread": spread}
@@ -378,9 +395,13 @@ class RobustResult:
             worst = (
                 ", ".join(f"{n} {s:.2f}" for n, s in sens["top"]) if sens and sens["top"] else "-"
             )
-            m = r["margins"]["nominal"]
-            high = "inf" if m["gain_high"] is None else _f(m["gain_high"], ".3g")
-            gm = f"({_f(m['gain_low'], '.3g')}, {high})" if m["stable"] else "unstable"
+            m = r["margins"]["nominal"] or {"stable": None, "phase_margin": None}
+            m.setdefault("delay_margin", None)
+            high = "inf" if m.get("gain_high") is None else _f(m["gain_high"], ".3g")
+            if m["stable"] is None:
+                gm = "n/a (python-control)"
+            else:
+                gm = f"({_f(m['gain_low'], '.3g')}, {high})" if m["stable"] else "unstable"
             lp = r["largest_p"]
             lp_text = (
                 f"{lp['passes_up_to']:.3g}"
