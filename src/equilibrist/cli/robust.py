@@ -52,7 +52,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         parents=[common],
         help="Monte Carlo over robots within tolerance: success, sensitivity, margins",
         description="How do controllers designed for the robot in the file fare on robots "
-        "drawn from its [tolerance] table (default: +-20 %% uniform on M, m, J, J_m, J_u, J0, "
+        "drawn from its [tolerance] table (default: +-20 % uniform on M, m, J, J_m, J_u, J0, "
         "m0, c1, c2, l, a, R of the section 7 robot)? Success with exact intervals, outcome "
         "classes, the share recoverable in principle and the success among those, the "
         "parameters that hurt most, linear margins at the plant input, and success against "
@@ -91,7 +91,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--camera",
         action="store_true",
         help="the static errors of the section 6 camera of `compare` (misalignment: alpha "
-        "bias -1 mrad, beta +15 mrad; 2 %% / 1 %% scale errors); use with --rate 100 --delay 1",
+        "bias -1 mrad, beta +15 mrad; 2 %% / 1 %% scale errors); use with --rate 100 --delay 1. "
+        "A bias leaves the flywheel spinning (erratum E4), so a run then counts as converged "
+        "inside compare's loose ball (|angles|, |rates| <= 0.02, |phi'| <= 3 rad/s for 2 s)",
     )
     p.add_argument(
         "--sweep",
@@ -209,7 +211,11 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"`--workers` must be >= 1: {args.workers!r}", field="--workers")
     sampling = sampling_of(args, params)
     errors = None
+    convergence = None
     if args.camera:
+        from ..compare import LOOSE_BALL
+
+        convergence = LOOSE_BALL
         from ..analysis.camera import MeasurementErrors
         from ..compare import default_camera
         from ..sim.measurement import CameraMeasurement
@@ -230,6 +236,7 @@ def run(args: argparse.Namespace) -> int:
             duration=args.duration,
             sampling=sampling,
             limits=limits_of(args),
+            **({} if convergence is None else {"convergence": convergence}),
         )
     except ParameterError as err:  # the options were checked above but for the box
         raise ParameterError(f"`--box`/`--duration`: {err}", field=err.field) from None
