@@ -18,6 +18,7 @@ nav:
   - Steps (RK4, Tsit5): steps.md
   - Regions of attraction: regions.md
   - Better controllers: controllers.md
+  - Robustness: robustness.md
   - Manoeuvres: manoeuvres.md
   - C controllers and MuJoCo: export.md
   - Hardware in the loop: hil.md
@@ -32,6 +33,7 @@ nav:
       - design: api/design.md
       - sim: api/sim.md
       - region: api/region.md
+      - robust: api/robust.md
       - viz: api/viz.md
       - interop: api/interop.md
       - export and hil: api/export.md

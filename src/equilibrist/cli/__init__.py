@@ -40,6 +40,7 @@ from . import (  # noqa: E402
     params,
     region,
     reproduce,
+    robust,
     simulate,
 )
 from ._common import Parser, UsageError  # noqa: E402
@@ -56,6 +57,7 @@ COMMANDS = (
     manoeuvre,
     region,
     compare,
+    robust,
     experiment,
     identify,
     export_c,
@@ -97,6 +99,7 @@ _LIST_OPTIONS = frozenset(
         "--direction",
         "--base",
         "--box",
+        "--sweep",
     }
 )
 

@@ -89,6 +89,18 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help=f"output folder: compare.md, compare.json and the finished rows in rows/ "
         f"(default ./{DEFAULT_OUT})",
     )
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=None,
+        metavar="P",
+        help="add a robustness section: success of the linear laws on robots drawn within "
+        "+-P (uniform, 0 < P < 1) of the twelve uncertain parameters and against p = 0.05 "
+        "... 0.3 (equilibrist robust); also writes robustness.png",
+    )
+    p.add_argument(
+        "--robust-n", type=count, default=500, help="robots per p of that section (default 500)"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--max-hours",
@@ -154,7 +166,19 @@ def run(args: argparse.Namespace) -> int:
         loop_budget=loop,
     )
     budget_check(cost, option="--n-box-loop", value=args.n_box_loop, max_hours=args.max_hours)
-    out = Outputs(args.out, ("compare.md", "compare.json"))
+    tolerances = None
+    if args.tolerance is not None:
+        from ..design.robust import ROBUST_PARAMETERS
+        from ..tolerance import uniform_tolerances
+
+        if not (math.isfinite(args.tolerance) and 0 < args.tolerance < 1):
+            raise ParameterError(
+                f"`--tolerance` must be in (0, 1): {args.tolerance!r}", field="--tolerance"
+            )
+        if args.robust_n < 1:
+            raise ParameterError(f"`--robust-n` must be >= 1: {args.robust_n}", field="--robust-n")
+        tolerances = uniform_tolerances(args.tolerance, ROBUST_PARAMETERS).check(params)
+    out = Outputs(args.out, ("compare.md", "compare.json", "robustness.png"))
     announce_compile(n_trajectories=1000)
     rows = out.create() / "rows"
     res = compare(
@@ -168,15 +192,18 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         cache_dir=rows,
         progress=not args.no_progress,
+        tolerances=tolerances,
+        robust_n=args.robust_n,
     )
     text = res.to_markdown()
     print(text)
-    out.write(
-        {
-            "compare.md": (text + "\n").encode(),
-            "compare.json": (
-                json.dumps(res.to_json(), indent=2, default=json_default) + "\n"
-            ).encode(),
-        }
-    )
+    files = {
+        "compare.md": (text + "\n").encode(),
+        "compare.json": (json.dumps(res.to_json(), indent=2, default=json_default) + "\n").encode(),
+    }
+    if res.robustness is not None:
+        from ..viz.robust_plot import sweep_png
+
+        files["robustness.png"] = sweep_png(res.robustness)
+    out.write(files)
     return 0

@@ -109,8 +109,9 @@ def simulate_loop(
     params
         Robot parameters: one robot for the whole batch (the measurement and the
         controller are usually built for it), or one per trajectory (robots that
-        differ from the one the controller was designed for; the measurement must
-        not depend on the robot, e.g. :class:`~.measurement.IdealMeasurement`).
+        differ from the one the controller was designed for, e.g. the plants of a
+        Monte Carlo over robots, :mod:`equilibrist.robust`; the measurement must not
+        depend on the robot, e.g. :class:`~.measurement.IdealMeasurement`).
     x0
         Initial states ``(alpha, beta, phi, alpha', beta', phi')``, shape (6,) or (N, 6).
     controller
