@@ -49,7 +49,8 @@ def test_writes_everything_and_leads_with_the_findings(demo):
     titles = [t for t, _ in demo.findings]
     assert titles[0] == "The paper's region (5.18) is 6.3 times too large"
     assert titles[1] == "Our designs recover 11.6 times further than the paper's"
-    assert len(titles) == 6 and html.count('<li id="finding-') == 6
+    assert len(titles) == 7 and html.count('<li id="finding-') == 7
+    assert 'id="robustness"' in html and "success against the uniform tolerance p" in html
     # every "show in the player" names a scene that is there
     data = _data(html)
     for name in re.findall(r'class="show-scene" data-scene="([^"]*)"', html):
@@ -99,6 +100,26 @@ def test_the_duel_the_transfer_and_the_move(demo):
     more = mv.move_reference(P, to=1.05 * m.target, hold=m.hold, pulse=m.pulse)
     assert not mv.feasibility(P, more).ok
     assert m.recoverable == pytest.approx(2 * P.R * 0.4285982, rel=1e-6) and m.board == 1.0
+
+
+def test_robots_within_tolerance(demo):
+    rb = demo.robust
+    assert rb.tolerance == 0.2 and rb.push_alpha0 == 0.0009 and rb.far_alpha0 == 0.02
+    assert rb.push["monte_carlo"]["n"] == 300
+    # from a push inside every nominal basin every drawn robot is recoverable in
+    # principle; the paper's designs lose nearly all of them (paper-slow's flywheel
+    # damping c2 - c1 k5 = -5.2e-4 N m s turns negative for +0.1 % on c2), the robust
+    # gains none (seeded draw: 300/300, exact 95 % interval [0.988, 1])
+    for name in ("paper-slow", "paper-fast", "saturation-aware", "robust"):
+        assert rb.row("push", name)["recoverable_share"] == 1.0
+    assert rb.row("push", "paper-slow")["success_recoverable"] <= 0.02
+    assert rb.row("push", "paper-fast")["success_recoverable"] <= 0.06
+    assert rb.row("push", "robust")["ci_recoverable"][0] >= 0.98
+    # from the duel's start the robust gains do better than saturation-aware, and the
+    # report says they fall short of 99 %
+    far = rb.row("far", "robust")["success_recoverable"]
+    assert rb.row("far", "saturation-aware")["success_recoverable"] < far < 0.99
+    assert rb.row("far", "paper-slow") is None
 
 
 def test_scenes_side_by_side_and_exaggerated(demo):

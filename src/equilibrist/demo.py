@@ -39,9 +39,9 @@ class DemoResult:
         The section 7 table as printed.
     findings
         ``(title, text)`` of each finding, in the report's order.
-    region, duel, transfer, move
+    region, duel, transfer, move, robust
         The computed findings (:mod:`equilibrist.findings`); None where one does not
-        exist for the robot.
+        exist for the robot (or was not asked for).
     """
 
     out_dir: Path
@@ -53,6 +53,7 @@ class DemoResult:
     duel: object | None = None
     transfer: object | None = None
     move: object | None = None
+    robust: object | None = None
 
 
 #: The files the demo may write, in this order (``compare.mp4``, ``transfer.mp4``,
@@ -113,6 +114,60 @@ def _claim_title(section7: bool, claim: float, limit: float) -> str:
     return f"{whose} is about the limit of what can be recovered"
 
 
+def _robust_text(robust, params: RobotParams, section7: bool) -> tuple[str, str]:
+    """Title and text of the robustness finding."""
+    p = robust.tolerance
+
+    def cell(which: str, name: str) -> str | None:
+        r = robust.row(which, name)
+        if r is None or r["success_recoverable"] is None:
+            return None
+        lo, hi = r["ci_recoverable"]
+        bad = {k: v for k, v in r["counts"].items() if v and k != "converged"}
+        why = ", ".join(f"{v} {OUTCOME_WORDS.get(k, k)}" for k, v in bad.items())
+        return f"{name} {r['success_recoverable']:.1%} [{lo:.1%}, {hi:.1%}]" + (
+            f" ({why})" if why and r["success_recoverable"] < 0.5 else ""
+        )
+
+    push = [c for c in (cell("push", n) for n in ROBUST_ORDER) if c]
+    text = (
+        f"Every design is made for the robot in the file; the robot built differs. On "
+        f"{robust.push['monte_carlo']['n']} robots drawn uniformly within +-{p:.0%} on the "
+        "twelve uncertain parameters (M, m, J, J_m, J_u, J0, m0, c1, c2, l, a, R), at 1 kHz "
+        f"over 40 s, the share of robots recoverable in principle that each design brings "
+        f"back from alpha0 = {robust.push_alpha0:g} rad, inside every nominal basin "
+        f"[95 % interval]: {'; '.join(push)}."
+    )
+    far = [c for c in (cell("far", n) for n in ROBUST_ORDER) if c]
+    if far:
+        text += f" From alpha0 = {robust.far_alpha0:g} rad: {'; '.join(far)}."
+    r = robust.row("push", "paper-slow")
+    if r is not None:
+        k5 = paper_slow_gains(params)[4]
+        text += (
+            f" The paper's slow design leaves the flywheel c2 - c1 k5 = "
+            f"{params.c2 - params.c1 * k5:.3g} N m s of damping"
+            + (", so +0.1 % on c2 alone destabilizes it (docs/robustness.md)." if section7 else ".")
+        )
+    rows = [robust.row("push", n) for n in ROBUST_ORDER if robust.row("push", n)]
+    best = max(rows, key=lambda r: r["success_recoverable"] or 0.0)
+    paper = [r for r in rows if r["controller"] in ("paper-slow", "paper-fast")]
+    far = robust.row("far", best["controller"])
+    title = f"Within +-{p:.0%}: {best['controller']} recovers {best['success_recoverable']:.0%}"
+    title += "" if far is None else f" from a small push, {far['success_recoverable']:.0%} from "
+    title += "" if far is None else f"{robust.far_alpha0:g} rad"
+    if paper:
+        worst = max(r["success_recoverable"] or 0.0 for r in paper)
+        title += f"; the paper's designs at most {worst:.0%}"
+    return title, text
+
+
+#: Outcome names as words, for counts.
+OUTCOME_WORDS = {"timeout": "still settling", "floor": "on the floor", "fallen": "fallen"}
+#: Order of the controllers in the robustness finding.
+ROBUST_ORDER = ("paper-slow", "paper-fast", "saturation-aware", "robust")
+
+
 def _region_texts(region, section7: bool) -> list[tuple[str, str]]:
     lim = region.limits
     (pa, pb), (ea, eb), (na, nb) = lim["paper"], lim["paper_exact"], lim["null_controllable"]
@@ -160,6 +215,7 @@ def run_demo(
     animations: bool = True,
     robot_name: str | None = None,
     exaggeration: float | None = None,
+    robustness: bool = True,
 ) -> DemoResult:
     """Compute the findings, run the robot, and write the report, plots and animations.
 
@@ -189,6 +245,9 @@ def run_demo(
         labelled on every frame; None (default) chooses per scene the largest round
         factor that keeps the picture physical
         (:func:`~equilibrist.viz.geometry.choose_exaggeration`), 1 for a fall.
+    robustness
+        Run the designs on robots within +-20 % of this one
+        (:func:`~equilibrist.findings.robustness_finding`, a few seconds) and show it.
 
     Raises
     ------
@@ -217,6 +276,7 @@ def run_demo(
     duel = fnd.duel(params, region)
     transfer = fnd.transfer_finding(params, region)
     move = fnd.move_finding(params)
+    robust = fnd.robustness_finding(params, region, duel) if robustness else None
 
     content: dict[str, bytes] = {}
     scenes: dict[str, Scene] = {}
@@ -327,6 +387,9 @@ def run_demo(
             )
         )
 
+    if robust is not None:
+        findings.append(Finding(*_robust_text(robust, params, section7)))
+
     # ---- the paper's two designs from a small push
     b_slow, t_s, x_s, u_s = _run(params, slow_k, alpha0_slow, region.horizons["paper-slow"])
     content["slow.png"] = trajectory_png(
@@ -409,6 +472,7 @@ def run_demo(
         scenes=scenes,
         findings=findings,
         plots=plots,
+        robustness=None if robust is None else robust.push,
         description=intro,
     ).encode("utf-8")
     order = [n for n in DEMO_FILES if n in content]
@@ -426,4 +490,5 @@ def run_demo(
         duel=duel,
         transfer=transfer,
         move=move,
+        robust=robust,
     )

@@ -9,6 +9,8 @@
   beta increment against the paper's (1.11) and the nonlinear one.
 * :func:`move_finding` - the farthest floor position the robot reaches and holds within
   12 V, and why no position but 0 can be kept.
+* :func:`robustness_finding` - the designs on robots within +-20 % of the nominal one
+  (:mod:`equilibrist.robust`): from a small push and from the duel's start.
 
 Nothing here draws; :mod:`equilibrist.demo` turns these into the report.  Every number
 is computed for the robot given, so for a robot other than section 7's nothing is
@@ -17,6 +19,7 @@ compared with the paper's printed values.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,11 +34,13 @@ __all__ = [
     "Duel",
     "MoveFinding",
     "RegionFinding",
+    "RobustnessFinding",
     "Run",
     "TransferFinding",
     "duel",
     "move_finding",
     "region_finding",
+    "robustness_finding",
     "transfer_finding",
 ]
 
@@ -436,3 +441,92 @@ def move_finding(params: RobotParams, *, board_half_length: float = 0.5) -> Move
         outcome=str(res.figures["outcome"]),
         run=_recording(f"move to {to * 1e3:.3g} mm", res.batch),
     )
+
+
+# ----------------------------------------------------------------------- robustness
+#: Controllers of the robustness finding, where they exist for the robot.
+ROBUST_CONTROLLERS: tuple[str, ...] = ("paper-slow", "paper-fast", "saturation-aware", "robust")
+#: Robots per Monte Carlo of the robustness finding (a few seconds each).
+ROBUST_N = 300
+
+
+@dataclass(frozen=True, eq=False)
+class RobustnessFinding:
+    """The designs, each made for the nominal robot, on robots within tolerance.
+
+    Attributes
+    ----------
+    push, far
+        :meth:`RobustResult.to_json() <equilibrist.robust.analysis.RobustResult.to_json>`
+        from a small push (``push_alpha0``, inside every design's nominal basin; with the
+        sweep of success against the tolerance p) and from the duel's start
+        (``far_alpha0``; None where there is no duel).
+    push_alpha0, far_alpha0
+        The starts, rad, others zero.
+    tolerance
+        The tolerance: +-this share, uniform, on the twelve uncertain parameters.
+    """
+
+    push: dict
+    far: dict | None
+    push_alpha0: float
+    far_alpha0: float | None
+    tolerance: float
+
+    def row(self, which: str, controller: str) -> dict | None:
+        """The row of ``controller`` in ``push`` or ``far``."""
+        data = self.push if which == "push" else self.far
+        for r in (data or {}).get("rows", []):
+            if r["controller"] == controller:
+                return r
+        return None
+
+
+def robustness_finding(
+    params: RobotParams, region: RegionFinding, duel: Duel | None, *, n: int = ROBUST_N
+) -> RobustnessFinding:
+    """Monte Carlo over robots within +-20 % (:func:`~equilibrist.design.robust.
+    default_tolerances`) of the designs of :data:`ROBUST_CONTROLLERS` that exist for the
+    robot, at 1 kHz over 40 s: from 80 % of the smallest measured basin (every design
+    recovers the nominal robot from there) with the sweep over p, and from the duel's
+    start."""
+    from .design.robust import DEFAULT_TOLERANCE, default_tolerances
+    from .registry import design_gains
+    from .robust.analysis import MonteCarlo, robust_analysis
+
+    names = []
+    for name in ROBUST_CONTROLLERS:
+        try:
+            design_gains(name, params, rate=RATE)
+        except DesignError:
+            continue
+        names.append(name)
+    tol = default_tolerances()
+    smallest = 0.8 * min(a for a, _ in region.largest.values())
+    scale = 10.0 ** math.floor(math.log10(smallest))
+    push_alpha0 = float(f"{math.floor(smallest / scale) * scale:.1g}")  # one digit, down
+    push = robust_analysis(
+        params,
+        tol,
+        controllers=names,
+        monte_carlo=MonteCarlo(n=n, initial=(push_alpha0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        sweep_n=n,
+        n_margins=0,
+    ).to_json()
+    far = None
+    far_alpha0 = None
+    if duel is not None:
+        far_alpha0 = float(duel.start[0])
+        ours = [m for m in names if m not in PAPER_CONTROLLERS]
+        far = robust_analysis(
+            params,
+            tol,
+            controllers=ours,
+            monte_carlo=MonteCarlo(n=n, initial=tuple(float(v) for v in duel.start)),
+            sweep=(),
+            n_margins=0,
+        ).to_json()
+    return RobustnessFinding(
+        push=push, far=far, push_alpha0=push_alpha0, far_alpha0=far_alpha0,
+        tolerance=DEFAULT_TOLERANCE,
+    )  # fmt: skip
