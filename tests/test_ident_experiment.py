@@ -70,13 +70,52 @@ def test_the_design_is_safe_on_every_drawn_robot(schedule):
     assert c["robots"] == 5 and c["lost"] == 0
     assert c["peak_null_controllable_value"] <= c["nc_limit"] == 0.5
     assert c["peak_voltage"] <= c["u_limit"] == 9.0
+    assert c["peak_alpha"] <= c["alpha_limit"] == 0.05
     assert c["worst_linear_growth_rate"] < 0
     assert schedule.rms > 0.5  # the limits, not a timid default, set it
     # the amplitude is at the limit: 25 % more would break one of them
-    assert max(c["peak_null_controllable_value"] / 0.5, c["peak_voltage"] / 9.0) > 0.8
+    ratios = (
+        c["peak_null_controllable_value"] / 0.5,
+        c["peak_voltage"] / 9.0,
+        c["peak_alpha"] / 0.05,
+    )
+    assert max(ratios) > 0.8
     assert set(c["expected_relative_std_error"]) == set(UNKNOWN)
-    rms = np.sqrt(np.mean(schedule.excitation**2))
-    assert rms == pytest.approx(schedule.rms, rel=0.02)
+    worst = c["worst_expected_relative_std_error"]
+    assert all(worst[n] >= c["expected_relative_std_error"][n] for n in UNKNOWN)
+
+
+def test_the_schedule_is_its_lines_faded_in(schedule):
+    from equilibrist.ident.input_design import fade_in, synthesize
+
+    lines = schedule.lines
+    n = schedule.excitation.size
+    e = synthesize(
+        n, rate=200.0, freqs=lines["hz"], amplitudes=lines["amplitude_v"], phases=lines["phase_rad"]
+    )
+    e *= fade_in(n, rate=200.0, seconds=schedule.ramp)
+    np.testing.assert_allclose(schedule.excitation, e, atol=1e-9 * np.abs(e).max())
+    assert schedule.ramp == 2.5 and schedule.kind == "optimal"  # a quarter of 10 s
+    # lines on the period's grid in 0.05-2 Hz, rms their power
+    assert np.allclose(np.array(lines["hz"]) * 20.0, np.arange(1, 41))
+    rms = np.sqrt(np.sum(np.array(lines["amplitude_v"]) ** 2) / 2.0)
+    assert rms == pytest.approx(schedule.rms, rel=1e-9)
+    assert schedule.excitation[0] == 0.0  # faded in from nothing
+
+
+def test_a_flat_multisine_still_has_its_rms():
+    s = design_experiment(
+        P,
+        uniform_tolerances(0.2, UNKNOWN),
+        kind="multisine",
+        ramp=0.0,
+        duration=20.0,
+        robots=0,
+        sensor_std=STD,
+    )
+    assert s.lines is None and s.band == (0.05, 1.0)
+    rms = np.sqrt(np.mean(s.excitation**2))
+    assert rms == pytest.approx(s.rms, rel=0.02)
 
 
 def test_a_schedule_file_round_trips(schedule, tmp_path):
@@ -113,6 +152,32 @@ def test_bad_schedule_files_are_refused(schedule, tmp_path, edit, words):
 
 def test_an_unsafe_amplitude_and_a_runtime_controller_are_refused():
     with pytest.raises(ParameterError, match=r"`rms` = 11\.0 V is not safe"):
-        design_experiment(P, uniform_tolerances(0.2, UNKNOWN), duration=5.0, robots=0, rms=11.0)
+        design_experiment(
+            P, uniform_tolerances(0.2, UNKNOWN), kind="multisine", duration=5.0, robots=0, rms=11.0
+        )
+    with pytest.raises(ParameterError, match="`ramp` must be"):
+        design_experiment(P, uniform_tolerances(0.2, UNKNOWN), duration=5.0, ramp=6.0)
+    with pytest.raises(ParameterError, match=r"cannot determine .*gamma together: .* J_u .* gamma"):
+        design_experiment(
+            P, uniform_tolerances(0.2, ("J", "J_m", "J_u", "gamma")), duration=5.0, robots=0
+        )
     with pytest.raises(ParameterError, match="no static gains"):
         design_experiment(P, uniform_tolerances(0.2, UNKNOWN), controller="mpc", duration=5.0)
+
+
+def test_the_optimal_multisine_tells_more_than_the_flat_one_at_the_same_limits():
+    # the same safety limits on the same drawn robots; the worst expected errors (the
+    # fit's Fisher information on each robot's noise-free run): the designed line powers
+    # and phases (most power just below the swing frequency, where the law cancels the
+    # voltage) give J_u - the weakest unknown - less than half the flat multisine's error
+    kw = dict(duration=20.0, robots=4, sensor_std=STD, seed=1)
+    opt = design_experiment(P, uniform_tolerances(0.2, UNKNOWN), **kw)
+    flat = design_experiment(P, uniform_tolerances(0.2, UNKNOWN), kind="multisine", **kw)
+    a = opt.check["worst_expected_relative_std_error"]
+    b = flat.check["worst_expected_relative_std_error"]
+    assert a["J_u"] < 0.5 * b["J_u"]
+    assert all(a[n] < b[n] for n in UNKNOWN)
+    for s in (opt, flat):
+        c = s.check
+        assert c["lost"] == 0 and c["peak_null_controllable_value"] <= 0.5
+        assert c["peak_voltage"] <= 9.0 and c["peak_alpha"] <= 0.05

@@ -22,8 +22,8 @@ _OUTPUT_NAMES = ("schedule.json", "experiment.png")
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     """Add the ``experiment`` sub-command."""
+    from ..ident.experiment import DESIGN_KINDS
     from ..registry import controller_names
-    from ..sim.excitation import EXCITATIONS
 
     p = sub.add_parser(
         "experiment",
@@ -31,9 +31,10 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="design a safe identification run (controller + excitation)",
         description=(
             "Design an identification run for the robot of --params: a linear law of the "
-            "registry on a Kalman observer robust to the prior's [tolerance], plus a "
-            "multisine or PRBS excitation whose amplitude keeps every robot drawn from the "
-            "tolerance well inside its null-controllable region under u0. Writes "
+            "registry on a Kalman observer robust to the prior's [tolerance], plus an "
+            "excitation (by default a multisine whose lines, powers and phases minimize the "
+            "worst expected error of the unknowns) whose amplitude keeps every robot drawn "
+            "from the tolerance well inside its null-controllable region under u0. Writes "
             "schedule.json (play it with `equilibrist simulate --schedule`) and "
             "experiment.png."
         ),
@@ -59,16 +60,18 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     )
     p.add_argument(
         "--excitation",
-        default="multisine",
+        default="optimal",
         metavar="KIND",
-        help=f"{', '.join(EXCITATIONS)} (default multisine)",
+        help=f"{', '.join(DESIGN_KINDS)} (default optimal: designed line powers and phases; "
+        "multisine: equal lines, Schroeder phases)",
     )
     p.add_argument(
         "--band",
         type=float_list(2, "frequencies LOW,HIGH (Hz)"),
-        default=[0.05, 1.0],
+        default=None,
         metavar="LO,HI",
-        help="excitation band, Hz (default 0.05,1; PRBS: bits of 1/(2 HI) s)",
+        help="excitation band, Hz (default 0.05,2 for optimal, 0.05,1 for multisine and "
+        "PRBS; PRBS: bits of 1/(2 HI) s)",
     )
     p.add_argument(
         "--period", type=positive(float), default=20.0, help="multisine period, s (default 20)"
@@ -77,7 +80,13 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--rms",
         type=positive(float),
         default=None,
-        help="excitation RMS, V (default: the largest the safety limits allow)",
+        help="excitation RMS at full amplitude, V (default: the largest the safety limits allow)",
+    )
+    p.add_argument(
+        "--ramp",
+        type=positive(float, allow_zero=True),
+        default=None,
+        help="fade-in of the excitation, s (default 5, or a quarter of a shorter run)",
     )
     g = p.add_argument_group("sensors (the observer's noise model and the expected errors)")
     g.add_argument(
@@ -125,6 +134,13 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         default=0.75,
         help="largest |u| / u0 along the run (default 0.75)",
     )
+    s.add_argument(
+        "--alpha-limit",
+        type=positive(float, upper=1.5),
+        default=0.05,
+        metavar="RAD",
+        help="largest board tilt |alpha| along the run, rad (default 0.05)",
+    )
     p.add_argument("--no-plot", action="store_true", help="do not write experiment.png")
     p.add_argument(
         "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
@@ -161,32 +177,51 @@ def run(args: argparse.Namespace) -> int:
         duration=args.duration,
         dt=args.dt,
         kind=args.excitation,
-        band=tuple(args.band),
+        band=tuple(args.band) if args.band is not None else None,
         period=args.period,
         rms=args.rms,
+        ramp=args.ramp,
         sensor_std=(sa, sb, args.encoder_noise),
         robots=args.robots,
         seed=args.seed,
         nc_limit=args.nc_limit,
         u_limit=args.u_limit,
+        alpha_limit=args.alpha_limit,
     )
     c = schedule.check
     print(
         f"{schedule.controller} at {schedule.rate:g} Hz on a Kalman observer (unmodelled "
         f"accelerations {', '.join(f'{q:g}' for q in c['observer_acceleration_std'])} rad/s^2); "
         f"{schedule.kind} {schedule.band[0]:g}-{schedule.band[1]:g} Hz, {schedule.rms:.3g} V RMS"
+        f" after a {schedule.ramp:g} s fade-in"
     )
+    if schedule.lines is not None:
+        hz, amp = np.array(schedule.lines["hz"]), np.array(schedule.lines["amplitude_v"])
+        top = np.argsort(-amp)[:3]
+        share = np.sum(amp[top] ** 2) / np.sum(amp**2)
+        print(
+            f"{hz.size} lines; the strongest "
+            + ", ".join(f"{hz[i]:g} Hz ({amp[i]:.3g} V)" for i in sorted(top))
+            + f" carry {share:.0%} of the power"
+        )
     print(
         f"checked on {c['robots']} robots: peak null-controllable value "
         f"{c['peak_null_controllable_value']:.3f} (limit {c['nc_limit']:g}), peak |u| "
         f"{c['peak_voltage']:.2f} V (limit {c['u_limit']:.3g} V), peak |alpha| "
-        f"{c['peak_alpha']:.4f} rad, {c['lost']} lost"
+        f"{c['peak_alpha']:.4f} rad (limit {c['alpha_limit']:g} rad), peak |beta| "
+        f"{c['peak_beta']:.3f} rad, {c['lost']} lost"
     )
     expected = c.get("expected_relative_std_error")
     if expected:
         print(
             "expected relative standard errors: "
             + ", ".join(f"{n} {v:.2%}" for n, v in expected.items())
+        )
+    worst = c.get("worst_expected_relative_std_error")
+    if worst and c["robots"] > 1:
+        print(
+            f"  worst over the {c['robots']} robots: "
+            + ", ".join(f"{n} {v:.2%}" for n, v in worst.items())
         )
     files = {"schedule.json": schedule.json_bytes()}
     if not args.no_plot:

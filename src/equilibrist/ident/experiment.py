@@ -13,20 +13,24 @@ keeps every robot the tolerance allows upright:
    the smallest level of :data:`ACCELERATION_LADDER` whose closed loop (the robot, the
    observer and the law, linearized and sampled) is stable for every robot drawn from
    the tolerance is taken.
-2. **Excitation.**  A Schroeder multisine (or a PRBS) added to the law's voltage
-   (:class:`~equilibrist.sim.excitation.ExcitedController`), by default in 0.05-1 Hz:
-   the tilt responds there (the gravity-inertia corner of the section 7 robot is near
-   0.5 Hz), and the Fisher information of simulated runs put the parameters' expected
-   errors two to ten times lower than for bands reaching 5-10 Hz at the same safety
-   margin (docs/identification.md).
+2. **Excitation.**  Added to the law's voltage
+   (:class:`~equilibrist.sim.excitation.ExcitedController`).  By default an optimal
+   multisine (:mod:`.input_design`): lines on the period's grid in 0.05-2 Hz whose
+   powers minimize the largest expected relative standard error of the unknowns on
+   every drawn robot within the safety limits, with phases that keep the peaks low; or a
+   flat Schroeder multisine (by default in 0.05-1 Hz) or a PRBS.  Every kind fades in
+   over ``ramp`` seconds (switched on at once, the lines start a transient of the lightly
+   damped closed loop).
 3. **Amplitude.**  As large as keeps every drawn robot well inside what it can recover
    from: along the simulated run (noise-free sensors), the null-controllable value
    lam |w . x| / u0 of each robot (:func:`~equilibrist.analysis.null_controllable.
    null_controllable_value`, < 1 exactly where some |u| <= u0 still recovers) stays
-   below ``nc_limit`` and the voltage below ``u_limit`` u0.  The response is nearly
-   linear in the amplitude, so one trial run sets it and a second run checks it.
+   below ``nc_limit``, the voltage below ``u_limit`` u0 and the tilt |alpha| below
+   ``alpha_limit``.  The response is nearly linear in the amplitude, so one trial run
+   sets it and a second run checks it.
 4. **What it will tell.**  The expected relative standard errors of the unknowns from
-   the Fisher information of the nominal run under the stated sensor noise.
+   the Fisher information of the noise-free run under the stated sensor noise, on the
+   prior and the worst over the drawn robots.
 
 The result is a :class:`Schedule`: written as JSON by ``equilibrist experiment``,
 played on a robot by ``equilibrist simulate --schedule``.
@@ -47,9 +51,19 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import ParameterError
 from ..params import PARAM_FIELDS, RobotParams
 from ..tolerance import Tolerances, sample_robots
+from .input_design import (
+    fade_in,
+    line_gains,
+    line_information,
+    low_crest_phases,
+    optimal_powers,
+    synthesize,
+)
 
 __all__ = [
     "ACCELERATION_LADDER",
+    "DEFAULT_RAMP",
+    "DESIGN_KINDS",
     "SCHEDULE_FORMAT",
     "Schedule",
     "design_experiment",
@@ -72,6 +86,15 @@ ACCELERATION_LADDER: tuple[tuple[float, float, float], ...] = (
 PROCESS_STD = 0.3
 #: RMS of the trial excitation that sets the amplitude, V.
 _TRIAL_RMS = 1.0
+#: The excitations :func:`design_experiment` makes: the optimal multisine of
+#: :mod:`.input_design` and the signals of :mod:`equilibrist.sim.excitation`.
+DESIGN_KINDS: tuple[str, ...] = ("optimal", "multisine", "prbs")
+#: Default fade-in of the excitation, s: two periods of the swing of a robot near
+#: section 7 on its cylinder (0.43 Hz); switched on at once, the excitation's transient
+#: doubled the peak null-controllable value of the optimal design in the first second.
+DEFAULT_RAMP = 5.0
+#: Default band per kind, Hz.
+_DEFAULT_BAND = {"optimal": (0.05, 2.0), "multisine": (0.05, 1.0), "prbs": (0.05, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -92,7 +115,13 @@ class Schedule:
     excitation
         The voltage added to the law at each sample, V.
     kind, band, rms, period, hold
-        How the excitation was made (``period`` for the multisine, ``hold`` for PRBS).
+        How the excitation was made (``period`` for the multisines, ``hold`` for PRBS);
+        ``rms`` is the RMS at full amplitude (after the fade-in).
+    ramp
+        Fade-in of the excitation, s.
+    lines
+        The optimal multisine's lines: ``hz``, ``amplitude_v``, ``phase_rad`` (None for
+        the other kinds).
     check
         What the design measured: robots, peak null-controllable value and voltage,
         outcomes, expected relative standard errors.
@@ -114,6 +143,8 @@ class Schedule:
     period: float | None = None
     hold: int | None = None
     check: dict[str, Any] = field(default_factory=dict)
+    ramp: float = 0.0
+    lines: dict[str, list[float]] | None = None
 
     def base_controller(self):
         """The stabilizing law on its Kalman observer (no excitation)."""
@@ -161,6 +192,8 @@ class Schedule:
                 "rms_v": self.rms,
                 "period_s": self.period,
                 "hold_samples": self.hold,
+                "ramp_s": self.ramp,
+                "lines": self.lines,
                 "samples": self.excitation.tolist(),
             },
             "check": self.check,
@@ -210,6 +243,8 @@ def load_schedule(path: str | os.PathLike[str]) -> Schedule:
             period=exc.get("period_s"),
             hold=exc.get("hold_samples"),
             check=dict(data.get("check", {})),
+            ramp=float(exc.get("ramp_s", 0.0)),
+            lines=exc.get("lines"),
         )
         schedule.sampling()  # rate and dt fit together
         schedule.base_controller()  # the observer can be built
@@ -260,6 +295,23 @@ def _loop_matrix(robot: RobotParams, observer) -> NDArray[np.float64]:
     return Z
 
 
+def _loop_input(robot: RobotParams, observer) -> tuple[NDArray, NDArray]:
+    """How an excitation e_j enters the loop of :func:`_loop_matrix`: (b, c_u) with
+    (x, x-bar)_{j+1} = Z (x, x-bar)_j + b e_j and u_j = c_u . (x, x-bar)_j + e_j
+    (the law's voltage k . x-hat_j plus e_j; the observer is told e_j, so both the robot
+    and the observer's model get it)."""
+    from scipy.signal import cont2discrete
+
+    from ..model.linear import voltage_state_space
+
+    A, B = voltage_state_space(robot)
+    _, Bd, _, _, _ = cont2discrete((A, B, np.eye(5), np.zeros((5, 1))), observer.period)
+    M, C, k = observer.M, observer.C, observer.gains
+    b = np.concatenate([Bd[:, 0], observer.B_d])
+    c_u = np.concatenate([k @ M @ C, k @ (np.eye(5) - M @ C)])
+    return b, c_u
+
+
 def observer_loop_growth(robot: RobotParams, observer) -> float:
     """Growth rate (1/s) of the slowest-decaying mode of the sampled linear closed loop
     of ``robot`` under an :class:`~equilibrist.sim.controllers.ObserverFeedback`
@@ -285,15 +337,17 @@ def design_experiment(
     rate: float = 200.0,
     duration: float = 60.0,
     dt: float = 1e-3,
-    kind: str = "multisine",
-    band: tuple[float, float] = (0.05, 1.0),
+    kind: str = "optimal",
+    band: tuple[float, float] | None = None,
     period: float = 20.0,
     rms: float | None = None,
+    ramp: float | None = None,
     sensor_std: ArrayLike = (2.8e-4, 2.1e-3, 1e-3),
     robots: int = 20,
     seed: int = 0,
     nc_limit: float = 0.5,
     u_limit: float = 0.75,
+    alpha_limit: float = 0.05,
     free: tuple[str, ...] | None = None,
 ) -> Schedule:
     """Design a safe identification run for the robot ``prior`` (see the module).
@@ -308,42 +362,62 @@ def design_experiment(
     rate, duration, dt
         Control rate (Hz), length (s) and RK4 step (s) of the run.
     kind, band, period
-        ``"multisine"`` (lines in ``band`` Hz spaced 1/``period``) or ``"prbs"`` (bits of
-        1 / (2 band[1]) s).
+        ``"optimal"`` (:mod:`.input_design`: lines in ``band`` Hz spaced 1/``period``,
+        powers and phases designed; default band 0.05-2 Hz), ``"multisine"`` (the same
+        grid, equal amplitudes, Schroeder's phases; default band 0.05-1 Hz) or
+        ``"prbs"`` (bits of 1 / (2 band[1]) s).
     rms
-        RMS of the excitation, V (None: the largest the safety limits allow).
+        RMS of the excitation at full amplitude, V (None: the largest the safety limits
+        allow).
+    ramp
+        Fade-in of the excitation, s (a raised cosine; 0: switched on at once; None:
+        :data:`DEFAULT_RAMP` or a quarter of the run if that is shorter).
     sensor_std
-        Noise of the measured alpha, beta (rad) and phi' (rad/s): the observer's model
-        and the expected errors.
+        Noise of the measured alpha, beta (rad) and phi' (rad/s): the observer's model,
+        the optimal design and the expected errors.
     robots, seed
         Robots drawn from the tolerance for the checks (the prior is always one).
-    nc_limit, u_limit
+    nc_limit, u_limit, alpha_limit
         Largest null-controllable value lam |w . x| / u0 along the run (< 1 is
-        recoverable) and largest |u| / u0.
+        recoverable), largest |u| / u0 and largest tilt |alpha| (rad: it keeps the
+        board far from the floor - a 1 m board on a 5 cm cylinder touches it near
+        0.2 rad - and the motion where the linear observer was checked).
     free
-        The unknowns whose expected errors are reported (default: the tolerance's
-        names, or :data:`~.identify.DEFAULT_UNKNOWN`).
+        The unknowns the optimal design serves and whose expected errors are reported
+        (default: the tolerance's names, or :data:`~.identify.DEFAULT_UNKNOWN`).
 
     Raises
     ------
     ParameterError
-        For bad options, a runtime controller, or no safe design (no observer setting
-        stabilizes every drawn robot, or no amplitude keeps them inside the limits).
+        For bad options, a runtime controller, unknowns the motion cannot separate
+        (optimal design), or no safe design (no observer setting stabilizes every
+        drawn robot, or no amplitude keeps them inside the limits).
     """
     from ..registry import design_gains, get_controller
     from ..sim.controllers import ObserverFeedback
-    from ..sim.excitation import EXCITATIONS, multisine, prbs
+    from ..sim.excitation import multisine, prbs
     from .identify import DEFAULT_UNKNOWN
+    from .structure import check_free
 
     rate = _check_positive("rate", rate)
     duration = _check_positive("duration", duration, upper=3600.0)
     dt = _check_positive("dt", dt, upper=0.1)
     nc_limit = _check_positive("nc_limit", nc_limit, upper=1.0)
     u_limit = _check_positive("u_limit", u_limit, upper=1.0)
-    if kind not in EXCITATIONS:
+    alpha_limit = _check_positive("alpha_limit", alpha_limit, upper=math.pi / 2)
+    if ramp is None:
+        ramp = min(DEFAULT_RAMP, duration / 4.0)
+    if isinstance(ramp, bool) or not isinstance(ramp, int | float) or not 0 <= ramp <= duration:
         raise ParameterError(
-            f"`kind` must be one of {', '.join(EXCITATIONS)}: {kind!r}", field="kind", value=kind
+            f"`ramp` must be a number of seconds in [0, duration = {duration:g}]: {ramp!r}",
+            field="ramp",
+            value=ramp,
         )
+    if kind not in DESIGN_KINDS:
+        raise ParameterError(
+            f"`kind` must be one of {', '.join(DESIGN_KINDS)}: {kind!r}", field="kind", value=kind
+        )
+    band = _DEFAULT_BAND[kind] if band is None else band
     if isinstance(robots, bool) or not isinstance(robots, int) or not 0 <= robots <= 1000:
         raise ParameterError(
             f"`robots` must be an integer in [0, 1000]: {robots!r}", field="robots"
@@ -362,6 +436,8 @@ def design_experiment(
             field="controller",
             value=controller,
         )
+    unknown = tuple(free) if free is not None else (tolerances.names or DEFAULT_UNKNOWN)
+    check_free(unknown)
     from ..sim.options import Sampling, plan_run
 
     sampling = Sampling(dt=dt, rate=rate)
@@ -395,11 +471,21 @@ def design_experiment(
             field="controller",
             value=controller,
         )
-    # 2.-3. the excitation and its amplitude
-    if kind == "multisine":
+    # 2. the excitation's shape, at unit RMS (full amplitude)
+    hold = None
+    lines = None
+    if kind in ("optimal", "multisine"):
         period = _check_positive("period", period)
         shape = multisine(n_samples, rate=rate, rms=1.0, band=band, period=period)
-        hold = None
+        if kind == "optimal":
+            limits = (u_limit * prior.u0, nc_limit, alpha_limit)
+            freqs, amps, phases = _optimal_lines(
+                drawn, observer, band, period, n_samples, rate, std, unknown, limits
+            )
+            unit = math.sqrt(float(np.sum(amps**2)) / 2.0)
+            lines = {"hz": freqs, "amplitude_v": amps / unit, "phase_rad": phases}
+            shape = synthesize(n_samples, rate=rate, freqs=freqs, amplitudes=amps, phases=phases)
+            shape = shape / unit
     else:
         lo, hi = float(band[0]), float(band[1])
         if not 0 <= lo < hi < rate / 2:
@@ -409,9 +495,19 @@ def design_experiment(
         hold = max(1, round(rate / (2.0 * hi)))
         shape = prbs(n_samples, rms=1.0, hold=hold, seed=seed)
         period = None
+    shape = shape * fade_in(n_samples, rate=rate, seconds=float(ramp))
 
+    # 3. its amplitude
     def trial(amplitude: float) -> dict[str, Any]:
         return _safety(prior, drawn, observer, shape * amplitude, sampling, duration)
+
+    def over(result: dict[str, Any]) -> bool:
+        return bool(
+            result["failed"]
+            or result["peak_nc"] > nc_limit
+            or result["peak_u"] > u_limit * prior.u0
+            or result["peak_alpha"] > alpha_limit
+        )
 
     if rms is None:
         probe = trial(_TRIAL_RMS)
@@ -421,23 +517,24 @@ def design_experiment(
                 f"tolerance even under a {_TRIAL_RMS:g} V excitation: narrow the tolerance",
                 field="controller",
             )
-        scale = min(nc_limit / probe["peak_nc"], u_limit * prior.u0 / probe["peak_u"])
+        scale = min(
+            nc_limit / probe["peak_nc"],
+            u_limit * prior.u0 / probe["peak_u"],
+            alpha_limit / probe["peak_alpha"],
+        )
         amplitude = 0.95 * _TRIAL_RMS * scale
     else:
-        amplitude = _check_positive("rms", rms, upper=prior.u0)
+        amplitude = _check_positive("rms", rms)
     result = trial(amplitude)
     for _ in range(6):
-        if not (
-            result["failed"]
-            or result["peak_nc"] > nc_limit
-            or result["peak_u"] > u_limit * prior.u0
-        ):
+        if not over(result):
             break
         if rms is not None:
             raise ParameterError(
                 f"`rms` = {rms!r} V is not safe: peak null-controllable value "
                 f"{result['peak_nc']:.3g} (limit {nc_limit:g}), peak |u| {result['peak_u']:.3g} V "
-                f"(limit {u_limit * prior.u0:g} V), {result['failed']} robots lost",
+                f"(limit {u_limit * prior.u0:g} V), peak |alpha| {result['peak_alpha']:.3g} rad "
+                f"(limit {alpha_limit:g} rad), {result['failed']} robots lost",
                 field="rms",
                 value=rms,
             )
@@ -447,10 +544,13 @@ def design_experiment(
         raise ParameterError(
             "no excitation amplitude keeps every drawn robot inside the limits", field="rms"
         )
-    unknown = tuple(free) if free is not None else (tolerances.names or DEFAULT_UNKNOWN)
-    expected = _expected_errors(
-        prior, observer, shape * amplitude, sampling, duration, std, unknown
-    )
+    expected = [
+        _expected_errors(r, x, u, sampling, std, unknown)
+        for r, x, u in zip(drawn, result["state"], result["u"], strict=True)
+    ]
+    worst_expected = None
+    if all(e is not None for e in expected):
+        worst_expected = {n: max(e[n] for e in expected) for n in unknown}
     check = {
         "robots": len(drawn),
         "seed": seed,
@@ -461,10 +561,19 @@ def design_experiment(
         "peak_voltage": result["peak_u"],
         "u_limit": u_limit * prior.u0,
         "peak_alpha": result["peak_alpha"],
+        "alpha_limit": alpha_limit,
+        "peak_beta": result["peak_beta"],
         "peak_phi_dot": result["peak_phi_dot"],
         "lost": result["failed"],
-        "expected_relative_std_error": expected,
+        "expected_relative_std_error": expected[0],
+        "worst_expected_relative_std_error": worst_expected,
     }
+    if lines is not None:
+        lines = {
+            "hz": lines["hz"].tolist(),
+            "amplitude_v": (lines["amplitude_v"] * amplitude).tolist(),
+            "phase_rad": lines["phase_rad"].tolist(),
+        }
     return Schedule(
         design=prior,
         controller=controller,
@@ -482,7 +591,51 @@ def design_experiment(
         period=period,
         hold=hold,
         check=check,
+        ramp=float(ramp),
+        lines=lines,
     )
+
+
+def _optimal_lines(drawn, observer, band, period, n_samples, rate, std, unknown, limits):
+    """Frequencies, amplitudes (any common scale) and phases of the optimal multisine
+    (:mod:`.input_design`) on the drawn robots."""
+    from .identify import DEFAULT_SEGMENT
+    from .structure import identifiability
+
+    structure = identifiability(drawn[0], unknown)
+    if not structure.identifiable:
+        raise ParameterError(
+            f"the motion cannot determine {', '.join(unknown)} together: "
+            f"{'; '.join(structure.describe())} (relative changes) leave(s) every motion "
+            "unchanged; no excitation helps - fix at least one parameter of each "
+            "combination in the prior",
+            field="free",
+        )
+    lo, hi = float(band[0]), float(band[1])
+    k = np.arange(math.ceil(lo * period - 1e-9), math.floor(hi * period + 1e-9) + 1)
+    freqs = k[k > 0] / period
+    L = round(DEFAULT_SEGMENT * rate) + 1
+    K = max(1, (n_samples - 1) // (L - 1))
+    g = np.array([line_gains(r, observer, freqs) for r in drawn])  # (R, 3, n)
+    info = (
+        np.array(
+            [
+                line_information(
+                    r, freqs, rate=rate, sensor_std=std, free=unknown, segment_samples=L, segments=K
+                )
+                for r in drawn
+            ]
+        )
+        * (np.abs(g[:, 0]) ** 2)[:, :, None, None]
+    )
+    lim = np.asarray(limits, dtype=float)[None, :, None]
+    cost = np.abs(g) ** 2 / 2.0 / lim**2
+    amps = np.sqrt(optimal_powers(info, cost))
+    # peaks over one period (or the run), 16 samples per cycle of the highest line
+    span = min(period, (n_samples - 1) / rate)
+    times = np.arange(0.0, span, 1.0 / (16.0 * freqs.max()))
+    phases, _, _ = low_crest_phases(freqs, amps, (g / lim).reshape(-1, freqs.size), times)
+    return freqs, amps, phases
 
 
 def _safety(prior, drawn, observer, excitation, sampling, duration) -> dict[str, Any]:
@@ -513,44 +666,33 @@ def _safety(prior, drawn, observer, excitation, sampling, duration) -> dict[str,
         "peak_nc": nc,
         "peak_u": float(np.nanmax(np.abs(s.u))),
         "peak_alpha": float(np.nanmax(np.abs(s.state[:, :, 0]))),
+        "peak_beta": float(np.nanmax(np.abs(s.state[:, :, 1]))),
         "peak_phi_dot": float(np.nanmax(np.abs(s.state[:, :, 5]))),
+        "state": x,
+        "u": s.u,
     }
 
 
-def _expected_errors(prior, observer, excitation, sampling, duration, std, unknown):
-    """Expected relative standard errors of ``unknown`` from the nominal run's Fisher
-    information (:func:`~.output_error.information`) under white sensor noise ``std``."""
-    from ..sim.excitation import ExcitedController
-    from ..sim.loop import simulate_loop
-    from ..sim.measurement import CAMERA_OUTPUTS, IdealMeasurement
-    from ..sim.options import Convergence
+def _expected_errors(robot, x, u, sampling, std, unknown):
+    """Expected relative standard errors of ``unknown`` from the Fisher information
+    (:func:`~.output_error.information`) of the noise-free run ``x`` (reduced states),
+    ``u`` (voltages) of ``robot`` under white sensor noise ``std``."""
     from .identify import DEFAULT_SEGMENT
     from .output_error import ShootingProblem, information
-    from .structure import check_free, identifiability
+    from .structure import identifiability
 
-    check_free(unknown)
-    if not identifiability(prior, unknown).identifiable:
+    if not identifiability(robot, unknown).identifiable:
         return None
-    batch = simulate_loop(
-        prior,
-        np.zeros(6),
-        ExcitedController(observer, excitation, rate=sampling.rate),
-        measurement=IdealMeasurement(outputs=CAMERA_OUTPUTS),
-        duration=duration,
-        sampling=sampling,
-        convergence=Convergence(tol=0.0),
-        record_samples=True,
-    )
-    s = batch.samples
-    x = s.state[0][:, [0, 1, 3, 4, 5]]
     L = round(DEFAULT_SEGMENT * sampling.rate) + 1
     K = (x.shape[0] - 1) // (L - 1)
+    if K < 1:
+        return None
     starts = np.arange(K) * (L - 1)
     idx = starts[:, None] + np.arange(L)
     problem = ShootingProblem(
         y=x[:, [0, 1, 4]][idx],
-        U=s.u[0][idx[:, :-1]],
-        prior=np.array([getattr(prior, f) for f in PARAM_FIELDS]),
+        U=u[idx[:, :-1]],
+        prior=np.array([getattr(robot, f) for f in PARAM_FIELDS]),
         free=tuple(unknown),
         dt=sampling.dt,
         every=sampling.ctrl_every,
@@ -563,5 +705,7 @@ def _expected_errors(prior, observer, excitation, sampling, duration, std, unkno
     try:
         rel = np.sqrt(np.diag(np.linalg.inv(F)))
     except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(rel)):
         return None
     return dict(zip(unknown, rel.tolist(), strict=True))
