@@ -6,9 +6,10 @@ prior knows the masses and lengths (weighed and measured: the true values) and t
 the inertias and drive constants J, J_m, J_u, J0, c1, c2 from section 7 with a +-20 %
 tolerance.  Then, as a user would:
 
-1. ``design_experiment`` on the prior (lqr at 200 Hz on its Kalman observer, a
-   multisine in 0.05-1 Hz, amplitude from the safety limits checked on 10 robots drawn
-   from the prior's tolerance);
+1. ``design_experiment`` on the prior (lqr at 200 Hz on its Kalman observer, the
+   optimal multisine of ``ident.input_design`` in 0.05-2 Hz faded in over 5 s, its line
+   powers, phases and amplitude from the safety limits checked on 10 robots drawn from
+   the prior's tolerance);
 2. the 60 s schedule played on the *true* robot with the section 6 camera (noise 1e-4
    image units on each coordinate, the simulate command's default geometry: sigma_alpha
    = 0.28 mrad, sigma_beta = 2.1 mrad) and encoder noise 1e-3 rad/s;
@@ -29,8 +30,8 @@ Trials are kept in ``--cache`` (one JSON row each): an interrupted run resumes.
 
 Run::
 
-    PYTHONPATH=src python benchmarks/bench_identify.py               # 100 trials, ~15 min
-    PYTHONPATH=src python benchmarks/bench_identify.py --trials 10   # ~2 min
+    PYTHONPATH=src python benchmarks/bench_identify.py               # 100 trials, ~1.5 h (2 cores)
+    PYTHONPATH=src python benchmarks/bench_identify.py --trials 10   # ~10 min
 """
 
 from __future__ import annotations
@@ -66,7 +67,8 @@ SETTINGS = {
     "controller": "lqr",
     "rate": 200.0,
     "duration": 60.0,
-    "version": 1,
+    "excitation": "optimal",
+    "version": 2,
 }
 
 
@@ -96,6 +98,7 @@ def run_trial(trial: int) -> dict:
         rate=SETTINGS["rate"],
         duration=SETTINGS["duration"],
         sensor_std=(sa, sb, SETTINGS["encoder_noise"]),
+        kind=SETTINGS["excitation"],
         robots=SETTINGS["design_robots"],
         seed=trial,
     )
@@ -122,13 +125,22 @@ def run_trial(trial: int) -> dict:
             "identified": alpha_limit(truth, result.params, controller=controller),
             "prior": alpha_limit(truth, prior, controller=controller),
         }
-    from equilibrist.analysis.null_controllable import largest_along
+    from equilibrist.analysis.null_controllable import largest_along, null_controllable_value
 
     return {
         "trial": trial,
         "outcome": batch.outcome_names[0],
         "samples": len(log),
         "rms_v": schedule.rms,
+        "peak_alpha": float(np.max(np.abs(batch.samples.state[0][:, 0]))),
+        "peak_beta": float(np.max(np.abs(batch.samples.state[0][:, 1]))),
+        "peak_u": float(np.max(np.abs(batch.samples.u[0]))),
+        "peak_nc": float(
+            np.max(
+                np.abs(null_controllable_value(truth, batch.samples.state[0][:, [0, 1, 3, 4, 5]]))
+            )
+        ),
+        "expected_worst": [schedule.check["worst_expected_relative_std_error"][n] for n in UNKNOWN],
         "relative_error": ((result.values - true) / true).tolist(),
         "z": ((result.values - true) / result.std_errors).tolist(),
         "relative_std_error": (result.std_errors / np.abs(true)).tolist(),
@@ -251,9 +263,18 @@ def main() -> None:
         f"{min(r['rms_v'] for r in R):.2f}-{max(r['rms_v'] for r in R):.2f} V"
     )
     print(
-        f"{'param':>6} {'max|err|':>9} {'within':>7} {'target':>7} {'cover95':>8} "
-        f"{'(exact 95% CI)':>16} {'rms z':>6} {'med s.e.':>9} {'EE max|err|':>11}"
+        "on the true robots: peak null-controllable value "
+        f"{max(r['peak_nc'] for r in R):.3f} (limit 0.5), peak |u| "
+        f"{max(r['peak_u'] for r in R):.2f} V (limit 9 V), peak |alpha| "
+        f"{max(r['peak_alpha'] for r in R):.4f} rad (limit 0.05), peak |beta| "
+        f"{max(r['peak_beta'] for r in R):.3f} rad"
     )
+    print(
+        f"{'param':>6} {'max|err|':>9} {'within':>7} {'target':>7} {'cover95':>8} "
+        f"{'(exact 95% CI)':>16} {'rms z':>6} {'med s.e.':>9} {'max s.e.':>9} "
+        f"{'design max':>10} {'EE max|err|':>11}"
+    )
+    worst_design = np.array([r["expected_worst"] for r in R])
     for j, name in enumerate(UNKNOWN):
         target = TARGET.get(name, DEFAULT_TARGET)
         within = int(np.sum(np.abs(err[:, j]) <= target))
@@ -262,7 +283,8 @@ def main() -> None:
         print(
             f"{name:>6} {np.max(np.abs(err[:, j])):9.3%} {within:4d}/{n:<3d} {target:6.0%} "
             f"{k:4d}/{n:<3d} [{lo:.3f}, {hi:.3f}] {np.sqrt(np.mean(z[:, j] ** 2)):6.2f} "
-            f"{np.median(rse[:, j]):8.3%} {np.max(np.abs(ee[:, j])):10.2%}"
+            f"{np.median(rse[:, j]):8.3%} {np.max(rse[:, j]):8.3%} "
+            f"{np.max(worst_design[:, j]):9.3%} {np.max(np.abs(ee[:, j])):10.2%}"
         )
     all_in = int(np.sum(np.all(np.abs(z) <= 1.959964, axis=1)))
     print(f"all six intervals cover the truth in {all_in}/{n} trials")

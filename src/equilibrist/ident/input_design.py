@@ -202,7 +202,7 @@ def optimal_powers(
     info: NDArray[np.float64],
     cost: NDArray[np.float64],
     *,
-    flat_share: float = FLAT_SHARE,
+    flat_share: float | None = None,
 ) -> NDArray[np.float64]:
     """Squared amplitudes of the lines that minimize the worst relative standard error.
 
@@ -215,7 +215,7 @@ def optimal_powers(
         Mean square per unit squared excitation amplitude of each limited signal,
         divided by its limit squared, per robot: (R, C, n) (|gain|^2 / 2 / limit^2).
     flat_share
-        Share of the power spread evenly over the lines.
+        Share of the power spread evenly over the lines (None: :data:`FLAT_SHARE`).
 
     Returns
     -------
@@ -230,7 +230,7 @@ def optimal_powers(
     L-BFGS with the exact gradient, from the flat spectrum and from two seeded starts.
     """
     n = info.shape[1]
-    f = float(flat_share)
+    f = FLAT_SHARE if flat_share is None else float(flat_share)
 
     def shares(q: NDArray) -> tuple[NDArray, NDArray]:
         e = np.exp(q - q.max())
