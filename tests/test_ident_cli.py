@@ -216,4 +216,9 @@ def test_experiment_refusals(tmp_path, capsys):
     _fails(["experiment", "--controller", "mpc", "--out", out], capsys, "no static gains")
     _fails(["experiment", "--band", "0.01,0.02", "--out", out], capsys, "band")
     _fails(["experiment", "--nc-limit", "2", "--out", out], capsys, "--nc-limit")
+    _fails(["experiment", "--alpha-limit", "0", "--out", out], capsys, "--alpha-limit")
+    _fails(["experiment", "--ramp", "-1", "--out", out], capsys, "--ramp")
+    _fails(
+        ["experiment", "--excitation", "chirp", "--out", out], capsys, "optimal, multisine, prbs"
+    )
     assert not (tmp_path / "exp").exists()
