@@ -73,16 +73,32 @@ def test_the_design_is_safe_on_every_drawn_robot(schedule):
     assert c["peak_alpha"] <= c["alpha_limit"] == 0.05
     assert c["worst_linear_growth_rate"] < 0
     assert schedule.rms > 0.5  # the limits, not a timid default, set it
-    # the amplitude is at the limit: 25 % more would break one of them
+    # the amplitude is at the limit: 25 % more would break one of them (on a robot run
+    # nonlinearly or on one of the linear loops)
     ratios = (
-        c["peak_null_controllable_value"] / 0.5,
-        c["peak_voltage"] / 9.0,
-        c["peak_alpha"] / 0.05,
+        max(c["peak_null_controllable_value"], c["linear_peak_null_controllable_value"]) / 0.5,
+        max(c["peak_voltage"], c["linear_peak_voltage"]) / 9.0,
+        max(c["peak_alpha"], c["linear_peak_alpha"]) / 0.05,
     )
     assert max(ratios) > 0.8
     assert set(c["expected_relative_std_error"]) == set(UNKNOWN)
     worst = c["worst_expected_relative_std_error"]
     assert all(worst[n] >= c["expected_relative_std_error"][n] for n in UNKNOWN)
+
+
+def test_the_limits_hold_beyond_the_drawn_robots(schedule):
+    # 4 nonlinear runs and 300 linear ones set the amplitude; on 500 other robots from
+    # the same tolerance the peaks stay within a few per cent of the limits (with the
+    # nonlinear runs alone a quarter of such robots broke them, by up to 70 %)
+    from equilibrist.ident.input_design import linear_peaks
+    from equilibrist.tolerance import sample_robots
+
+    c = schedule.check
+    assert c["linear_robots"] == 305
+    assert c["linear_peak_null_controllable_value"] <= 0.5 and c["linear_peak_voltage"] <= 9.0
+    fresh = sample_robots(P, uniform_tolerances(0.2, UNKNOWN), 500, seed=99)
+    u, nc, alpha = linear_peaks(fresh, schedule.base_controller(), schedule.excitation).max(0)
+    assert nc < 0.55 and u < 9.9 and alpha < 0.055
 
 
 def test_the_schedule_is_its_lines_faded_in(schedule):

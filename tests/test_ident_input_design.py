@@ -15,6 +15,7 @@ from equilibrist.ident.input_design import (
     fade_in,
     line_gains,
     line_information,
+    linear_peaks,
     low_crest_phases,
     optimal_powers,
     schroeder_phases,
@@ -155,3 +156,19 @@ def test_fade_in_is_a_raised_cosine():
     assert r[0] == 0.0 and r[500] == pytest.approx(0.5) and np.all(r[1000:] == 1.0)
     assert np.all(np.diff(r) >= 0)
     assert np.all(fade_in(10, rate=1.0, seconds=0.0) == 1.0)
+
+
+def test_linear_peaks_are_the_nonlinear_runs_peaks(observer):
+    # the batched linear loop against simulate_loop on two robots, under a faded-in
+    # two-line excitation near the swing (where the law cancels most of it)
+    from equilibrist.analysis.null_controllable import null_controllable_value
+
+    n = round(30.0 * RATE) + 1
+    e = synthesize(n, rate=RATE, freqs=[0.4, 1.5], amplitudes=[8.0, 1.0], phases=[0.0, 1.0])
+    e *= fade_in(n, rate=RATE, seconds=5.0)
+    peaks = linear_peaks([P, OTHER], observer, e)
+    for robot, row in zip((P, OTHER), peaks, strict=True):
+        x, u = _run(robot, observer, e)
+        nc = np.abs(null_controllable_value(robot, x)).max()
+        np.testing.assert_allclose(row, [np.abs(u).max(), nc, np.abs(x[:, 0]).max()], rtol=3e-3)
+    assert peaks[0, 2] > 0.01  # the board really rocks

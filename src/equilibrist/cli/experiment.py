@@ -116,7 +116,13 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "--robots",
         type=positive(int, allow_zero=True, upper=1000),
         default=20,
-        help="robots drawn from the prior's tolerance for the checks (default 20)",
+        help="robots drawn from the prior's tolerance for the nonlinear checks (default 20)",
+    )
+    s.add_argument(
+        "--linear-robots",
+        type=positive(int, allow_zero=True, upper=100_000),
+        default=300,
+        help="further robots drawn for the checks on the sampled linear loop (default 300)",
     )
     s.add_argument(
         "--seed", type=positive(int, allow_zero=True), default=0, help="seed of the draw"
@@ -183,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
         ramp=args.ramp,
         sensor_std=(sa, sb, args.encoder_noise),
         robots=args.robots,
+        linear_robots=args.linear_robots,
         seed=args.seed,
         nc_limit=args.nc_limit,
         u_limit=args.u_limit,
@@ -210,6 +217,11 @@ def run(args: argparse.Namespace) -> int:
         f"{c['peak_voltage']:.2f} V (limit {c['u_limit']:.3g} V), peak |alpha| "
         f"{c['peak_alpha']:.4f} rad (limit {c['alpha_limit']:g} rad), peak |beta| "
         f"{c['peak_beta']:.3f} rad, {c['lost']} lost"
+    )
+    print(
+        f"linear loop on {c['linear_robots']} robots: peak null-controllable value "
+        f"{c['linear_peak_null_controllable_value']:.3f}, peak |u| "
+        f"{c['linear_peak_voltage']:.2f} V, peak |alpha| {c['linear_peak_alpha']:.4f} rad"
     )
     expected = c.get("expected_relative_std_error")
     if expected:

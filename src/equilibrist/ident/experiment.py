@@ -26,8 +26,10 @@ keeps every robot the tolerance allows upright:
    lam |w . x| / u0 of each robot (:func:`~equilibrist.analysis.null_controllable.
    null_controllable_value`, < 1 exactly where some |u| <= u0 still recovers) stays
    below ``nc_limit``, the voltage below ``u_limit`` u0 and the tilt |alpha| below
-   ``alpha_limit``.  The response is nearly linear in the amplitude, so one trial run
-   sets it and a second run checks it.
+   ``alpha_limit``; the same along the sampled linear loop on ``linear_robots`` more
+   robots drawn from the tolerance (:func:`~.input_design.linear_peaks`).  The response
+   is nearly linear in the amplitude, so one trial run sets it and a second run checks
+   it.
 4. **What it will tell.**  The expected relative standard errors of the unknowns from
    the Fisher information of the noise-free run under the stated sensor noise, on the
    prior and the worst over the drawn robots.
@@ -55,6 +57,7 @@ from .input_design import (
     fade_in,
     line_gains,
     line_information,
+    linear_peaks,
     low_crest_phases,
     optimal_powers,
     synthesize,
@@ -93,6 +96,9 @@ DESIGN_KINDS: tuple[str, ...] = ("optimal", "multisine", "prbs")
 #: section 7 on its cylinder (0.43 Hz); switched on at once, the excitation's transient
 #: doubled the peak null-controllable value of the optimal design in the first second.
 DEFAULT_RAMP = 5.0
+#: Robots (those with the largest RMS / limit) whose peaks the optimal design's phases
+#: lower.
+_PHASE_ROBOTS = 24
 #: Default band per kind, Hz.
 _DEFAULT_BAND = {"optimal": (0.05, 2.0), "multisine": (0.05, 1.0), "prbs": (0.05, 1.0)}
 
@@ -344,6 +350,7 @@ def design_experiment(
     ramp: float | None = None,
     sensor_std: ArrayLike = (2.8e-4, 2.1e-3, 1e-3),
     robots: int = 20,
+    linear_robots: int = 300,
     seed: int = 0,
     nc_limit: float = 0.5,
     u_limit: float = 0.75,
@@ -376,7 +383,14 @@ def design_experiment(
         Noise of the measured alpha, beta (rad) and phi' (rad/s): the observer's model,
         the optimal design and the expected errors.
     robots, seed
-        Robots drawn from the tolerance for the checks (the prior is always one).
+        Robots drawn from the tolerance for the nonlinear checks (the prior is always
+        one).
+    linear_robots
+        Further robots drawn from the tolerance on which the sampled linear closed loop
+        (:func:`~.input_design.linear_peaks`, 0.2 % from the nonlinear one) checks the
+        observer's stability and the limits, and which the optimal design's limits
+        cover: a few nonlinear runs do not cover the tolerance (with 10, a quarter of
+        300 further robots broke the limits of an optimal design).
     nc_limit, u_limit, alpha_limit
         Largest null-controllable value lam |w . x| / u0 along the run (< 1 is
         recoverable), largest |u| / u0 and largest tilt |alpha| (rad: it keeps the
@@ -422,6 +436,12 @@ def design_experiment(
         raise ParameterError(
             f"`robots` must be an integer in [0, 1000]: {robots!r}", field="robots"
         )
+    ok = isinstance(linear_robots, int) and not isinstance(linear_robots, bool)
+    if not (ok and 0 <= linear_robots <= 100_000):
+        raise ParameterError(
+            f"`linear_robots` must be an integer in [0, 100000]: {linear_robots!r}",
+            field="linear_robots",
+        )
     std = np.asarray(sensor_std, dtype=float)
     if std.shape != (3,) or not np.all(np.isfinite(std)) or np.any(std < 0):
         raise ParameterError(
@@ -445,8 +465,11 @@ def design_experiment(
     n_samples = plan.n_steps // plan.ctrl_every + 1
     gains = design_gains(controller, prior, rate=rate)
     drawn = [prior]
-    if tolerances and robots > 0:
-        drawn += sample_robots(prior, tolerances, robots, seed=seed)
+    linear = []
+    if tolerances and robots + linear_robots > 0:
+        extra = sample_robots(prior, tolerances, robots + linear_robots, seed=seed)
+        drawn += extra[:robots]
+        linear = extra[robots:]
     # 1. the observer: the least robust setting that stabilizes every drawn robot
     observer = None
     worst = math.inf
@@ -459,13 +482,14 @@ def design_experiment(
             process_std=PROCESS_STD,
             acceleration_std=q,
         )
-        worst = max(observer_loop_growth(r, candidate) for r in drawn)
+        worst = max(observer_loop_growth(r, candidate) for r in drawn + linear)
         if worst < 0:
             observer, accel = candidate, q
             break
     if observer is None:
         raise ParameterError(
-            f"no Kalman observer setting makes `{controller}` stable on all {len(drawn)} robots "
+            f"no Kalman observer setting makes `{controller}` stable on all "
+            f"{len(drawn) + len(linear)} robots "
             f"drawn from the prior's tolerance (worst growth rate {worst:.3g} 1/s): choose "
             "another controller or narrow the tolerance",
             field="controller",
@@ -480,7 +504,7 @@ def design_experiment(
         if kind == "optimal":
             limits = (u_limit * prior.u0, nc_limit, alpha_limit)
             freqs, amps, phases = _optimal_lines(
-                drawn, observer, band, period, n_samples, rate, std, unknown, limits
+                drawn, linear, observer, band, period, n_samples, rate, std, unknown, limits
             )
             unit = math.sqrt(float(np.sum(amps**2)) / 2.0)
             lines = {"hz": freqs, "amplitude_v": amps / unit, "phase_rad": phases}
@@ -497,16 +521,21 @@ def design_experiment(
         period = None
     shape = shape * fade_in(n_samples, rate=rate, seconds=float(ramp))
 
-    # 3. its amplitude
+    # 3. its amplitude: the linear loop on every robot scales with it exactly
+    unit_peaks = linear_peaks(drawn + linear, observer, shape).max(axis=0)
+
     def trial(amplitude: float) -> dict[str, Any]:
-        return _safety(prior, drawn, observer, shape * amplitude, sampling, duration)
+        result = _safety(prior, drawn, observer, shape * amplitude, sampling, duration)
+        lin_u, lin_nc, lin_alpha = unit_peaks * amplitude
+        result.update(linear_u=lin_u, linear_nc=lin_nc, linear_alpha=lin_alpha)
+        return result
 
     def over(result: dict[str, Any]) -> bool:
         return bool(
             result["failed"]
-            or result["peak_nc"] > nc_limit
-            or result["peak_u"] > u_limit * prior.u0
-            or result["peak_alpha"] > alpha_limit
+            or max(result["peak_nc"], result["linear_nc"]) > nc_limit
+            or max(result["peak_u"], result["linear_u"]) > u_limit * prior.u0
+            or max(result["peak_alpha"], result["linear_alpha"]) > alpha_limit
         )
 
     if rms is None:
@@ -518,9 +547,9 @@ def design_experiment(
                 field="controller",
             )
         scale = min(
-            nc_limit / probe["peak_nc"],
-            u_limit * prior.u0 / probe["peak_u"],
-            alpha_limit / probe["peak_alpha"],
+            nc_limit / max(probe["peak_nc"], probe["linear_nc"]),
+            u_limit * prior.u0 / max(probe["peak_u"], probe["linear_u"]),
+            alpha_limit / max(probe["peak_alpha"], probe["linear_alpha"]),
         )
         amplitude = 0.95 * _TRIAL_RMS * scale
     else:
@@ -530,11 +559,14 @@ def design_experiment(
         if not over(result):
             break
         if rms is not None:
+            nc = max(result["peak_nc"], result["linear_nc"])
+            u = max(result["peak_u"], result["linear_u"])
+            al = max(result["peak_alpha"], result["linear_alpha"])
             raise ParameterError(
-                f"`rms` = {rms!r} V is not safe: peak null-controllable value "
-                f"{result['peak_nc']:.3g} (limit {nc_limit:g}), peak |u| {result['peak_u']:.3g} V "
-                f"(limit {u_limit * prior.u0:g} V), peak |alpha| {result['peak_alpha']:.3g} rad "
-                f"(limit {alpha_limit:g} rad), {result['failed']} robots lost",
+                f"`rms` = {rms!r} V is not safe: peak null-controllable value {nc:.3g} (limit "
+                f"{nc_limit:g}), peak |u| {u:.3g} V (limit {u_limit * prior.u0:g} V), peak "
+                f"|alpha| {al:.3g} rad (limit {alpha_limit:g} rad), {result['failed']} robots "
+                "lost",
                 field="rms",
                 value=rms,
             )
@@ -565,6 +597,10 @@ def design_experiment(
         "peak_beta": result["peak_beta"],
         "peak_phi_dot": result["peak_phi_dot"],
         "lost": result["failed"],
+        "linear_robots": len(drawn) + len(linear),
+        "linear_peak_null_controllable_value": float(result["linear_nc"]),
+        "linear_peak_voltage": float(result["linear_u"]),
+        "linear_peak_alpha": float(result["linear_alpha"]),
         "expected_relative_std_error": expected[0],
         "worst_expected_relative_std_error": worst_expected,
     }
@@ -596,9 +632,10 @@ def design_experiment(
     )
 
 
-def _optimal_lines(drawn, observer, band, period, n_samples, rate, std, unknown, limits):
+def _optimal_lines(drawn, linear, observer, band, period, n_samples, rate, std, unknown, limits):
     """Frequencies, amplitudes (any common scale) and phases of the optimal multisine
-    (:mod:`.input_design`) on the drawn robots."""
+    (:mod:`.input_design`): the information on the drawn robots, the limits on those and
+    the linearly checked ones."""
     from .identify import DEFAULT_SEGMENT
     from .structure import identifiability
 
