@@ -30,8 +30,8 @@ Trials are kept in ``--cache`` (one JSON row each): an interrupted run resumes.
 
 Run::
 
-    PYTHONPATH=src python benchmarks/bench_identify.py               # 100 trials, ~1.5 h (2 cores)
-    PYTHONPATH=src python benchmarks/bench_identify.py --trials 10   # ~10 min
+    PYTHONPATH=src python benchmarks/bench_identify.py               # 100 trials, ~20 min
+    PYTHONPATH=src python benchmarks/bench_identify.py --trials 10   # ~2 min
 """
 
 from __future__ import annotations

@@ -2,8 +2,9 @@
 
 For the prior of trial 0 of ``bench_identify.py`` (a robot within +-20 % of section 7,
 J, J_m, J_u, J0, c1, c2 unknown within +-20 %), ``design_experiment`` (10 drawn robots,
-60 s at 200 Hz, the benchmark's sensor noise) under each variant; printed: the peaks
-on the drawn robots that the limits bound, and the expected relative standard errors
+60 s at 200 Hz, the benchmark's sensor noise, 300 more robots on the linear loop) under
+each variant; printed: the peaks that the limits bound (the largest of the nonlinear runs
+and the linear loops), the largest |beta|, and the expected relative standard errors
 of J_u, c1 and J from the fit's Fisher information on the noise-free run - on the
 prior and the worst over the drawn robots.  No trial is identified: this is the fast
 proxy the design itself uses (its errors match the fit's, docs/identification.md).
@@ -90,9 +91,12 @@ def main() -> None:
             ) = saved
         c = s.check
         e, w = c["expected_relative_std_error"], c["worst_expected_relative_std_error"]
+        nc = max(c["peak_null_controllable_value"], c["linear_peak_null_controllable_value"])
+        u = max(c["peak_voltage"], c["linear_peak_voltage"])
+        alpha = max(c["peak_alpha"], c["linear_peak_alpha"])
         print(
-            f"{name:48s} {c['peak_null_controllable_value']:5.3f} {c['peak_voltage']:6.2f} "
-            f"{c['peak_alpha']:6.4f} {c['peak_beta']:5.2f} {e['J_u']:6.2%} {e['c1']:6.2%} "
+            f"{name:48s} {nc:5.3f} {u:6.2f} "
+            f"{alpha:6.4f} {c['peak_beta']:5.2f} {e['J_u']:6.2%} {e['c1']:6.2%} "
             f"{e['J']:6.2%} |       {w['J_u']:6.2%} {w['c1']:6.2%} {w['J']:6.2%} "
             f"{time.perf_counter() - t0:5.1f}"
         )
