@@ -179,6 +179,8 @@ def advance(
     save_every: int = 0,
     records: NDArray[np.float64] | None = None,
     ubuf: NDArray[np.float64] | None = None,
+    law: NDArray[np.float64] | None = None,
+    law_state: NDArray[np.float64] | None = None,
 ) -> None:
     """Advance the trajectories ``rows`` of ``carry`` in place (options already valid).
 
@@ -204,6 +206,10 @@ def advance(
         (N, n_save, 12).
     ubuf
         Delay buffer (N, delay + 1) of the sampled law.
+    law, law_state
+        The adaptive law's vector and its state (N, ``N_AS``) (:mod:`.adaptive`;
+        :data:`SAMPLED` mode and RK4 steps only), ``gains`` its starting gains; None:
+        the law (4.3).
     """
     n = carry.X.shape[0]
     idx = np.arange(n, dtype=np.int64) if rows is None else np.ascontiguousarray(rows, np.int64)
@@ -240,6 +246,11 @@ def advance(
     ubuf = np.zeros((n, 1)) if ubuf is None else ubuf
     # grid steps of the call, at most: what decides between one thread and all of them
     span = min(n_end, iopt[kn.I_PAUSE_AT]) - int(carry.step[idx].min())
+    if law is not None and (sampling.adaptive or mode != SAMPLED or law_state is None):
+        raise ParameterError(
+            "the adaptive law runs at the control samples of the RK4 step: it needs a "
+            "control rate, method 'rk4' and its state"
+        )
     if sampling.adaptive:
         h, log_err, steps = carry.adaptive_state()
         # an error-controlled step costs about two RK4 steps and spans tens of grid steps
@@ -268,6 +279,8 @@ def advance(
         carry.forces,
         rec,
         ubuf,
+        lp=law,
+        ls=law_state,
         work=idx.size * max(1, span),
     )
 

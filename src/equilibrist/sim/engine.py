@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..analysis.camera import MeasurementErrors
+from ..design.adaptive import AdaptiveLaw
 from ..errors import ParameterError
 from ..params import RobotParams
 from .core import CONTINUOUS, SAMPLED, Carry, advance, params_matrix
@@ -89,6 +90,7 @@ def simulate(
     convergence: Convergence | None = None,
     errors: MeasurementErrors | Sequence[MeasurementErrors] | None = None,
     save_every: int | None = None,
+    law: AdaptiveLaw | None = None,
 ) -> Batch:
     """Simulate N closed-loop trajectories of (1.6) + (4.1) under the law (4.5).
 
@@ -124,6 +126,11 @@ def simulate(
     save_every
         Record every ``save_every``-th step (None: record nothing).  Memory is
         N x (steps/save_every + 1) x 12 doubles.
+    law
+        The adaptive law (:class:`~equilibrist.design.adaptive.AdaptiveLaw`, registered
+        as ``adaptive``) instead of (4.3) with fixed gains: ``gains`` are then its
+        starting gains, the errors act on the measured state, and it needs the
+        control rate it was made for and RK4 steps (None: the law (4.3)).
 
     Returns
     -------
@@ -159,6 +166,13 @@ def simulate(
     convergence = Convergence() if convergence is None else convergence
     plan = plan_run(duration, sampling, save_every=save_every, n_trajectories=n)
     bias, scale = _error_rows(errors, n)
+    lp = ls = None
+    if law is not None:
+        from .adaptive import check_law, law_state, law_vector
+
+        lp = law_vector(law)
+        check_law(law, sampling.rate, sampling.method)
+        ls = law_state(n)
     if not sampling.adaptive:
         check_step(P, K * scale, dt=sampling.dt, law=sampling.rate is None)
 
@@ -178,10 +192,14 @@ def simulate(
         save_every=plan.save_every,
         records=records,
         ubuf=np.zeros((n, sampling.delay + 1)),
+        law=lp,
+        law_state=ls,
     )
     options = run_options(
         duration, sampling, limits, convergence, save_every, errors=_errors_json(errors)
     )
+    if law is not None:
+        options["law"] = law.to_json()
     return Batch(
         outcome=carry.outcome,
         t_event=carry.t_event,

@@ -1,0 +1,310 @@
+"""The ``adaptive`` law: certainty-equivalent LQR on a plant estimated from the motion.
+
+Why
+---
+A fixed gain vector k of (4.3) cannot serve every robot within +-20 % of section 7
+(docs/robustness.md): near the edge of a robot's null-controllable slab the law must
+keep the full voltage on *that robot's* unstable mode, and the gains that do so for the
+weak-motor robots settle the rocking of others too slowly.  Each robot's own LQR
+(designed on its true parameters) recovers all of them - so the controller learns the
+robot while it recovers it.
+
+The estimate
+------------
+The linear voltage plant x' = A_u x + B_u u (3.1) + (4.2), x = (alpha, beta, alpha',
+beta', phi'), has three unknown rows (the accelerations); in each only alpha, beta,
+phi' and u enter,
+
+    x'_r = theta_r . (alpha, beta, phi', u),        r = alpha', beta', phi',     (A1)
+
+twelve numbers in all.  Every control period T the controller knows the measured state
+m_j, m_{j+1} and the voltage u_j it applied in between (its own command after the
+drive's rule (4.5)), so
+
+    (m_{j+1, r} - m_{j, r}) / T = theta_r . ((m_j + m_{j+1}) / 2 on alpha, beta, phi'; u_j)  (A2)
+
+holds up to O(T^2) and the nonlinearity of (1.6): one row of a linear regression for
+each theta_r.  The prior of theta_r is Gaussian with the mean and covariance of (A1)'s
+entries over robots drawn from the nominal robot and its tolerances (with a floor of
+:data:`PRIOR_FLOOR` of each entry, so that the prior stays proper when few parameters
+are uncertain), the data error independent with standard deviation sigma_r
+(:data:`MODEL_ERROR`, plus the finite-difference noise of the velocity sensors when
+their noise is given: sqrt(2) std / T); so the posterior mean is
+
+    theta_r = (Lam_r + G / sigma_r^2)^-1 (Lam_r mu_r + b_r / sigma_r^2),        (A3)
+
+G the sum of the regressors' outer products, b_r of the regressors times the
+differenced velocities, Lam_r the prior precision.  Everything a real controller would
+need is what it measures and what it commanded; nothing of the true robot.
+
+The law
+-------
+V = k . m (4.3), saturated (4.5).  k starts as the ``robust`` gains (they stabilize the
+linearizations of all the robots within the tolerances, :mod:`~equilibrist.design.robust`)
+and at the scheduled times (:data:`UPDATE_TIMES`: 50 ms, then ever more rarely) becomes
+the LQR gain of the estimated plant with the nominal robot's Bryson weights
+(:func:`~equilibrist.design.lqr.bryson_weights`), computed by Kleinman's Newton
+iteration from the gains in use: each iterate solves a Lyapunov equation, whose positive
+definite solution certifies that the gains in use stabilize the estimated plant.  If
+they do not (or the estimate is singular) the gains stay as they are.  The estimator
+and the gain update live in the compiled core (:mod:`equilibrist.sim._kernel`); the
+engine runs the law itself and the Python loop runs the same compiled step
+(:class:`equilibrist.sim.adaptive.AdaptiveFeedback`).
+
+References
+----------
+D. L. Kleinman, "On an iterative technique for Riccati equation computations", IEEE
+Trans. Automatic Control 13 (1968) 114-115.  K. J. Astrom, B. Wittenmark, *Adaptive
+Control*, 2nd ed., Addison-Wesley 1995, ch. 3 and 5 (certainty-equivalence
+self-tuning regulators; recursive least squares with a prior).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import DesignError, ParameterError
+from ..model.linear import voltage_state_space
+from ..params import RobotParams
+
+__all__ = [
+    "MODEL_ERROR",
+    "PRIOR_FLOOR",
+    "PRIOR_ROBOTS",
+    "PRIOR_SEED",
+    "UPDATE_TIMES",
+    "AdaptiveLaw",
+    "adaptive_law",
+    "plant_from_theta",
+    "theta_of",
+]
+
+#: Times (s from the start of the law) of the gain updates.
+UPDATE_TIMES: tuple[float, ...] = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
+#: Standard deviation of the data error of (A2), rad/s^2: the finite-difference and
+#: linearization error of ideal sensors (docs/robustness.md gives the residuals).
+MODEL_ERROR: float = 0.01
+#: Robots drawn for the prior's mean and covariance, and their seed (not the seeds of
+#: the ``robust`` design's training robots, 20260, or of the figures, 1).
+PRIOR_ROBOTS: int = 4000
+PRIOR_SEED: int = 20261
+#: Floor of the prior standard deviation of every entry, relative to its nominal value.
+PRIOR_FLOOR: float = 1e-3
+#: Rows of the voltage plant that are estimated and the state columns that enter them.
+_ROWS = (2, 3, 4)
+_COLS = (0, 1, 4)
+
+
+def theta_of(A: ArrayLike, B: ArrayLike) -> NDArray[np.float64]:
+    """The twelve unknowns of (A1): for the rows alpha'', beta'', phi'' of A_u, B_u the
+    entries (alpha, beta, phi', u), shape (3, 4)."""
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(5)
+    return np.array([[A[r, 0], A[r, 1], A[r, 4], B[r]] for r in _ROWS])
+
+
+def plant_from_theta(theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(A, B) of the voltage plant with the rows (A1) given by ``theta`` (3, 4)."""
+    th = np.asarray(theta, dtype=float).reshape(3, 4)
+    A = np.zeros((5, 5))
+    A[0, 2] = A[1, 3] = 1.0
+    B = np.zeros((5, 1))
+    for j, r in enumerate(_ROWS):
+        A[r, 0], A[r, 1], A[r, 4], B[r, 0] = th[j]
+    return A, B
+
+
+def _finite(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    a = np.asarray(x, dtype=float)
+    if a.shape != shape or not np.all(np.isfinite(a)):
+        raise ParameterError(
+            f"`{name}` must be finite numbers of shape {shape}, got shape {a.shape}", field=name
+        )
+    return a
+
+
+@dataclass(frozen=True)
+class AdaptiveLaw:
+    """Everything the ``adaptive`` law needs (module docstring): made from the nominal
+    robot and its tolerances by :func:`adaptive_law`.
+
+    Attributes
+    ----------
+    initial_gains
+        k1..k5 until the first update (and whenever an update finds none).
+    prior_mean
+        mu_r of (A3), 3 rows of (alpha, beta, phi', u) coefficients.
+    prior_covariance
+        Its covariance, one 4x4 block per row.
+    model_error
+        sigma_r of (A3), one per row, rad/s^2.
+    updates
+        Times of the gain updates, s, ascending (at most 16).
+    q, r
+        The LQR weights: diagonal of Q and R.
+    rate
+        Control rate the law is made for, Hz (its period differences the velocities).
+    """
+
+    initial_gains: tuple[float, ...]
+    prior_mean: tuple[tuple[float, ...], ...]
+    prior_covariance: tuple[tuple[tuple[float, ...], ...], ...]
+    model_error: tuple[float, ...]
+    updates: tuple[float, ...]
+    q: tuple[float, ...]
+    r: float
+    rate: float
+
+    def __post_init__(self) -> None:
+        k = _finite(self.initial_gains, (5,), "initial_gains")
+        mu = _finite(self.prior_mean, (3, 4), "prior_mean")
+        cov = _finite(self.prior_covariance, (3, 4, 4), "prior_covariance")
+        sig = _finite(self.model_error, (3,), "model_error")
+        q = _finite(self.q, (5,), "q")
+        upd = np.asarray(self.updates, dtype=float)
+        for name, ok, allowed in (
+            ("prior_covariance", all(_positive_definite(c) for c in cov), "positive definite"),
+            ("model_error", bool(np.all(sig > 0)), "> 0 (rad/s^2)"),
+            ("q", bool(np.all(q > 0)), "> 0 (the diagonal of Q)"),
+            ("r", math.isfinite(self.r) and self.r > 0, "> 0"),
+            ("rate", math.isfinite(self.rate) and self.rate > 0, "> 0 (Hz)"),
+            (
+                "updates",
+                upd.ndim == 1
+                and 1 <= upd.size <= 16
+                and bool(np.all(np.isfinite(upd)) and np.all(upd > 0))
+                and bool(np.all(np.diff(upd) > 0)),
+                "1 to 16 ascending times > 0 (s)",
+            ),
+        ):
+            if not ok:
+                raise ParameterError(
+                    f"`{name}` must be {allowed}: {getattr(self, name)!r}", field=name
+                )
+        object.__setattr__(self, "initial_gains", tuple(float(v) for v in k))
+        object.__setattr__(self, "prior_mean", tuple(tuple(float(v) for v in row) for row in mu))
+        object.__setattr__(
+            self,
+            "prior_covariance",
+            tuple(tuple(tuple(float(v) for v in row) for row in c) for c in cov),
+        )
+        object.__setattr__(self, "model_error", tuple(float(v) for v in sig))
+        object.__setattr__(self, "updates", tuple(float(v) for v in upd))
+        object.__setattr__(self, "q", tuple(float(v) for v in q))
+        object.__setattr__(self, "r", float(self.r))
+        object.__setattr__(self, "rate", float(self.rate))
+
+    def update_samples(self) -> NDArray[np.int64]:
+        """The sample indices of the updates at :attr:`rate` (distinct, ascending)."""
+        s = np.maximum(1, np.round(np.asarray(self.updates) * self.rate)).astype(np.int64)
+        if np.any(np.diff(s) <= 0):
+            raise ParameterError(
+                f"`updates` {self.updates!r} fall on the same sample at {self.rate:g} Hz",
+                field="updates",
+            )
+        return s
+
+    def with_sensor_noise(self, velocity_std: ArrayLike) -> AdaptiveLaw:
+        """The law for velocity sensors (alpha', beta', phi') of these standard deviations:
+        each row's data error grows by the finite-difference noise sqrt(2) std / T."""
+        std = _finite(velocity_std, (3,), "velocity_std")
+        if np.any(std < 0):
+            raise ParameterError(f"`velocity_std` must be >= 0: {std.tolist()!r}")
+        sig = np.hypot(np.asarray(self.model_error), math.sqrt(2.0) * std * self.rate)
+        return _replace(self, model_error=tuple(float(v) for v in sig))
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _replace(law: AdaptiveLaw, **changes: Any) -> AdaptiveLaw:
+    from dataclasses import replace
+
+    return replace(law, **changes)
+
+
+def _positive_definite(c: NDArray[np.float64]) -> bool:
+    if not np.allclose(c, c.T, rtol=1e-12, atol=0.0):
+        return False
+    try:
+        np.linalg.cholesky(c)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def prior_moments(
+    nominal: RobotParams, tolerances: Any, *, n: int = PRIOR_ROBOTS, seed: int = PRIOR_SEED
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Mean (3, 4) and covariance blocks (3, 4, 4) of (A1)'s entries over ``n`` robots
+    drawn from the tolerances, each block's diagonal raised by (:data:`PRIOR_FLOOR` x
+    the nominal entry)^2."""
+    from ..tolerance import sample_robots
+
+    robots = sample_robots(nominal, tolerances, n, seed=seed)
+    T = np.array([theta_of(*voltage_state_space(r)) for r in robots])
+    mean = T.mean(axis=0)
+    floor = (PRIOR_FLOOR * np.abs(theta_of(*voltage_state_space(nominal)))) ** 2
+    cov = np.array([np.cov(T[:, j, :].T) + np.diag(floor[j]) for j in range(3)])
+    return mean, cov
+
+
+def adaptive_law(
+    nominal: RobotParams,
+    tolerances: Any,
+    *,
+    rate: float,
+    initial_gains: ArrayLike,
+    updates: tuple[float, ...] = UPDATE_TIMES,
+    model_error: float = MODEL_ERROR,
+) -> AdaptiveLaw:
+    """The adaptive law for ``nominal`` and its ``tolerances`` at ``rate`` Hz.
+
+    Parameters
+    ----------
+    nominal
+        The robot in the file (its Bryson weights are the LQR weights).
+    tolerances
+        Its tolerances (:class:`~equilibrist.tolerance.Tolerances`, not empty): the
+        prior of the estimate.
+    rate
+        Control rate, Hz.
+    initial_gains
+        The gains until the first update (the ``robust`` gains).
+    updates, model_error
+        :data:`UPDATE_TIMES`, :data:`MODEL_ERROR`.
+
+    Raises
+    ------
+    DesignError
+        For empty tolerances.
+
+    Examples
+    --------
+    >>> from equilibrist.design.robust import default_tolerances, robust_gains
+    >>> law = adaptive_law(RobotParams(), default_tolerances(), rate=1000.0,
+    ...                    initial_gains=robust_gains())
+    >>> law.update_samples().tolist()
+    [50, 100, 200, 500, 1000, 2000, 5000]
+    """
+    from ..design.lqr import bryson_weights
+
+    if not tolerances:
+        raise DesignError("the adaptive law needs tolerances: its prior is drawn from them")
+    mean, cov = prior_moments(nominal, tolerances)
+    Q, R = bryson_weights(nominal)
+    return AdaptiveLaw(
+        initial_gains=tuple(np.asarray(initial_gains, dtype=float)),
+        prior_mean=tuple(map(tuple, mean)),
+        prior_covariance=tuple(tuple(map(tuple, c)) for c in cov),
+        model_error=(float(model_error),) * 3,
+        updates=tuple(updates),
+        q=tuple(np.diag(Q)),
+        r=float(R),
+        rate=float(rate),
+    )
