@@ -55,7 +55,7 @@ from numpy.typing import NDArray
 
 from .errors import ParameterError, check_seed
 from .params import RobotParams
-from .registry import controller_names, design_gains, get_controller, make_controller
+from .registry import controller_names, design_gains, engine_law, get_controller, make_controller
 from .sim.options import Convergence, Sampling
 
 __all__ = [
@@ -195,6 +195,7 @@ class _Runner:
     gains: NDArray[np.float64] | None = None  # linear law on the engine
     make_loop: Callable[[], tuple[Any, Any]] | None = None  # (controller, measurement)
     mpc_timing: dict[str, float] | None = None
+    law: Any = None  # engine law with memory (gains: its starting gains)
 
     @property
     def engine(self) -> bool:
@@ -210,6 +211,7 @@ class _Runner:
             sampling=self.sampling,
             convergence=self.convergence,
             errors=self.errors,
+            law=self.law,
         )
 
     def _loop(self, states: NDArray, *, save_every: int | None = None):
@@ -328,12 +330,11 @@ def _runner(
 ) -> _Runner:
     linear = get_controller(name).linear
     if scenario == "ideal":
-        r = rate if linear else mpc_rate
+        r = rate if get_controller(name).engine else mpc_rate
         sampling = Sampling(dt=DT, rate=r)
-        if linear:
-            return _Runner(
-                params, name, sampling, engine_budget, gains=design_gains(name, params, rate=r)
-            )
+        if get_controller(name).engine:
+            gains, law = engine_law(name, params, rate=r)
+            return _Runner(params, name, sampling, engine_budget, gains=gains, law=law)
         return _Runner(
             params,
             name,
@@ -438,7 +439,7 @@ def estimate(
     for scenario in scenarios:
         for name in controllers:
             linear = get_controller(name).linear
-            engine = linear and scenario != "camera"
+            engine = get_controller(name).engine and scenario != "camera"
             b = engine_budget if engine else loop_budget
             scan = b.n_scan + (b.n_scan if b.n_scan_log is None else b.n_scan_log)
             runs = 2 * scan + 2 * (60 if b.bisect_steps is None else b.bisect_steps)
@@ -446,7 +447,7 @@ def estimate(
             if engine:
                 seconds += runs * b.duration / DT / (ENGINE_STEPS_PER_CORE * _cores())
             else:
-                r = (rate if linear else mpc_rate) if scenario == "ideal" else 100.0
+                r = (rate if engine else mpc_rate) if scenario == "ideal" else 100.0
                 kind = "linear" if linear else "mpc"
                 seconds += runs * b.duration * r * LOOP_SECONDS_PER_SAMPLE[kind]
             memory = max(memory, 200 * b.n_box)
@@ -660,6 +661,16 @@ def compare(
 
     controllers = _names("controllers", controllers, controller_names())
     scenarios = _names("scenarios", scenarios, SCENARIOS)
+    for name in controllers:
+        slow = [sc for sc in scenarios if sc != "ideal"]
+        if get_controller(name).law is not None and slow:
+            raise ParameterError(
+                f"`controllers` {name!r} needs fast control (it differences the measured "
+                f"velocities every sample); the {' and '.join(slow)} scenario runs at 100 Hz: "
+                "compare it in the ideal scenario only",
+                field="controllers",
+                value=name,
+            )
     rate = check_rate("rate", rate)
     mpc_rate = check_rate("mpc_rate", mpc_rate)
     for name, b in (("engine_budget", engine_budget), ("loop_budget", loop_budget)):
@@ -745,7 +756,7 @@ def compare(
             if on_row is not None:
                 on_row(row)
     robustness = None
-    linear = [n for n in controllers if get_controller(n).linear]
+    linear = [n for n in controllers if get_controller(n).engine]
     if tolerances is not None and linear:
         from pathlib import Path
 

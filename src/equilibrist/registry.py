@@ -4,7 +4,10 @@ Every command and the Python API look controllers up here, so a name means the s
 everywhere (``lqr`` is always the continuous design, ``dlqr`` always the sampled one).
 A controller is either *linear* - static gains k of the law (4.3) with the saturation
 (4.5), which the batched engine evaluates itself - or a *runtime* controller with its
-own state (MPC), which runs in :func:`~equilibrist.sim.simulate_loop`.  A linear law
+own state (MPC), which runs in :func:`~equilibrist.sim.simulate_loop`, or an
+*engine law* with memory that the engine evaluates itself at the control samples (the
+``self-tuning`` law, :mod:`~equilibrist.design.selftuning`; in the Python loop it runs the
+same compiled step).  A linear law
 seen through sensors that do not give the whole reduced state runs there too, on the
 estimate of a steady-state Kalman observer (:func:`make_controller`).
 
@@ -15,7 +18,7 @@ Examples
 >>> from equilibrist import RobotParams
 >>> controller_names()  # doctest: +NORMALIZE_WHITESPACE
 ('paper-slow', 'paper-fast', 'lqr', 'dlqr', 'saturation-aware', 'robust',
- 'robust-integral', 'mpc')
+ 'robust-integral', 'mpc', 'self-tuning')
 >>> k = design_gains("paper-slow", RobotParams())
 >>> round(float(k[0]), 3)
 -64.058
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,6 +43,8 @@ __all__ = [
     "controller_names",
     "describe_controllers",
     "design_gains",
+    "design_law",
+    "engine_law",
     "get_controller",
     "make_controller",
     "register_controller",
@@ -64,6 +70,9 @@ class ControllerSpec:
         for a linear law.
     needs_rate
         Whether the design needs the control rate (a sampled design).
+    law
+        ``law(params, rate) -> SelfTuningLaw`` for an engine law with memory
+        (:class:`~equilibrist.design.selftuning.SelfTuningLaw`); None otherwise.
     """
 
     name: str
@@ -71,11 +80,17 @@ class ControllerSpec:
     gains: Callable[[RobotParams, float | None], NDArray[np.float64]] | None = None
     runtime: Callable[..., object] | None = None
     needs_rate: bool = False
+    law: Callable[[RobotParams, float | None], Any] | None = None
 
     @property
     def linear(self) -> bool:
         """Static gains the batched engine can evaluate itself."""
         return self.gains is not None
+
+    @property
+    def engine(self) -> bool:
+        """The batched engine evaluates it itself: a linear law or an engine law."""
+        return self.gains is not None or self.law is not None
 
 
 def _paper_slow(params: RobotParams, rate: float | None) -> NDArray[np.float64]:
@@ -131,6 +146,12 @@ def _robust_integral(params: RobotParams, **options: object) -> object:
     )
 
 
+def _self_tuning(params: RobotParams, rate: float | None) -> object:
+    from .design.selftuning import cached_law
+
+    return cached_law(params, rate)
+
+
 def _mpc(params: RobotParams, **options: object) -> object:
     from .sim.mpc import MPCController
 
@@ -178,19 +199,32 @@ CONTROLLERS: dict[str, ControllerSpec] = {
             runtime=_mpc,
             needs_rate=True,
         ),
+        ControllerSpec(
+            "self-tuning",
+            "LQR of the plant estimated from the measured motion, re-designed as it learns "
+            "(robots within the tolerances; docs/robustness.md)",
+            needs_rate=True,
+            law=_self_tuning,
+        ),
     )
 }
 
 
-def controller_names(*, linear_only: bool = False) -> tuple[str, ...]:
-    """Registered names in table order (only the linear laws with ``linear_only``)."""
-    return tuple(n for n, s in CONTROLLERS.items() if s.linear or not linear_only)
+def controller_names(*, linear_only: bool = False, engine_only: bool = False) -> tuple[str, ...]:
+    """Registered names in table order (only the linear laws with ``linear_only``, only
+    those the engine evaluates itself - linear and engine laws - with ``engine_only``)."""
+    return tuple(
+        n
+        for n, s in CONTROLLERS.items()
+        if (s.linear or not linear_only) and (s.engine or not engine_only)
+    )
 
 
-def describe_controllers(*, linear_only: bool = False) -> str:
+def describe_controllers(*, linear_only: bool = False, engine_only: bool = False) -> str:
     """``name: description`` for every registered controller, one per line."""
     return "\n".join(
-        f"{n}: {CONTROLLERS[n].description}" for n in controller_names(linear_only=linear_only)
+        f"{n}: {CONTROLLERS[n].description}"
+        for n in controller_names(linear_only=linear_only, engine_only=engine_only)
     )
 
 
@@ -225,9 +259,9 @@ def register_controller(spec: ControllerSpec) -> None:
         raise ParameterError(
             f"a controller named {spec.name!r} is registered already", field="name", value=spec.name
         )
-    if (spec.gains is None) == (spec.runtime is None):
+    if sum(f is not None for f in (spec.gains, spec.runtime, spec.law)) != 1:
         raise ParameterError(
-            f"controller {spec.name!r} must have exactly one of `gains` and `runtime`",
+            f"controller {spec.name!r} must have exactly one of `gains`, `runtime` and `law`",
             field="spec",
         )
     CONTROLLERS[spec.name] = spec
@@ -247,13 +281,74 @@ def design_gains(
     """
     spec = get_controller(name, option=option)
     if spec.gains is None:
+        where = (
+            "it adapts its gains while it runs"
+            if spec.law is not None
+            else "it runs in the Python loop"
+        )
         raise ParameterError(
-            f"`{option}` {name!r} has no static gains (it runs in the Python loop); "
+            f"`{option}` {name!r} has no static gains ({where}); "
             f"linear laws: {', '.join(controller_names(linear_only=True))}",
             field=option,
             value=name,
         )
     return np.asarray(spec.gains(params, rate), dtype=float)
+
+
+def design_law(
+    name: str, params: RobotParams, *, rate: float | None = None, option: str = "controller"
+) -> Any:
+    """The :class:`~equilibrist.design.selftuning.SelfTuningLaw` of the engine law ``name``.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown name or a controller that is not an engine law.
+    DesignError
+        If the law cannot be made for this robot or rate.
+    """
+    spec = get_controller(name, option=option)
+    if spec.law is None:
+        raise ParameterError(
+            f"`{option}` {name!r} is not an engine law with memory", field=option, value=name
+        )
+    return spec.law(params, rate)
+
+
+def engine_law(
+    name: str, params: RobotParams, *, rate: float | None = None, option: str = "controller"
+) -> tuple[NDArray[np.float64], Any]:
+    """(gains, law) for :func:`~equilibrist.sim.simulate` (``gains=``, ``law=``): a
+    linear law's gains and None, or an engine law's starting gains and the law.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown name or a runtime controller (it runs in the Python loop).
+    DesignError
+        If the design fails for this robot or rate.
+
+    Examples
+    --------
+    >>> k, law = engine_law("lqr", RobotParams())
+    >>> law is None
+    True
+    >>> k, law = engine_law("self-tuning", RobotParams(), rate=1000.0)
+    >>> bool(np.array_equal(k, law.initial_gains))
+    True
+    """
+    spec = get_controller(name, option=option)
+    if spec.law is not None:
+        law = spec.law(params, rate)
+        return np.asarray(law.initial_gains, dtype=float), law
+    if spec.gains is None:
+        raise ParameterError(
+            f"`{option}` {name!r} runs in the Python loop, not on the engine; engine laws: "
+            f"{', '.join(controller_names(engine_only=True))}",
+            field=option,
+            value=name,
+        )
+    return np.asarray(spec.gains(params, rate), dtype=float), None
 
 
 def make_controller(
@@ -285,6 +380,15 @@ def make_controller(
     measured = {"outputs": outputs, "measurement_std": measurement_std}
     if spec.runtime is not None:
         return spec.runtime(params, **sampled, **measured)
+    if spec.law is not None:
+        from .sim.selftuning import SelfTuningFeedback
+
+        law = spec.law(params, rate)
+        if measurement_std is not None and outputs == REDUCED_STATE_NAMES:
+            law = law.with_sensor_noise(np.asarray(measurement_std, dtype=float)[2:5])
+        return SelfTuningFeedback(
+            law, u0=params.u0, delay=delay, quantization=quantization, outputs=outputs
+        )
     k = design_gains(name, params, rate=rate, option=option)
     if outputs == REDUCED_STATE_NAMES:
         return StateFeedback(k)

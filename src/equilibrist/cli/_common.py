@@ -19,6 +19,7 @@ import os
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,7 +27,13 @@ from numpy.typing import NDArray
 from ..errors import OutputError, ParameterError
 from ..fileio import Content, make_folder, remove_folders, write_files
 from ..params import RobotParams
-from ..registry import controller_names, describe_controllers, design_gains, get_controller
+from ..registry import (
+    controller_names,
+    describe_controllers,
+    design_gains,
+    engine_law,
+    get_controller,
+)
 from ..tolerance import Tolerances, load_robot
 
 __all__ = [
@@ -35,6 +42,7 @@ __all__ = [
     "UsageError",
     "add_controller_option",
     "controller_gains",
+    "controller_law",
     "float_list",
     "name_list",
     "robot",
@@ -184,11 +192,18 @@ def robot_and_tolerances(args: argparse.Namespace) -> tuple[RobotParams, Toleran
 
 
 def add_controller_option(
-    parser: argparse.ArgumentParser, *, default: str = "paper-slow", linear_only: bool = True
+    parser: argparse.ArgumentParser,
+    *,
+    default: str = "paper-slow",
+    linear_only: bool = True,
+    engine_only: bool = False,
 ) -> None:
-    """``--controller NAME`` (registered names) and ``--gains K1,...,K5``."""
-    names = controller_names(linear_only=linear_only)
-    listing = "; ".join(describe_controllers(linear_only=linear_only).splitlines())
+    """``--controller NAME`` (registered names) and ``--gains K1,...,K5``.
+
+    ``engine_only``: the laws the engine evaluates itself (linear and engine laws)."""
+    sel = {"linear_only": linear_only and not engine_only, "engine_only": engine_only}
+    names = controller_names(**sel)
+    listing = "; ".join(describe_controllers(**sel).splitlines())
     parser.add_argument(
         "--controller",
         default=default,
@@ -203,6 +218,27 @@ def add_controller_option(
         help="five gains of (4.3) instead of --controller, e.g. --gains=-64,4.5,-14.4,0.53,-0.95",
     )
     parser.set_defaults(_controller_names=names)
+
+
+def controller_law(
+    args: argparse.Namespace, params: RobotParams, *, rate: float | None
+) -> tuple[str, NDArray[np.float64], Any]:
+    """(label, gains, law) of ``--controller``/``--gains`` for the engine: a linear law's
+    gains and None, or an engine law's starting gains and its law
+    (:func:`equilibrist.registry.engine_law`)."""
+    if args.gains is not None:
+        label, gains = controller_gains(args, params, rate=rate)
+        return label, gains, None
+    spec = get_controller(args.controller, option="--controller")
+    if not spec.engine:
+        raise ParameterError(
+            f"`--controller` {args.controller!r} runs in the Python loop and is not offered "
+            f"here; engine laws: {', '.join(controller_names(engine_only=True))}",
+            field="--controller",
+            value=args.controller,
+        )
+    gains, law = engine_law(args.controller, params, rate=rate, option="--controller")
+    return args.controller, gains, law
 
 
 def controller_gains(

@@ -30,7 +30,7 @@ from ._common import (
     Outputs,
     add_controller_option,
     announce_compile,
-    controller_gains,
+    controller_law,
     count,
     name_list,
     note,
@@ -184,7 +184,7 @@ def register(
     sub = region.add_subparsers(dest="region_command", required=True, parser_class=type(region))
 
     p = sub.add_parser("slice", parents=[common_parent, sim], help="2-D grid of outcomes")
-    add_controller_option(p)
+    add_controller_option(p, engine_only=True)
     axis_help = (
         "grid axis: coordinate NAME (" + ", ".join(COORDINATES) + ") from LO to HI in N "
         "points (rad, rad/s; |alpha| < pi/2)"
@@ -213,7 +213,7 @@ def register(
     p.set_defaults(region_func=_cmd_slice)
 
     p = sub.add_parser("bisect", parents=[common_parent, sim], help="largest recoverable scale")
-    add_controller_option(p)
+    add_controller_option(p, engine_only=True)
     p.add_argument(
         "--direction",
         type=_direction,
@@ -236,7 +236,7 @@ def register(
     p.set_defaults(region_func=_cmd_bisect)
 
     p = sub.add_parser("montecarlo", parents=[common_parent, sim], help="recoverable fraction")
-    add_controller_option(p)
+    add_controller_option(p, engine_only=True)
     p.add_argument(
         "--box",
         type=_box,
@@ -268,10 +268,10 @@ def register(
     )
     p.add_argument(
         "--controllers",
-        type=name_list(controller_names(linear_only=True), "controllers"),
+        type=name_list(controller_names(engine_only=True), "controllers"),
         default=["paper-slow", "paper-fast"],
         metavar="NAME,...",
-        help="comma-separated registered linear controllers (default paper-slow,paper-fast); "
+        help="comma-separated registered engine laws (default paper-slow,paper-fast); "
         "replaces --controller/--gains",
     )
     p.set_defaults(region_func=_cmd_table)
@@ -312,7 +312,7 @@ def _config(args: argparse.Namespace, params: RobotParams, controller: str | Non
     given = args
     if controller is not None:
         args = argparse.Namespace(**{**vars(args), "controller": controller, "gains": None})
-    label, gains = controller_gains(args, params, rate=sampling.rate)
+    label, gains, law = controller_law(args, params, rate=sampling.rate)
     check_step_once(params, gains, sampling)
     if duration is None:
         conv = Convergence()
@@ -339,6 +339,7 @@ def _config(args: argparse.Namespace, params: RobotParams, controller: str | Non
         duration=duration,
         sampling=sampling,
         limits=limits,
+        law=law,
     )
 
 

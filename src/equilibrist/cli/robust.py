@@ -61,10 +61,11 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     add_run_options(p, duration=40.0, rate=1000.0)
     p.add_argument(
         "--controllers",
-        type=name_list(controller_names(linear_only=True), "linear controllers"),
+        type=name_list(controller_names(engine_only=True), "engine laws"),
         default=list(DEFAULT_CONTROLLERS),
         metavar="NAME,...",
-        help=f"comma-separated registered linear laws (default {','.join(DEFAULT_CONTROLLERS)})",
+        help="comma-separated registered laws the engine runs (linear and self-tuning; "
+        f"default {','.join(DEFAULT_CONTROLLERS)})",
     )
     p.add_argument(
         "--tolerance",

@@ -26,7 +26,14 @@ from ..errors import CoarseStepWarning, ParameterError
 from ..errors import require as _require
 from ..params import RobotParams
 from ..registry import get_controller
-from ._common import Outputs, add_controller_option, announce_compile, controller_gains, robot
+from ._common import (
+    Outputs,
+    add_controller_option,
+    announce_compile,
+    controller_gains,
+    controller_law,
+    robot,
+)
 
 if TYPE_CHECKING:
     from ..sim.controllers import Controller, Reference
@@ -378,13 +385,14 @@ def run(args: argparse.Namespace) -> int:
     plan = plan_run(args.duration, sampling, save_every=save_every, spelling=SPELLING)
     duration = plan.n_steps * sampling.dt
     runtime = (
-        args.gains is None and not get_controller(args.controller, option="--controller").linear
+        args.gains is None and not get_controller(args.controller, option="--controller").engine
     )
     loop = runtime or _uses_loop(args) or schedule is not None or log_name is not None
+    law = None
     if loop:
         controller, measurement = loop_setup(args, params, sampling, schedule=schedule)
     else:
-        _, gains = controller_gains(args, params, rate=sampling.rate)
+        _, gains, law = controller_law(args, params, rate=sampling.rate)
     check_step_once(params, None if loop else gains, sampling)
     names = _OUTPUT_NAMES if not args.no_plot else _OUTPUT_NAMES[:-1]
     out = Outputs(args.out, (*names, *([log_name] if log_name else [])))
@@ -418,6 +426,7 @@ def run(args: argparse.Namespace) -> int:
                 sampling=sampling,
                 limits=limits,
                 save_every=save_every,
+                law=law,
             )
     name = Outcome(int(batch.outcome[0])).name.lower()
     print(f"outcome: {name} at t = {batch.t_event[0]:.3f} s")

@@ -44,6 +44,7 @@ __all__ = [
     "cache_dir",
     "cached_design",
     "default_tolerances",
+    "design_tolerances",
     "regime",
     "robust_gains",
     "store_design",
@@ -103,6 +104,26 @@ def default_tolerances():
     from ..tolerance import uniform_tolerances
 
     return uniform_tolerances(DEFAULT_TOLERANCE, ROBUST_PARAMETERS)
+
+
+def design_tolerances(params: RobotParams):
+    """The tolerances the ``robust`` design of ``params`` was made for: those of
+    :func:`default_tolerances` for the section 7 robot, else the stored design's table.
+
+    Raises
+    ------
+    DesignError
+        If ``params`` is not the section 7 robot and no design is stored for it.
+    """
+    from ..tolerance import Tolerances
+
+    if params == RobotParams():
+        return default_tolerances()
+    stored = cached_design(params, "fast")
+    if stored is None or not isinstance(stored.get("tolerances"), Mapping):
+        robust_gains(params, None)  # raises with the command that makes a design
+        raise DesignError("the stored `robust` design names no tolerances: run robust-design again")
+    return Tolerances.from_mapping(stored["tolerances"], source="stored robust design")
 
 
 def regime(rate: float | None) -> str:

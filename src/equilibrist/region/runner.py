@@ -82,6 +82,9 @@ class RunConfig:
         Simulation horizon, s.
     sampling, limits, convergence, errors
         The option groups of :func:`equilibrist.sim.simulate`.
+    law
+        An engine law with memory (:class:`~equilibrist.design.selftuning.SelfTuningLaw`,
+        ``gains`` its starting gains; :func:`equilibrist.registry.engine_law`), or None.
     """
 
     params: RobotParams
@@ -91,10 +94,11 @@ class RunConfig:
     limits: Limits = field(default_factory=Limits)
     convergence: Convergence = field(default_factory=Convergence)
     errors: MeasurementErrors | None = None
+    law: Any = None
 
     def simulate_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`equilibrist.sim.simulate` (all but the states)."""
-        return dict(
+        kw = dict(
             gains=np.asarray(self.gains, dtype=float),
             duration=self.duration,
             sampling=self.sampling,
@@ -102,10 +106,15 @@ class RunConfig:
             convergence=self.convergence,
             errors=self.errors,
         )
+        if self.law is not None:
+            kw["law"] = self.law
+        return kw
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["gains"] = [float(g) for g in self.gains]
+        if self.law is None:
+            del d["law"]  # runs without a law keep the fingerprints they had
         return d
 
     @property

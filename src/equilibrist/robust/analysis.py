@@ -46,7 +46,7 @@ from ..errors import ParameterError, check_seed
 from ..params import PARAM_FIELDS, RobotParams
 from ..region.runner import MAX_STATES, ProgressBar, RowInputs, RunConfig, evaluate
 from ..region.theory import reduced
-from ..registry import controller_names, design_gains, get_controller
+from ..registry import controller_names, engine_law, get_controller
 from ..sim.options import Convergence, Limits, Sampling, plan_run
 from ..sim.results import Outcome
 from ..tolerance import Tolerances, deviations, sample_robots, uniform_tolerances
@@ -259,29 +259,51 @@ MARGINS_NEED_CONTROL = (
 )
 
 
-def _margins(nominal, robots, gains, n_margins) -> dict[str, Any]:
-    """Margins of the nominal loop and their spread; the stable share needs only numpy."""
+#: What the margins of an engine law with memory are of.
+MARGINS_OF_LAW = (
+    "margins of the law once its estimate has converged: each robot's own LQR with the "
+    "law's weights (the adaptation itself is not a linear loop)"
+)
+
+
+def _law_gains(law: Any, robot: RobotParams) -> NDArray[np.float64]:
+    """The gains the self-tuning law converges to on ``robot``: its LQR with the law's weights."""
+    from ..design.lqr import lqr
+
+    return lqr(robot, Q=np.diag(law.q), R=law.r).gains
+
+
+def _margins(nominal, robots, gains, n_margins, law=None) -> dict[str, Any]:
+    """Margins of the nominal loop and their spread; the stable share needs only numpy.
+
+    With an engine law the gains are those it converges to on each robot
+    (:data:`MARGINS_OF_LAW`)."""
     from ..model.linear import voltage_state_space
 
     sub = robots[:n_margins]
-    k = np.asarray(gains, dtype=float)
+
+    def gains_of(r: RobotParams) -> NDArray[np.float64]:
+        return np.asarray(gains, dtype=float) if law is None else _law_gains(law, r)
+
+    ks = [gains_of(r) for r in sub]
     stable = np.zeros(len(sub), dtype=bool)
     for i, r in enumerate(sub):
         A, B = voltage_state_space(r)
-        stable[i] = np.linalg.eigvals(A + B @ k[None, :]).real.max() < 0
+        stable[i] = np.linalg.eigvals(A + B @ ks[i][None, :]).real.max() < 0
     spread: dict[str, Any] = {
         "n": len(sub),
         "stable_fraction": float(stable.mean()) if len(sub) else None,
     }
+    note = {} if law is None else {"of": MARGINS_OF_LAW}
     try:
         import control  # noqa: F401
     except ImportError:
-        return {"nominal": None, "spread": spread, "note": MARGINS_NEED_CONTROL}
-    nom = input_margins(nominal, gains).to_json()
-    ms = [input_margins(r, gains) for r in sub]
+        return {"nominal": None, "spread": spread, "note": MARGINS_NEED_CONTROL, **note}
+    nom = input_margins(nominal, gains_of(nominal)).to_json()
+    ms = [input_margins(r, k) for r, k in zip(sub, ks, strict=True)]
     for name in ("gain_low", "gain_high", "phase_margin", "delay_margin"):
         spread[name] = _quantiles(np.array([getattr(m, name) for m in ms], dtype=float))
-    return {"nominal": nom, "spread": spread}
+    return {"nominal": nom, "spread": spread, **note}
 
 
 def _summary(labels: NDArray, rec: NDArray, confidence: float) -> dict[str, Any]:
@@ -545,10 +567,10 @@ def robust_analysis(
             f"`controllers` must be distinct registered names: {names!r}", field="controllers"
         )
     for name in names:
-        if not get_controller(name, option="controllers").linear:
+        if not get_controller(name, option="controllers").engine:
             raise ParameterError(
                 f"`controllers` {name!r} runs in the Python loop; the robust analysis runs "
-                f"linear laws on the engine: {', '.join(controller_names(linear_only=True))}",
+                f"the laws of the engine: {', '.join(controller_names(engine_only=True))}",
                 field="controllers",
                 value=name,
             )
@@ -566,9 +588,11 @@ def robust_analysis(
             raise ParameterError(f"`{name}` must be {allowed}: {v!r}", field=name, value=v)
     for p in sweep:
         uniform_tolerances(p, tolerances.names).check(nominal)
-    gains = {
-        n: design_gains(n, nominal, rate=mc.sampling.rate, option="controllers") for n in names
+    designs = {
+        n: engine_law(n, nominal, rate=mc.sampling.rate, option="controllers") for n in names
     }
+    gains = {n: d[0] for n, d in designs.items()}
+    laws = {n: d[1] for n, d in designs.items()}
 
     robots = sample_robots(nominal, tolerances, mc.n, seed=mc.seed)
     states, bias, prop = _draws(mc, mc.n)
@@ -612,6 +636,7 @@ def robust_analysis(
                 limits=mc.limits,
                 convergence=mc.convergence,
                 errors=mc.errors,
+                law=laws[name],
             )
             bar.describe(f"{name}: {mc.n} robots")
             labels = evaluate(cfg, states, rows=rows_in, **opts)
@@ -620,6 +645,7 @@ def robust_analysis(
             row: dict[str, Any] = {
                 "controller": name,
                 "gains": [float(g) for g in gains[name]],
+                "self_tuning": laws[name] is not None,
                 **_summary(labels, rec, confidence),
                 "by_slab_position": _by_edge(labels, position),
             }
@@ -631,7 +657,7 @@ def robust_analysis(
                 row["sensitivity"] = js
             else:
                 row["sensitivity"] = None
-            row["margins"] = _margins(nominal, robots, gains[name], n_margins)
+            row["margins"] = _margins(nominal, robots, gains[name], n_margins, laws[name])
             points = []
             for p, rows_p, st, rec_p in sweep_sets:
                 bar.describe(f"{name}: +-{p:.0%}")

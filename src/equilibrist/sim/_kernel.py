@@ -554,9 +554,9 @@ def events_batch(P, X, U, fopt, OUT):
         )
 
 
-# ---------------------------------------------------------------- the adaptive law
+# ---------------------------------------------------------------- the self-tuning law
 # A law with memory, evaluated at the control samples of the RK4 path only
-# (:mod:`equilibrist.design.adaptive` derives it; :mod:`equilibrist.sim.adaptive` builds
+# (:mod:`equilibrist.design.selftuning` derives it; :mod:`equilibrist.sim.selftuning` builds
 # the vectors below and runs the same step in the Python loop).  At every sample the
 # measured reduced state m and the voltage u applied over the last period give one row
 # of a least-squares problem for the accelerations of the linear plant (3.1) + (4.2):
@@ -567,9 +567,9 @@ def events_batch(P, X, U, fopt, OUT):
 # gains in use, each iterate certified stabilizing by a positive definite Lyapunov
 # solution).  Law vector (shared by the trajectories of a call):
 AL_NUPD = 0  # number of scheduled updates
-AL_UPD = 1  # their sample indices, ascending (ADAPTIVE_MAX_UPDATES slots)
-ADAPTIVE_MAX_UPDATES = 16
-AL_LAM = AL_UPD + ADAPTIVE_MAX_UPDATES  # prior precision, 3 row blocks of 4x4, row-major
+AL_UPD = 1  # their sample indices, ascending (ST_MAX_UPDATES slots)
+ST_MAX_UPDATES = 16
+AL_LAM = AL_UPD + ST_MAX_UPDATES  # prior precision, 3 row blocks of 4x4, row-major
 AL_LMU = AL_LAM + 48  # prior precision times prior mean, 3 x 4
 AL_W = AL_LMU + 12  # 1 / sigma^2 of each row's data
 AL_Q = AL_W + 3  # diagonal of the LQR state weight
@@ -592,7 +592,7 @@ KLEINMAN_TOL = 1e-11
 def small_solve(M, rhs):
     """x with M x = rhs (Gaussian elimination, partial pivoting) and whether it worked.
 
-    For the 4x4 normal equations and the 25x25 Lyapunov systems of the adaptive law:
+    For the 4x4 normal equations and the 25x25 Lyapunov systems of the self-tuning law:
     no LAPACK call (no exception inside a worker, the same rounding on every machine).
     ``M`` and ``rhs`` are overwritten.
     """
@@ -828,7 +828,7 @@ def care_sign(A, b, qdiag, R):
 
 
 @njit(**_JIT)
-def adaptive_update(lp, s, k_start):
+def selftuning_update(lp, s, k_start):
     """The scheduled update: the posterior-mean plant, then its LQR gains.
 
     Kleinman's iteration starts from the starting gains ``k_start`` (the ``robust``
@@ -872,8 +872,8 @@ def adaptive_update(lp, s, k_start):
 
 
 @njit(**_JIT)
-def adaptive_step(lp, s, ns, m0, m1, m2, m3, m4, u_prev, k_start):
-    """One control sample of the adaptive law for one trajectory: the commanded
+def selftuning_step(lp, s, ns, m0, m1, m2, m3, m4, u_prev, k_start):
+    """One control sample of the self-tuning law for one trajectory: the commanded
     voltage k . m (before the voltage rule), with the law state ``s`` updated.
 
     ``ns`` is the sample index (0 starts the law: the gains ``k_start``, no data),
@@ -902,7 +902,7 @@ def adaptive_step(lp, s, ns, m0, m1, m2, m3, m4, u_prev, k_start):
                 s[AS_BV + 4 * j + p] += acc[j] * r[p]
     nxt = int(s[AS_NEXT])
     if nxt < int(lp[AL_NUPD]) and ns >= lp[AL_UPD + nxt]:
-        adaptive_update(lp, s, k_start)
+        selftuning_update(lp, s, k_start)
         s[AS_NEXT] = nxt + 1.0
     s[AS_PREV + 0] = m0
     s[AS_PREV + 1] = m1
@@ -910,31 +910,27 @@ def adaptive_step(lp, s, ns, m0, m1, m2, m3, m4, u_prev, k_start):
     s[AS_PREV + 3] = m3
     s[AS_PREV + 4] = m4
     return (
-        s[AS_K + 0] * m0
-        + s[AS_K + 1] * m1
-        + s[AS_K + 2] * m2
-        + s[AS_K + 3] * m3
-        + s[AS_K + 4] * m4
+        s[AS_K + 0] * m0 + s[AS_K + 1] * m1 + s[AS_K + 2] * m2 + s[AS_K + 3] * m3 + s[AS_K + 4] * m4
     )
 
 
 @njit(**_JIT)
-def adaptive_batch(lp, LS, K, Y, u_prev, ns, OUT):
-    """:func:`adaptive_step` for trajectories in a batch (the Python loop's controller):
+def selftuning_batch(lp, LS, K, Y, u_prev, ns, OUT):
+    """:func:`selftuning_step` for trajectories in a batch (the Python loop's controller):
     measured states ``Y`` (n, 5), applied voltages ``u_prev`` (n,), start gains ``K``
     (n, 5); commanded voltages into ``OUT``."""
     for i in range(Y.shape[0]):
-        OUT[i] = adaptive_step(
+        OUT[i] = selftuning_step(
             lp, LS[i], ns, Y[i, 0], Y[i, 1], Y[i, 2], Y[i, 3], Y[i, 4], u_prev[i], K[i]
         )
 
 
 @njit(**_JIT)
-def _adaptive_voltage(L, l, i, ns, lp, ls, K, bias, scale, quant):
-    """The adaptive law at a control sample of lane ``l`` (trajectory ``i``), through
+def _selftuning_voltage(L, l, i, ns, lp, ls, K, bias, scale, quant):
+    """The self-tuning law at a control sample of lane ``l`` (trajectory ``i``), through
     :func:`limit`; the measurement errors of section 6 act on the state as
     x_m = bias + scale x (the linear law folds them into its gains instead)."""
-    v = adaptive_step(
+    v = selftuning_step(
         lp,
         ls[i],
         ns,
@@ -1318,7 +1314,7 @@ def _worker(
     nbuf = delay + 1
     cont = mode == MODE_CONTINUOUS
     sampled = mode == MODE_SAMPLED
-    adaptive = lp.shape[0] > 0  # the adaptive law instead of (4.3) at the samples
+    tuning = lp.shape[0] > 0  # the self-tuning law instead of (4.3) at the samples
     can_pause = pause_at <= n_end
     check_floor = math.isfinite(half_len)  # an infinite board never ends
     h2 = 0.5 * dt
@@ -1354,8 +1350,8 @@ def _worker(
                 if i >= 0 and J[J_CTRL, l] == 0:
                     J[J_CTRL, l] = ctrl_every
                     ns = J[J_NSAMP, l]
-                    if adaptive:
-                        v = _adaptive_voltage(L, l, i, ns, lp, ls, K, bias, scale, quant)
+                    if tuning:
+                        v = _selftuning_voltage(L, l, i, ns, lp, ls, K, bias, scale, quant)
                     else:
                         v = _lane_voltage(
                             L,
@@ -1546,7 +1542,7 @@ def run_serial(
     )
 
 
-#: The law vector and state of a call without the adaptive law (empty: the law (4.3)).
+#: The law vector and state of a call without the self-tuning law (empty: the law (4.3)).
 _NO_LAW = np.zeros(0)
 _NO_LAW_STATE = np.zeros((1, N_AS))
 
@@ -1596,8 +1592,8 @@ def run(
     ``rec[i, j, :] = (t, x[6], u, N_b, T_b, N_f, T_f)`` at steps that are multiples of
     ``iopt[I_SAVE_EVERY]`` (if > 0), ``ubuf`` (N, delay + 1) the delayed voltages of
     the sampled law.  ``lp`` (:data:`N_AL`,) and ``ls`` (N, :data:`N_AS`) are the
-    adaptive law's vector and per-trajectory state (None: the law (4.3) with ``K``);
-    with them the samples run :func:`adaptive_step`, ``K`` giving its starting gains.
+    self-tuning law's vector and per-trajectory state (None: the law (4.3) with ``K``);
+    with them the samples run :func:`selftuning_step`, ``K`` giving its starting gains.
     Trajectory idx[j] is advanced by worker j mod (number of
     threads); results do not depend on that.  ``work``, the caller's estimate of the
     trajectory-steps of the call, keeps a small call on the calling thread

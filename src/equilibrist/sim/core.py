@@ -207,7 +207,7 @@ def advance(
     ubuf
         Delay buffer (N, delay + 1) of the sampled law.
     law, law_state
-        The adaptive law's vector and its state (N, ``N_AS``) (:mod:`.adaptive`;
+        The self-tuning law's vector and its state (N, ``N_AS``) (:mod:`.selftuning`;
         :data:`SAMPLED` mode and RK4 steps only), ``gains`` its starting gains; None:
         the law (4.3).
     """
@@ -248,7 +248,7 @@ def advance(
     span = min(n_end, iopt[kn.I_PAUSE_AT]) - int(carry.step[idx].min())
     if law is not None and (sampling.adaptive or mode != SAMPLED or law_state is None):
         raise ParameterError(
-            "the adaptive law runs at the control samples of the RK4 step: it needs a "
+            "the self-tuning law runs at the control samples of the RK4 step: it needs a "
             "control rate, method 'rk4' and its state"
         )
     if sampling.adaptive:

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..analysis.camera import MeasurementErrors
-from ..design.adaptive import AdaptiveLaw
+from ..design.selftuning import SelfTuningLaw
 from ..errors import ParameterError
 from ..params import RobotParams
 from .core import CONTINUOUS, SAMPLED, Carry, advance, params_matrix
@@ -90,7 +90,7 @@ def simulate(
     convergence: Convergence | None = None,
     errors: MeasurementErrors | Sequence[MeasurementErrors] | None = None,
     save_every: int | None = None,
-    law: AdaptiveLaw | None = None,
+    law: SelfTuningLaw | None = None,
 ) -> Batch:
     """Simulate N closed-loop trajectories of (1.6) + (4.1) under the law (4.5).
 
@@ -127,8 +127,8 @@ def simulate(
         Record every ``save_every``-th step (None: record nothing).  Memory is
         N x (steps/save_every + 1) x 12 doubles.
     law
-        The adaptive law (:class:`~equilibrist.design.adaptive.AdaptiveLaw`, registered
-        as ``adaptive``) instead of (4.3) with fixed gains: ``gains`` are then its
+        The self-tuning law (:class:`~equilibrist.design.selftuning.SelfTuningLaw`, registered
+        as ``self-tuning``) instead of (4.3) with fixed gains: ``gains`` are then its
         starting gains, the errors act on the measured state, and it needs the
         control rate it was made for and RK4 steps (None: the law (4.3)).
 
@@ -168,7 +168,7 @@ def simulate(
     bias, scale = _error_rows(errors, n)
     lp = ls = None
     if law is not None:
-        from .adaptive import check_law, law_state, law_vector
+        from .selftuning import check_law, law_state, law_vector
 
         lp = law_vector(law)
         check_law(law, sampling.rate, sampling.method)

@@ -1,4 +1,4 @@
-"""The ``adaptive`` law: certainty-equivalent LQR on a plant estimated from the motion.
+"""The ``self-tuning`` law: certainty-equivalent LQR on a plant estimated from the motion.
 
 Why
 ---
@@ -49,7 +49,7 @@ definite solution certifies that the gains in use stabilize the estimated plant.
 they do not (or the estimate is singular) the gains stay as they are.  The estimator
 and the gain update live in the compiled core (:mod:`equilibrist.sim._kernel`); the
 engine runs the law itself and the Python loop runs the same compiled step
-(:class:`equilibrist.sim.adaptive.AdaptiveFeedback`).
+(:class:`equilibrist.sim.selftuning.SelfTuningFeedback`).
 
 References
 ----------
@@ -61,6 +61,8 @@ self-tuning regulators; recursive least squares with a prior).
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -78,9 +80,10 @@ __all__ = [
     "PRIOR_ROBOTS",
     "PRIOR_SEED",
     "UPDATE_TIMES",
-    "AdaptiveLaw",
-    "adaptive_law",
+    "SelfTuningLaw",
+    "cached_law",
     "plant_from_theta",
+    "self_tuning_law",
     "theta_of",
 ]
 
@@ -129,9 +132,9 @@ def _finite(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float
 
 
 @dataclass(frozen=True)
-class AdaptiveLaw:
-    """Everything the ``adaptive`` law needs (module docstring): made from the nominal
-    robot and its tolerances by :func:`adaptive_law`.
+class SelfTuningLaw:
+    """Everything the ``self-tuning`` law needs (module docstring): made from the nominal
+    robot and its tolerances by :func:`self_tuning_law`.
 
     Attributes
     ----------
@@ -209,7 +212,7 @@ class AdaptiveLaw:
             )
         return s
 
-    def with_sensor_noise(self, velocity_std: ArrayLike) -> AdaptiveLaw:
+    def with_sensor_noise(self, velocity_std: ArrayLike) -> SelfTuningLaw:
         """The law for velocity sensors (alpha', beta', phi') of these standard deviations:
         each row's data error grows by the finite-difference noise sqrt(2) std / T."""
         std = _finite(velocity_std, (3,), "velocity_std")
@@ -222,7 +225,7 @@ class AdaptiveLaw:
         return asdict(self)
 
 
-def _replace(law: AdaptiveLaw, **changes: Any) -> AdaptiveLaw:
+def _replace(law: SelfTuningLaw, **changes: Any) -> SelfTuningLaw:
     from dataclasses import replace
 
     return replace(law, **changes)
@@ -254,7 +257,7 @@ def prior_moments(
     return mean, cov
 
 
-def adaptive_law(
+def self_tuning_law(
     nominal: RobotParams,
     tolerances: Any,
     *,
@@ -262,8 +265,8 @@ def adaptive_law(
     initial_gains: ArrayLike,
     updates: tuple[float, ...] = UPDATE_TIMES,
     model_error: float = MODEL_ERROR,
-) -> AdaptiveLaw:
-    """The adaptive law for ``nominal`` and its ``tolerances`` at ``rate`` Hz.
+) -> SelfTuningLaw:
+    """The self-tuning law for ``nominal`` and its ``tolerances`` at ``rate`` Hz.
 
     Parameters
     ----------
@@ -287,7 +290,7 @@ def adaptive_law(
     Examples
     --------
     >>> from equilibrist.design.robust import default_tolerances, robust_gains
-    >>> law = adaptive_law(RobotParams(), default_tolerances(), rate=1000.0,
+    >>> law = self_tuning_law(RobotParams(), default_tolerances(), rate=1000.0,
     ...                    initial_gains=robust_gains())
     >>> law.update_samples().tolist()
     [50, 100, 200, 500, 1000, 2000, 5000]
@@ -295,10 +298,10 @@ def adaptive_law(
     from ..design.lqr import bryson_weights
 
     if not tolerances:
-        raise DesignError("the adaptive law needs tolerances: its prior is drawn from them")
+        raise DesignError("the self-tuning law needs tolerances: its prior is drawn from them")
     mean, cov = prior_moments(nominal, tolerances)
     Q, R = bryson_weights(nominal)
-    return AdaptiveLaw(
+    return SelfTuningLaw(
         initial_gains=tuple(np.asarray(initial_gains, dtype=float)),
         prior_mean=tuple(map(tuple, mean)),
         prior_covariance=tuple(tuple(map(tuple, c)) for c in cov),
@@ -308,3 +311,42 @@ def adaptive_law(
         r=float(R),
         rate=float(rate),
     )
+
+
+@functools.lru_cache(maxsize=16)
+def _law_for(
+    params: RobotParams, rate: float, gains: tuple[float, ...], table: str
+) -> SelfTuningLaw:
+    from ..tolerance import Tolerances
+
+    tol = Tolerances.from_mapping(json.loads(table))
+    return self_tuning_law(params, tol, rate=rate, initial_gains=gains)
+
+
+def cached_law(params: RobotParams, rate: float | None) -> SelfTuningLaw:
+    """The registry's ``self-tuning`` law for ``params`` at ``rate`` Hz.
+
+    Its starting gains are the ``robust`` gains and its prior the tolerances they were
+    designed for (:func:`~equilibrist.design.robust.design_tolerances`: +-20 % on the
+    twelve parameters for the section 7 robot, else those of the stored ``robust``
+    design); made once per process.
+
+    Raises
+    ------
+    DesignError
+        For continuous control or a rate below ``SAMPLED_BELOW`` (500 Hz): the law
+        differences the measured velocities every sample, and its continuous LQR is
+        not the design for a slow, delayed loop (there ``robust`` and
+        ``robust-integral`` serve); or if no ``robust`` design exists for the robot.
+    """
+    from .robust import SAMPLED_BELOW, design_tolerances, robust_gains
+
+    if rate is None or not rate >= SAMPLED_BELOW:
+        raise DesignError(
+            f"`self-tuning` needs a control rate of at least {SAMPLED_BELOW:g} Hz (it "
+            f"differences the measured velocities every sample), got {rate!r}; for slower "
+            "control use `robust` or `robust-integral`"
+        )
+    k = tuple(float(v) for v in robust_gains(params, rate))
+    table = json.dumps(design_tolerances(params).to_toml(), sort_keys=True)
+    return _law_for(params, float(rate), k, table)

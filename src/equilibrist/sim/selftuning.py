@@ -1,10 +1,10 @@
-"""The adaptive law (:mod:`equilibrist.design.adaptive`) in the engine and in the loop.
+"""The self-tuning law (:mod:`equilibrist.design.selftuning`) in the engine and in the loop.
 
 The estimator and the gain update are compiled once, in the stepping core
-(:func:`equilibrist.sim._kernel.adaptive_step`).  :func:`law_vector` turns an
-:class:`~equilibrist.design.adaptive.AdaptiveLaw` into the core's law vector;
+(:func:`equilibrist.sim._kernel.selftuning_step`).  :func:`law_vector` turns an
+:class:`~equilibrist.design.selftuning.SelfTuningLaw` into the core's law vector;
 :func:`equilibrist.sim.simulate` (``law=``) runs it at the control samples of every
-trajectory, and :class:`AdaptiveFeedback` runs the same compiled step as a controller
+trajectory, and :class:`SelfTuningFeedback` runs the same compiled step as a controller
 of :func:`~equilibrist.sim.loop.simulate_loop` (sensors, observers, a camera), so that
 both give the same numbers bit for bit with ideal sensors.
 """
@@ -17,21 +17,21 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
-from ..design.adaptive import AdaptiveLaw
+from ..design.selftuning import SelfTuningLaw
 from ..errors import ParameterError
 from ..model.linear import REDUCED_STATE_NAMES
 from . import _kernel as kn
 from .core import limit_voltage
 from .measurement import _check_outputs
 
-__all__ = ["AdaptiveFeedback", "check_law", "law_state", "law_vector"]
+__all__ = ["SelfTuningFeedback", "check_law", "law_state", "law_vector"]
 
 
-def law_vector(law: AdaptiveLaw) -> NDArray[np.float64]:
+def law_vector(law: SelfTuningLaw) -> NDArray[np.float64]:
     """The stepping core's vector of ``law`` (layout ``AL_*`` of :mod:`._kernel`)."""
-    if not isinstance(law, AdaptiveLaw):
+    if not isinstance(law, SelfTuningLaw):
         raise ParameterError(
-            f"`law` must be an AdaptiveLaw or None, got {type(law).__name__}", field="law"
+            f"`law` must be an SelfTuningLaw or None, got {type(law).__name__}", field="law"
         )
     v = np.zeros(kn.N_AL)
     s = law.update_samples()
@@ -55,7 +55,7 @@ def law_state(n: int) -> NDArray[np.float64]:
     return np.zeros((n, kn.N_AS))
 
 
-def check_law(law: AdaptiveLaw, rate: float | None, method: str = "rk4") -> None:
+def check_law(law: SelfTuningLaw, rate: float | None, method: str = "rk4") -> None:
     """Refuse a run the law cannot serve: continuous control, another rate, Tsit5.
 
     Raises
@@ -65,27 +65,27 @@ def check_law(law: AdaptiveLaw, rate: float | None, method: str = "rk4") -> None
     """
     if rate is None:
         raise ParameterError(
-            "the adaptive law acts at control samples: give `rate` (Hz), e.g. "
+            "the self-tuning law acts at control samples: give `rate` (Hz), e.g. "
             f"Sampling(rate={law.rate:g})",
             field="rate",
         )
     if abs(rate - law.rate) > 1e-9 * law.rate:
         raise ParameterError(
-            f"`rate` must be the adaptive law's {law.rate:g} Hz (it differences the "
+            f"`rate` must be the self-tuning law's {law.rate:g} Hz (it differences the "
             f"velocities over its period): {rate!r}",
             field="rate",
             value=rate,
         )
     if method != "rk4":
         raise ParameterError(
-            f"the adaptive law runs on fixed RK4 steps: `method` must be 'rk4': {method!r}",
+            f"the self-tuning law runs on fixed RK4 steps: `method` must be 'rk4': {method!r}",
             field="method",
             value=method,
         )
 
 
-class AdaptiveFeedback:
-    """The adaptive law as a controller of :func:`~equilibrist.sim.loop.simulate_loop`.
+class SelfTuningFeedback:
+    """The self-tuning law as a controller of :func:`~equilibrist.sim.loop.simulate_loop`.
 
     It measures the whole reduced state (``outputs`` all five), knows the voltage it
     applied (its own commands, ``delay`` samples late, through the drive's rule (4.5)
@@ -94,7 +94,7 @@ class AdaptiveFeedback:
     Parameters
     ----------
     law
-        The :class:`~equilibrist.design.adaptive.AdaptiveLaw`.
+        The :class:`~equilibrist.design.selftuning.SelfTuningLaw`.
     u0, delay, quantization
         The drive's voltage limit, the loop's delay (samples) and quantization (V).
     outputs
@@ -103,7 +103,7 @@ class AdaptiveFeedback:
 
     def __init__(
         self,
-        law: AdaptiveLaw,
+        law: SelfTuningLaw,
         *,
         u0: float,
         delay: int = 0,
@@ -114,7 +114,7 @@ class AdaptiveFeedback:
         self.law = law
         if tuple(_check_outputs(outputs)) != REDUCED_STATE_NAMES:
             raise ParameterError(
-                "the adaptive law needs the whole reduced state (alpha, beta, alpha', "
+                "the self-tuning law needs the whole reduced state (alpha, beta, alpha', "
                 f"beta', phi') measured: outputs {tuple(outputs)!r}",
                 field="outputs",
             )
@@ -158,10 +158,10 @@ class AdaptiveFeedback:
         applied = self._sent[0] if ns - 1 - self.delay >= 0 else np.zeros(n)
         K0 = np.ascontiguousarray(np.broadcast_to(self.gains, (n, 5)))
         out = np.empty(n)
-        kn.adaptive_batch(self._lp, self._state, K0, Y, np.ascontiguousarray(applied), ns, out)
+        kn.selftuning_batch(self._lp, self._state, K0, Y, np.ascontiguousarray(applied), ns, out)
         self._sent.append(limit_voltage(out, self.u0, self.quantization))
         self._ns = ns + 1
         return out
 
     def __repr__(self) -> str:
-        return f"AdaptiveFeedback(rate={self.rate!r}, delay={self.delay!r}, u0={self.u0!r})"
+        return f"SelfTuningFeedback(rate={self.rate!r}, delay={self.delay!r}, u0={self.u0!r})"
