@@ -3,9 +3,9 @@
 Targets (robots drawn from +-p uniform on M, m, J, J_m, J_u, J0, m0, c1, c2, l, a, R of
 the section 7 robot, seed 1 - not the design's training seed 20260 - 1 kHz, 40 s):
 
-* p = 20 %, alpha0 = 0.02 rad: success of ``robust`` among the robots recoverable in
-  principle (the start inside the robot's own null-controllable slab), with its exact
-  95 % interval, beside ``lqr`` and ``saturation-aware``;
+* p = 20 %, alpha0 = 0.02 rad: success of ``self-tuning`` and ``robust`` among the
+  robots recoverable in principle (the start inside the robot's own null-controllable
+  slab), with its exact 95 % interval, beside ``lqr`` and ``saturation-aware``;
 * p = 20 %, alpha0 = 0.01 rad; p = 10 %, alpha0 = 0.02 rad;
 * the section 6 camera's static errors (misalignment: alpha bias -1 mrad, beta +15 mrad,
   2 %/1 % scale errors) at 100 Hz with one sample of delay, p = 10 %: ``robust`` on the
@@ -13,7 +13,12 @@ the section 7 robot, seed 1 - not the design's training seed 20260 - 1 kHz, 40 s
   loop with the flywheel's speed after 30 s;
 * the nominal robot from alpha0 = 0.030 rad (92 % of its 0.03244 rad limit).
 
-Speed: one ``robust_analysis`` of 10,000 robots at p = 20 % (two controllers, no sweep)
+``self-tuning`` needs fast control (>= 500 Hz): the camera case runs ``robust`` and
+``robust-integral``.  Its estimate differences measured velocities, so the benchmark
+also runs it and ``robust`` with white sensor noise on the reduced state (the Python
+loop, compare's loose ball, p = 20 %, alpha0 = 0.02 rad).
+
+Speed: one ``robust_analysis`` of 10,000 robots at p = 20 % (lqr, robust, self-tuning)
 in this process, the same on a local Dask cluster of two single-threaded workers
 (outcomes compared run by run), and the peer a user would otherwise write - a Python
 loop calling ``simulate`` once per robot - on a subset, as a ratio per trajectory.
@@ -34,8 +39,9 @@ import numpy as np
 
 from equilibrist import RobotParams
 from equilibrist.analysis.camera import CameraSetup
+from equilibrist.analysis.null_controllable import largest_along
 from equilibrist.design.robust import ROBUST_PARAMETERS, robust_gains
-from equilibrist.registry import make_controller
+from equilibrist.registry import engine_law, make_controller
 from equilibrist.robust.analysis import MonteCarlo, clopper_pearson, robust_analysis
 from equilibrist.sim import Sampling, simulate
 from equilibrist.sim.loop import simulate_loop
@@ -69,22 +75,24 @@ def _line(label, row):
 
 def targets(n: int) -> None:
     print(f"targets ({n} robots each, seed 1; success among recoverable [95% CI])")
+    fast = ["lqr", "saturation-aware", "robust", "self-tuning"]
     cases = [
-        ("p=0.2, alpha0=0.02", 0.2, 0.02, Sampling(rate=1000.0), None),
-        ("p=0.2, alpha0=0.01", 0.2, 0.01, Sampling(rate=1000.0), None),
-        ("p=0.1, alpha0=0.02", 0.1, 0.02, Sampling(rate=1000.0), None),
+        ("p=0.2, alpha0=0.02", 0.2, 0.02, Sampling(rate=1000.0), None, fast),
+        ("p=0.2, alpha0=0.01", 0.2, 0.01, Sampling(rate=1000.0), None, fast),
+        ("p=0.1, alpha0=0.02", 0.1, 0.02, Sampling(rate=1000.0), None, fast),
         (
             "p=0.1, camera 100 Hz delay 1",
             0.1,
             0.02,
             Sampling(rate=100.0, delay=1),
             _camera_errors(),
+            fast[:-1],
         ),
     ]
     from equilibrist.compare import LOOSE_BALL
     from equilibrist.sim import Convergence
 
-    for label, p, a0, sampling, errors in cases:
+    for label, p, a0, sampling, errors, names in cases:
         t0 = time.perf_counter()
         # with a bias the plain law cannot enter the strict ball (the flywheel keeps the
         # E4 speed): there "converged" is compare's loose ball
@@ -100,7 +108,7 @@ def targets(n: int) -> None:
         res = robust_analysis(
             P,
             uniform_tolerances(p, ROBUST_PARAMETERS),
-            controllers=["lqr", "saturation-aware", "robust"],
+            controllers=names,
             monte_carlo=mc,
             sweep=(),
             n_margins=0,
@@ -145,28 +153,88 @@ def targets(n: int) -> None:
         f"[{lo:.4f}, {hi:.4f}] of {int(rec.sum())} recoverable; |phi'| < 0.1 rad/s from 30 s "
         f"on: {np.mean(slow30[rec]):.4f} ({time.perf_counter() - t0:.1f} s)"
     )
-    x = np.zeros((1, 6))
-    x[0, 0] = 0.030
-    b = simulate(P, x, gains=robust_gains(P), duration=40.0, sampling=Sampling(rate=1000.0))
-    print(
-        f"  nominal robot from alpha0 = 0.030 rad: {b.outcome_names[0]} at t = {b.t_event[0]:.2f} s"
-    )
+    x = np.zeros((3, 6))
+    x[:, 0] = (0.030, 0.032, 0.0324)
+    limit = largest_along(P, (1, 0, 0, 0, 0))
+    for name in ("robust", "self-tuning"):
+        k, law = engine_law(name, P, rate=1000.0)
+        b = simulate(P, x, gains=k, law=law, duration=40.0, sampling=Sampling(rate=1000.0))
+        ends = ", ".join(
+            f"{a:.4f} rad ({a / limit:.1%}): {o} at t = {t:.2f} s"
+            for a, o, t in zip(x[:, 0], b.outcome_names, b.t_event, strict=True)
+        )
+        print(f"  nominal robot, {name}: {ends}")
+
+
+class NoisyState:
+    """The exact reduced state plus white noise of standard deviations ``std`` (5,)."""
+
+    outputs = ("alpha", "beta", "alpha_dot", "beta_dot", "phi_dot")
+
+    def __init__(self, std, seed: int = 5) -> None:
+        self.std = np.asarray(std, dtype=float)
+        self.seed = seed
+
+    def reset(self, n: int) -> None:
+        self.rng = np.random.default_rng(self.seed)
+
+    def __call__(self, t, state):
+        y = np.asarray(state)[:, [0, 1, 3, 4, 5]]
+        return y + self.std * self.rng.standard_normal(y.shape)
+
+
+def noise(n: int) -> None:
+    from equilibrist.compare import LOOSE_BALL
+    from equilibrist.robust.analysis import recoverable
+
+    robots = sample_robots(P, uniform_tolerances(0.2, ROBUST_PARAMETERS), n, seed=1)
+    x0 = np.zeros((n, 6))
+    x0[:, 0] = 0.02
+    rec = recoverable(robots, x0)
+    print(f"\nsensor noise ({n} robots, p = 0.2, alpha0 = 0.02, 1 kHz, loose ball, Python loop)")
+    for std in ((1e-5, 1e-5, 1e-4, 1e-4, 1e-4), (1e-4, 1e-4, 1e-3, 1e-3, 1e-3)):
+        for name in ("robust", "self-tuning"):
+            # the self-tuning law is told the noise (its data error grows by it)
+            ctl = make_controller(name, P, rate=1000.0, measurement_std=std)
+            b = simulate_loop(
+                robots,
+                x0,
+                ctl,
+                measurement=NoisyState(std),
+                duration=40.0,
+                sampling=Sampling(rate=1000.0),
+                convergence=LOOSE_BALL,
+            )
+            ok = (b.outcome == 1) & rec
+            lo, hi = clopper_pearson(int(ok.sum()), int(rec.sum()))
+            fails = ", ".join(
+                f"{name_} {int(np.sum(b.outcome[rec] == code))}"
+                for code, name_ in ((0, "timeout"), (3, "floor"))
+                if np.any(b.outcome[rec] == code)
+            )
+            print(
+                f"  std {std[0]:g} rad, {std[2]:g} rad/s  {name:<12} {ok.sum() / rec.sum():.4f} "
+                f"[{lo:.4f}, {hi:.4f}] of {int(rec.sum())}; {fails or 'no failures'}"
+            )
 
 
 def speed(n: int, n_peer: int) -> None:
     tol = uniform_tolerances(0.2, ROBUST_PARAMETERS)
     mc = MonteCarlo(n=n, seed=7)
+    names = ["lqr", "robust", "self-tuning"]
     print(
-        f"\nspeed: {n} robots at p = 0.2, alpha0 = 0.02, 40 s at 1 kHz, controllers lqr, "
-        f"robust (load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores)"
+        f"\nspeed: {n} robots at p = 0.2, alpha0 = 0.02, 40 s at 1 kHz, controllers "
+        f"{', '.join(names)} (load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores)"
     )
-    kw = dict(controllers=["lqr", "robust"], monte_carlo=mc, sweep=(), n_margins=0)
+    kw = dict(controllers=names, monte_carlo=mc, sweep=(), n_margins=0)
     robust_analysis(P, tol, **{**kw, "monte_carlo": MonteCarlo(n=64, seed=7)})  # compile
     t0 = time.perf_counter()
     single = robust_analysis(P, tol, **kw)
     t_single = time.perf_counter() - t0
-    runs = 2 * n
+    runs = len(names) * n
     print(f"  this process (numba threads): {t_single:.1f} s, {runs / t_single:,.0f} runs/s")
+    for row in single.rows:
+        print(_line(f"seed 7, {n} robots", row))
     try:
         import distributed  # noqa: F401
 
@@ -174,8 +242,7 @@ def speed(n: int, n_peer: int) -> None:
         dist = robust_analysis(P, tol, **kw, workers=2)
         t_dist = time.perf_counter() - t0
         same = all(
-            np.array_equal(single.samples["outcome"][c], dist.samples["outcome"][c])
-            for c in ("lqr", "robust")
+            np.array_equal(single.samples["outcome"][c], dist.samples["outcome"][c]) for c in names
         )
         print(
             f"  local Dask cluster, 2 workers: {t_dist:.1f} s (start-up included); "
@@ -203,6 +270,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
     targets(500 if args.quick else 4000)
+    noise(200 if args.quick else 500)
     speed(2000 if args.quick else 10000, 50 if args.quick else 200)
 
 

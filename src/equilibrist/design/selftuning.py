@@ -43,10 +43,13 @@ V = k . m (4.3), saturated (4.5).  k starts as the ``robust`` gains (they stabil
 linearizations of all the robots within the tolerances, :mod:`~equilibrist.design.robust`)
 and at the scheduled times (:data:`UPDATE_TIMES`: 50 ms, then ever more rarely) becomes
 the LQR gain of the estimated plant with the nominal robot's Bryson weights
-(:func:`~equilibrist.design.lqr.bryson_weights`), computed by Kleinman's Newton
-iteration from the gains in use: each iterate solves a Lyapunov equation, whose positive
-definite solution certifies that the gains in use stabilize the estimated plant.  If
-they do not (or the estimate is singular) the gains stay as they are.  The estimator
+(:func:`~equilibrist.design.lqr.bryson_weights`): the stabilizing Riccati solution from
+the matrix sign function of the Hamiltonian (it needs no stabilizing start: an early
+estimate may lie where the ``robust`` gains do not stabilize it), polished by Kleinman's
+Newton iteration, whose positive definite Lyapunov solutions certify that the new gains
+stabilize the estimated plant.  If that fails (or the estimate is singular) Kleinman's
+iteration is tried from the ``robust`` gains, then from the gains in use; else the
+gains stay as they are.  The estimator
 and the gain update live in the compiled core (:mod:`equilibrist.sim._kernel`); the
 engine runs the law itself and the Python loop runs the same compiled step
 (:class:`equilibrist.sim.selftuning.SelfTuningFeedback`).

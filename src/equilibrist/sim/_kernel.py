@@ -1,5 +1,7 @@
 """The stepping core: compiled (numba) (1.4)-(1.6) with the drive (4.1), the voltage rule
-(4.5), the outcome checks, the contact forces and the RK4 step, each written once.
+(4.5), the outcome checks, the contact forces and the RK4 step, each written once; and
+the one law with memory the engine evaluates itself, the self-tuning law of
+:mod:`equilibrist.design.selftuning` (its estimator, Riccati and Lyapunov solvers).
 
 This module is private; :mod:`equilibrist.sim.core` is its Python face.  Its physics is
 *not* an independent definition: it is a scalar transcription of
@@ -563,9 +565,10 @@ def events_batch(P, X, U, fopt, OUT):
 #     (m_{j+1} - m_j)_{alpha', beta', phi'} / T = theta_r . (alpha, beta, phi', u)_{mid}
 # for r = alpha'', beta'', phi'' (midpoint regressors); at the scheduled samples the
 # posterior mean of theta (Gaussian prior, one 4x4 block per row) is the plant estimate
-# and the gains become the LQR of that plant (Kleinman's Newton iteration from the
-# gains in use, each iterate certified stabilizing by a positive definite Lyapunov
-# solution).  Law vector (shared by the trajectories of a call):
+# and the gains become the LQR of that plant (the matrix sign function of its
+# Hamiltonian, then Kleinman's Newton iteration, whose positive definite Lyapunov
+# solutions certify that the gains stabilize the estimate).  Law vector (shared by the
+# trajectories of a call):
 AL_NUPD = 0  # number of scheduled updates
 AL_UPD = 1  # their sample indices, ascending (ST_MAX_UPDATES slots)
 ST_MAX_UPDATES = 16
@@ -762,7 +765,7 @@ def care_sign(A, b, qdiag, R):
 
     W = sign(H) of the Hamiltonian H = [[A, -b b^T / R], [-Q, -A^T]] by Newton's
     iteration with determinant scaling, Z <- (Z / c + c Z^-1) / 2, c = |det Z|^(1/2n)
-    ... (Roberts 1971, Byers 1987); the stable invariant subspace [I; P] of H solves
+    (Roberts 1971, Byers 1987); the stable invariant subspace [I; P] of H solves
     (W + I) [I; P] = 0, i.e. [W12; W22 + I] P = -[W11 + I; W21] (least squares).
     Needs no stabilizing start.  Returns (k, ok).
     """
@@ -829,11 +832,12 @@ def care_sign(A, b, qdiag, R):
 
 @njit(**_JIT)
 def selftuning_update(lp, s, k_start):
-    """The scheduled update: the posterior-mean plant, then its LQR gains.
+    """The scheduled update: the posterior-mean plant (A3), then its LQR gains.
 
-    Kleinman's iteration starts from the starting gains ``k_start`` (the ``robust``
-    gains, which stabilize every robot within the tolerances), else from the gains in
-    use; if neither stabilizes the estimated plant, the gains in use stay.
+    The gains of :func:`care_sign`, polished and certified by :func:`kleinman`; failing
+    that, Kleinman's iteration from the starting gains ``k_start`` (the ``robust`` gains,
+    which stabilize every robot within the tolerances), then from the gains in use; if
+    none stabilizes the estimated plant, the gains in use stay.
     """
     A = np.zeros((5, 5))
     b = np.zeros(5)
