@@ -283,3 +283,40 @@ def test_default_tolerances_are_the_prior():
     law = cached_law(P, RATE)
     again = self_tuning_law(P, default_tolerances(), rate=RATE, initial_gains=robust_gains(P))
     assert law == again
+
+
+# ------------------------------------------------------------ the commands
+def test_simulate_robust_region_and_compare_commands(tmp_path, capsys):
+    import json
+
+    from equilibrist.cli import main
+    from equilibrist.compare import Budget, compare
+
+    fast = ["--rate", "1000", "--duration", "20", "--no-progress"]
+    out = tmp_path / "s"
+    argv = ["simulate", "--controller", "self-tuning", "--alpha0", "0.031", "--no-plot"]
+    assert main([*argv, "--rate", "1000", "--duration", "20", "--out", str(out)]) == 0
+    assert "outcome: converged" in capsys.readouterr().out
+    assert main(["simulate", "--controller", "self-tuning", "--out", str(tmp_path / "x")]) == 2
+    assert "at least 500 Hz" in capsys.readouterr().err
+    out = tmp_path / "r"
+    argv = ["robust", "--n", "30", "--sweep", "0.2", "--sweep-n", "20", "--margins-n", "4"]
+    code = main([*argv, "--controllers", "self-tuning", *fast, "--out", str(out)])
+    assert code == 0
+    row = json.loads((out / "robust.json").read_text())["rows"][0]
+    assert row["controller"] == "self-tuning" and row["self_tuning"]
+    assert row["success_recoverable"] == 1.0
+    assert row["margins"]["spread"]["stable_fraction"] == 1.0 and "of" in row["margins"]
+    out = tmp_path / "m"
+    argv = ["region", "montecarlo", "--n", "20", "--controller", "self-tuning", *fast]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert json.loads((out / "montecarlo.json").read_text())["config"]["law"]["rate"] == 1000.0
+    res = compare(
+        P,
+        controllers=["self-tuning"],
+        scenarios=["ideal"],
+        engine_budget=Budget(duration=20.0, n_scan=3, bisect_steps=2, n_box=10),
+    )
+    assert res.rows[0]["path"] == "engine" and res.rows[0]["push"]["outcome"] == "converged"
+    with pytest.raises(ParameterError, match="compare it in the ideal scenario only"):
+        compare(P, controllers=["self-tuning"], scenarios=["ideal", "bias"])
