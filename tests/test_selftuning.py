@@ -320,3 +320,26 @@ def test_simulate_robust_region_and_compare_commands(tmp_path, capsys):
     assert res.rows[0]["path"] == "engine" and res.rows[0]["push"]["outcome"] == "converged"
     with pytest.raises(ParameterError, match="compare it in the ideal scenario only"):
         compare(P, controllers=["self-tuning"], scenarios=["ideal", "bias"])
+    capsys.readouterr()
+    assert main(["compare", "--controllers", "self-tuning", "--out", str(tmp_path / "c")]) == 2
+    assert "ideal scenario only" in capsys.readouterr().err and not (tmp_path / "c").exists()
+    assert main(["export-c", "--controller", "self-tuning", "--rate", "1000"]) == 2
+    assert "not a static-gain law" in capsys.readouterr().err
+
+
+def test_same_numbers_on_one_thread_and_on_all():
+    import numba
+
+    robots = _robots(80, seed=6)
+    x0 = np.zeros((80, 6))
+    x0[:, 0] = 0.02
+    k, law = engine_law("self-tuning", P, rate=RATE)
+    b = simulate(robots, x0, gains=k, law=law, duration=3.0, sampling=S1K)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        b1 = simulate(robots, x0, gains=k, law=law, duration=3.0, sampling=S1K)
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(b.final_state, b1.final_state)
+    np.testing.assert_array_equal(b.outcome, b1.outcome)

@@ -418,6 +418,20 @@ def _names(kind: str, names: Sequence[str], allowed: Sequence[str]) -> list[str]
     return names
 
 
+def _check_fast_laws(controllers: Sequence[str], scenarios: Sequence[str]) -> None:
+    """Refuse an engine law with memory (it needs fast control) in the 100 Hz scenarios."""
+    slow = [sc for sc in scenarios if sc != "ideal"]
+    for name in controllers:
+        if slow and get_controller(name, option="controllers").law is not None:
+            raise ParameterError(
+                f"`controllers` {name!r} needs fast control (it differences the measured "
+                f"velocities every sample); the {' and '.join(slow)} scenario runs at 100 Hz: "
+                "compare it in the ideal scenario only",
+                field="controllers",
+                value=name,
+            )
+
+
 def estimate(
     controllers: Sequence[str],
     scenarios: Sequence[str],
@@ -435,6 +449,7 @@ def estimate(
     """
     from .budget import ENGINE_STEPS_PER_CORE, LOOP_SECONDS_PER_SAMPLE, Estimate, _cores
 
+    _check_fast_laws(controllers, scenarios)
     seconds, memory = 0.0, 0
     for scenario in scenarios:
         for name in controllers:
@@ -661,16 +676,7 @@ def compare(
 
     controllers = _names("controllers", controllers, controller_names())
     scenarios = _names("scenarios", scenarios, SCENARIOS)
-    for name in controllers:
-        slow = [sc for sc in scenarios if sc != "ideal"]
-        if get_controller(name).law is not None and slow:
-            raise ParameterError(
-                f"`controllers` {name!r} needs fast control (it differences the measured "
-                f"velocities every sample); the {' and '.join(slow)} scenario runs at 100 Hz: "
-                "compare it in the ideal scenario only",
-                field="controllers",
-                value=name,
-            )
+    _check_fast_laws(controllers, scenarios)
     rate = check_rate("rate", rate)
     mpc_rate = check_rate("mpc_rate", mpc_rate)
     for name, b in (("engine_budget", engine_budget), ("loop_budget", loop_budget)):

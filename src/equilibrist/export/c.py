@@ -118,8 +118,9 @@ def exportable(name: str, *, option: str = "controller") -> None:
     spec = get_controller(name, option=option)
     if not spec.linear:
         raise ParameterError(
-            f"`{option}` {name!r} cannot be exported to C: it solves an optimization at "
-            "every sample in Python, which the generator does not write; exportable: "
+            f"`{option}` {name!r} cannot be exported to C: it is not a static-gain law (it "
+            "keeps a state - an optimization, an integral or a plant estimate), which the "
+            "generator does not write; exportable: "
             f"{', '.join(controller_names(linear_only=True))}",
             field=option,
             value=name,
