@@ -112,7 +112,7 @@ def test_first_update_is_the_posterior_mean_and_its_lqr():
     controller saw in its first 50 ms."""
     robots = _robots(4, seed=3)
     law = cached_law(P, RATE)
-    ctl = SelfTuningFeedback(law, u0=P.u0)
+    ctl = SelfTuningFeedback(law)
     seen = []
 
     class Recorder:
@@ -164,7 +164,7 @@ def test_engine_and_loop_agree_bit_for_bit():
     x0[:, 0] = np.linspace(0.005, 0.025, 40)
     k, law = engine_law("self-tuning", P, rate=RATE)
     b = simulate(robots, x0, gains=k, law=law, duration=6.0, sampling=S1K)
-    c = SelfTuningFeedback(law, u0=P.u0)
+    c = SelfTuningFeedback(law)
     b2 = simulate_loop(robots, x0, c, duration=6.0, sampling=S1K)
     np.testing.assert_array_equal(b.outcome, b2.outcome)
     np.testing.assert_array_equal(b.final_state, b2.final_state)
@@ -172,7 +172,7 @@ def test_engine_and_loop_agree_bit_for_bit():
     # with a delay and quantization too
     s = Sampling(rate=RATE, delay=2, quantization=0.05)
     b = simulate(robots[:8], x0[:8], gains=k, law=law, duration=3.0, sampling=s)
-    c = SelfTuningFeedback(law, u0=P.u0, delay=2, quantization=0.05)
+    c = SelfTuningFeedback(law, delay=2, quantization=0.05)
     b2 = simulate_loop(robots[:8], x0[:8], c, duration=3.0, sampling=s)
     np.testing.assert_array_equal(b.final_state, b2.final_state)
 
@@ -238,7 +238,7 @@ def test_engine_refuses_what_the_law_cannot_serve():
         with pytest.raises(ParameterError, match=fragment):
             simulate(P, x0, gains=k, law=law, duration=1.0, sampling=sampling)
     with pytest.raises(ParameterError, match="whole reduced state"):
-        SelfTuningFeedback(law, u0=P.u0, outputs=("alpha", "beta", "phi_dot"))
+        SelfTuningFeedback(law, outputs=("alpha", "beta", "phi_dot"))
     with pytest.raises(ParameterError, match="`law` must be"):
         simulate(P, x0, gains=k, law="lqr", duration=1.0, sampling=S1K)
 
@@ -343,3 +343,22 @@ def test_same_numbers_on_one_thread_and_on_all():
         numba.set_num_threads(before)
     np.testing.assert_array_equal(b.final_state, b1.final_state)
     np.testing.assert_array_equal(b.outcome, b1.outcome)
+
+
+def test_it_regresses_on_the_voltage_it_knows_not_on_the_drives():
+    """A robot whose supply is 10 V where the law knows 12 V: the engine's estimator
+    uses what the law believes it applied, as the loop controller (which cannot know
+    better) does - the two still agree bit for bit."""
+    from dataclasses import replace
+
+    robots = [replace(r, u0=10.0) for r in _robots(6, seed=8)]
+    x0 = np.zeros((6, 6))
+    x0[:, 0] = 0.015
+    k, law = engine_law("self-tuning", P, rate=RATE)
+    b = simulate(robots, x0, gains=k, law=law, duration=2.0, sampling=S1K)
+    b2 = simulate_loop(robots, x0, SelfTuningFeedback(law), duration=2.0, sampling=S1K)
+    np.testing.assert_array_equal(b.final_state, b2.final_state)
+    # and differs from a law that knows the 10 V
+    law10 = replace(law, u0=10.0)
+    b3 = simulate(robots, x0, gains=k, law=law10, duration=2.0, sampling=S1K)
+    assert not np.array_equal(b.final_state, b3.final_state)

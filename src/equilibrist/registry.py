@@ -386,9 +386,7 @@ def make_controller(
         law = spec.law(params, rate)
         if measurement_std is not None and outputs == REDUCED_STATE_NAMES:
             law = law.with_sensor_noise(np.asarray(measurement_std, dtype=float)[2:5])
-        return SelfTuningFeedback(
-            law, u0=params.u0, delay=delay, quantization=quantization, outputs=outputs
-        )
+        return SelfTuningFeedback(law, delay=delay, quantization=quantization, outputs=outputs)
     k = design_gains(name, params, rate=rate, option=option)
     if outputs == REDUCED_STATE_NAMES:
         return StateFeedback(k)

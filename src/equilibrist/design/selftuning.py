@@ -155,6 +155,9 @@ class SelfTuningLaw:
         The LQR weights: diagonal of Q and R.
     rate
         Control rate the law is made for, Hz (its period differences the velocities).
+    u0
+        The supply voltage it knows, V (the nominal robot's): the voltage it regresses on
+        is its own command through the drive's rule with this limit.
     """
 
     initial_gains: tuple[float, ...]
@@ -165,6 +168,7 @@ class SelfTuningLaw:
     q: tuple[float, ...]
     r: float
     rate: float
+    u0: float
 
     def __post_init__(self) -> None:
         k = _finite(self.initial_gains, (5,), "initial_gains")
@@ -179,6 +183,7 @@ class SelfTuningLaw:
             ("q", bool(np.all(q > 0)), "> 0 (the diagonal of Q)"),
             ("r", math.isfinite(self.r) and self.r > 0, "> 0"),
             ("rate", math.isfinite(self.rate) and self.rate > 0, "> 0 (Hz)"),
+            ("u0", math.isfinite(self.u0) and self.u0 > 0, "> 0 (V)"),
             (
                 "updates",
                 upd.ndim == 1
@@ -204,6 +209,7 @@ class SelfTuningLaw:
         object.__setattr__(self, "q", tuple(float(v) for v in q))
         object.__setattr__(self, "r", float(self.r))
         object.__setattr__(self, "rate", float(self.rate))
+        object.__setattr__(self, "u0", float(self.u0))
 
     def update_samples(self) -> NDArray[np.int64]:
         """The sample indices of the updates at :attr:`rate` (distinct, ascending)."""
@@ -313,6 +319,7 @@ def self_tuning_law(
         q=tuple(np.diag(Q)),
         r=float(R),
         rate=float(rate),
+        u0=float(nominal.u0),
     )
 
 

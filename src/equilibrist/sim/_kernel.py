@@ -578,13 +578,15 @@ AL_W = AL_LMU + 12  # 1 / sigma^2 of each row's data
 AL_Q = AL_W + 3  # diagonal of the LQR state weight
 AL_R = AL_Q + 5  # LQR input weight
 AL_T = AL_R + 1  # control period, s
-N_AL = AL_T + 1
+AL_U0 = AL_T + 1  # the supply voltage the law knows, V (the nominal robot's)
+N_AL = AL_U0 + 1
 # Law state, one row per trajectory (kept across calls like the delay buffer):
 AS_G = 0  # Gram matrix of the regressors, 4x4
 AS_BV = 16  # regressors times accelerations, 3 x 4
 AS_PREV = 28  # the previous sample's measured reduced state
 AS_K = 33  # the gains in use
 AS_NEXT = 38  # index of the next scheduled update
+AS_HIST = 39  # then delay + 1 slots: the voltages it commanded, as it knows them applied
 N_AS = 39
 #: Kleinman iterations at most, and the relative change of the gains that ends them.
 KLEINMAN_MAX = 60
@@ -930,10 +932,18 @@ def selftuning_batch(lp, LS, K, Y, u_prev, ns, OUT):
 
 
 @njit(**_JIT)
-def _selftuning_voltage(L, l, i, ns, lp, ls, K, bias, scale, quant):
+def _selftuning_voltage(L, l, i, ns, lp, ls, K, bias, scale, quant, delay):
     """The self-tuning law at a control sample of lane ``l`` (trajectory ``i``), through
     :func:`limit`; the measurement errors of section 6 act on the state as
-    x_m = bias + scale x (the linear law folds them into its gains instead)."""
+    x_m = bias + scale x (the linear law folds them into its gains instead).
+
+    The voltage it regresses on is the one it knows it applied: its command of
+    ``delay`` samples before the last, through the voltage rule with the supply voltage
+    of the law vector (the drive's own u0 limits what is applied; the two agree when u0
+    is known, as in the tolerances of :mod:`~equilibrist.design.robust`)."""
+    nbuf = delay + 1
+    j = ns - 1 - delay
+    u_prev = ls[i, AS_HIST + j % nbuf] if j >= 0 else 0.0
     v = selftuning_step(
         lp,
         ls[i],
@@ -943,9 +953,10 @@ def _selftuning_voltage(L, l, i, ns, lp, ls, K, bias, scale, quant):
         bias[i, 2] + scale[i, 2] * L[O_X3 + l],
         bias[i, 3] + scale[i, 3] * L[O_X4 + l],
         bias[i, 4] + scale[i, 4] * L[O_X5 + l],
-        L[O_U + l],
+        u_prev,
         K[i],
     )
+    ls[i, AS_HIST + ns % nbuf] = limit(v, lp[AL_U0], quant)  # read above before written
     return limit(v, L[O_U0 + l], quant)
 
 
@@ -1355,7 +1366,7 @@ def _worker(
                     J[J_CTRL, l] = ctrl_every
                     ns = J[J_NSAMP, l]
                     if tuning:
-                        v = _selftuning_voltage(L, l, i, ns, lp, ls, K, bias, scale, quant)
+                        v = _selftuning_voltage(L, l, i, ns, lp, ls, K, bias, scale, quant, delay)
                     else:
                         v = _lane_voltage(
                             L,
@@ -1548,7 +1559,7 @@ def run_serial(
 
 #: The law vector and state of a call without the self-tuning law (empty: the law (4.3)).
 _NO_LAW = np.zeros(0)
-_NO_LAW_STATE = np.zeros((1, N_AS))
+_NO_LAW_STATE = np.zeros((1, N_AS + 1))
 
 #: Batches smaller than this run on the calling thread: waking the thread pool costs
 #: more than it saves below a few lanes' worth of trajectories.  Results do not depend

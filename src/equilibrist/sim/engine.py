@@ -172,7 +172,7 @@ def simulate(
 
         lp = law_vector(law)
         check_law(law, sampling.rate, sampling.method)
-        ls = law_state(n)
+        ls = law_state(n, sampling.delay)
     if not sampling.adaptive:
         check_step(P, K * scale, dt=sampling.dt, law=sampling.rate is None)
 

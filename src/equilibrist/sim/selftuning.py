@@ -11,7 +11,6 @@ both give the same numbers bit for bit with ideal sensors.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 
 import numpy as np
@@ -47,12 +46,14 @@ def law_vector(law: SelfTuningLaw) -> NDArray[np.float64]:
     v[kn.AL_Q : kn.AL_Q + 5] = law.q
     v[kn.AL_R] = law.r
     v[kn.AL_T] = 1.0 / law.rate
+    v[kn.AL_U0] = law.u0
     return v
 
 
-def law_state(n: int) -> NDArray[np.float64]:
-    """A fresh law state for ``n`` trajectories (the first sample initializes it)."""
-    return np.zeros((n, kn.N_AS))
+def law_state(n: int, delay: int = 0) -> NDArray[np.float64]:
+    """A fresh law state for ``n`` trajectories of a loop with ``delay`` samples of delay
+    (the first sample initializes it)."""
+    return np.zeros((n, kn.N_AS + delay + 1))
 
 
 def check_law(law: SelfTuningLaw, rate: float | None, method: str = "rk4") -> None:
@@ -89,14 +90,14 @@ class SelfTuningFeedback:
 
     It measures the whole reduced state (``outputs`` all five), knows the voltage it
     applied (its own commands, ``delay`` samples late, through the drive's rule (4.5)
-    with ``u0`` and ``quantization``) and runs the compiled step of the engine.
+    with the law's ``u0`` and ``quantization``) and runs the compiled step of the engine.
 
     Parameters
     ----------
     law
         The :class:`~equilibrist.design.selftuning.SelfTuningLaw`.
-    u0, delay, quantization
-        The drive's voltage limit, the loop's delay (samples) and quantization (V).
+    delay, quantization
+        The loop's delay (samples) and quantization (V).
     outputs
         Must be the whole reduced state (the estimator differences alpha', beta', phi').
     """
@@ -105,7 +106,6 @@ class SelfTuningFeedback:
         self,
         law: SelfTuningLaw,
         *,
-        u0: float,
         delay: int = 0,
         quantization: float = 0.0,
         outputs: tuple[str, ...] = REDUCED_STATE_NAMES,
@@ -118,15 +118,13 @@ class SelfTuningFeedback:
                 f"beta', phi') measured: outputs {tuple(outputs)!r}",
                 field="outputs",
             )
-        if not (isinstance(u0, int | float) and math.isfinite(u0) and u0 > 0):
-            raise ParameterError(f"`u0` must be > 0 (V): {u0!r}", field="u0", value=u0)
         if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
             raise ParameterError(f"`delay` must be an integer >= 0: {delay!r}", field="delay")
         self.outputs = REDUCED_STATE_NAMES
         self.rate = law.rate
         self.period = 1.0 / law.rate
         self.delay = delay
-        self.u0 = float(u0)
+        self.u0 = law.u0
         self.quantization = float(quantization)
         self.gains = np.asarray(law.initial_gains)
         self._state = law_state(0)
