@@ -372,7 +372,7 @@ def fade_in(n: int, *, rate: float, seconds: float) -> NDArray[np.float64]:
 
     Examples
     --------
-    >>> fade_in(5, rate=1.0, seconds=2.0).tolist()
+    >>> fade_in(5, rate=1.0, seconds=2.0).round(12).tolist()
     [0.0, 0.5, 1.0, 1.0, 1.0]
     """
     t = np.arange(int(n)) / float(rate)
