@@ -120,6 +120,14 @@ def test_robots_within_tolerance(demo):
     far = rb.row("far", "robust")["success_recoverable"]
     assert rb.row("far", "saturation-aware")["success_recoverable"] < far < 0.99
     assert rb.row("far", "paper-slow") is None
+    # the self-tuning law learns each robot while it recovers: every recoverable robot
+    # from both starts (docs/robustness.md: 3909 of 3909 at 0.02 rad), and the title
+    # names it
+    for which in ("push", "far"):
+        row = rb.row(which, "self-tuning")
+        assert row["success_recoverable"] == 1.0 and row["ci_recoverable"][0] >= 0.98
+    title = next(t for t, _ in demo.findings if t.startswith("Within"))
+    assert title.startswith("Within +-20%: self-tuning recovers 100% from a small push, 100%")
 
 
 def test_scenes_side_by_side_and_exaggerated(demo):

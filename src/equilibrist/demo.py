@@ -149,8 +149,17 @@ def _robust_text(robust, params: RobotParams, section7: bool) -> tuple[str, str]
             f"{params.c2 - params.c1 * k5:.3g} N m s of damping"
             + (", so +0.1 % on c2 alone destabilizes it (docs/robustness.md)." if section7 else ".")
         )
+    if robust.row("push", "self-tuning") is not None:
+        text += (
+            " self-tuning learns the robot while it recovers (LQR of a least-squares estimate "
+            "of the plant from the measured motion; full state at 500 Hz or more)."
+        )
     rows = [robust.row("push", n) for n in ROBUST_ORDER if robust.row("push", n)]
-    best = max(rows, key=lambda r: r["success_recoverable"] or 0.0)
+    def score(r: dict) -> tuple[float, float]:
+        f = robust.row("far", r["controller"])
+        return (r["success_recoverable"] or 0.0, (f or {}).get("success_recoverable") or 0.0)
+
+    best = max(rows, key=score)
     paper = [r for r in rows if r["controller"] in ("paper-slow", "paper-fast")]
     far = robust.row("far", best["controller"])
     title = f"Within +-{p:.0%}: {best['controller']} recovers {best['success_recoverable']:.0%}"
@@ -165,7 +174,7 @@ def _robust_text(robust, params: RobotParams, section7: bool) -> tuple[str, str]
 #: Outcome names as words, for counts.
 OUTCOME_WORDS = {"timeout": "still settling", "floor": "on the floor", "fallen": "fallen"}
 #: Order of the controllers in the robustness finding.
-ROBUST_ORDER = ("paper-slow", "paper-fast", "saturation-aware", "robust")
+ROBUST_ORDER = ("paper-slow", "paper-fast", "saturation-aware", "robust", "self-tuning")
 
 
 def _region_texts(region, section7: bool) -> list[tuple[str, str]]:

@@ -445,7 +445,13 @@ def move_finding(params: RobotParams, *, board_half_length: float = 0.5) -> Move
 
 # ----------------------------------------------------------------------- robustness
 #: Controllers of the robustness finding, where they exist for the robot.
-ROBUST_CONTROLLERS: tuple[str, ...] = ("paper-slow", "paper-fast", "saturation-aware", "robust")
+ROBUST_CONTROLLERS: tuple[str, ...] = (
+    "paper-slow",
+    "paper-fast",
+    "saturation-aware",
+    "robust",
+    "self-tuning",
+)
 #: Robots per Monte Carlo of the robustness finding (a few seconds each).
 ROBUST_N = 300
 
@@ -491,13 +497,13 @@ def robustness_finding(
     recovers the nominal robot from there) with the sweep over p, and from the duel's
     start."""
     from .design.robust import DEFAULT_TOLERANCE, default_tolerances
-    from .registry import design_gains
+    from .registry import engine_law
     from .robust.analysis import MonteCarlo, robust_analysis
 
     names = []
     for name in ROBUST_CONTROLLERS:
         try:
-            design_gains(name, params, rate=RATE)
+            engine_law(name, params, rate=RATE)
         except DesignError:
             continue
         names.append(name)
