@@ -155,6 +155,7 @@ def _robust_text(robust, params: RobotParams, section7: bool) -> tuple[str, str]
             "of the plant from the measured motion; full state at 500 Hz or more)."
         )
     rows = [robust.row("push", n) for n in ROBUST_ORDER if robust.row("push", n)]
+
     def score(r: dict) -> tuple[float, float]:
         f = robust.row("far", r["controller"])
         return (r["success_recoverable"] or 0.0, (f or {}).get("success_recoverable") or 0.0)
