@@ -41,7 +41,7 @@ from ..params import PARAM_FIELDS, RobotParams
 from ..runlog import RunLog
 from ..tolerance import ParamTolerance, Tolerances
 from .equation_error import EquationErrorFit, fit_equation_error
-from .output_error import ShootingProblem, fit_shooting, information
+from .output_error import ShootingProblem, fit_shooting, information, whitening
 from .regressor import filtered, noise_covariance
 from .structure import check_free, identifiability, with_values
 
@@ -446,7 +446,7 @@ def identify(
         free=free,
         dt=dt,
         every=every,
-        W=_whitening(noise0),
+        W=whitening(noise0),
         x0=smooth_state[starts].copy(),
         state_scale=np.maximum(spread, np.maximum(floor, 1e-9)),
         offsets=offsets,
@@ -542,16 +542,6 @@ def _states(alpha: NDArray, beta: NDArray, phi_dot: NDArray, rate: float) -> NDA
             savgol_filter(phi_dot, w, 3),
         ]
     )
-
-
-def _whitening(cov: NDArray[np.float64]) -> NDArray[np.float64]:
-    """W with W^T W = cov^-1 (the inverse Cholesky factor); a tiny floor keeps a
-    noise-free channel finite."""
-    c = np.array(cov, dtype=float)
-    d = np.sqrt(np.clip(np.diag(c), 0, np.inf))
-    floor = 1e-12 * max(float(d.max()), 1e-12)
-    c = c + np.diag(np.full(3, floor**2))
-    return np.linalg.inv(np.linalg.cholesky(c))
 
 
 def _unwhiten(r: NDArray[np.float64], W: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -11,7 +11,7 @@ loop is a sum of the same lines, so the design reduces to per-line numbers:
 1. **Per-line gains** (:func:`line_gains`): the complex amplitude of the voltage u, of
    the null-controllable value lam (w . x) / u0 and of the tilt alpha per volt of
    excitation at each line, for every robot the tolerance allows (the loop of
-   :func:`~.experiment.observer_loop_growth` with the excitation as its input).
+   :func:`~.observer_loop.observer_loop_growth` with the excitation as its input).
 2. **Per-line information** (:func:`line_information`): the Fisher information about
    the relative parameter changes that a line of unit voltage amplitude gives the
    multiple-shooting fit, in closed form.  In steady state the plant's sampled outputs
@@ -175,10 +175,10 @@ def line_gains(robot: RobotParams, observer, freqs: ArrayLike) -> NDArray[np.com
     (:class:`~equilibrist.sim.excitation.ExcitedController`), in steady state.
     """
     from ..analysis.null_controllable import unstable_voltage_mode
-    from .experiment import _loop_input, _loop_matrix
+    from .observer_loop import loop_input, loop_matrix
 
-    Z = _loop_matrix(robot, observer)
-    b, c_u = _loop_input(robot, observer)
+    Z = loop_matrix(robot, observer)
+    b, c_u = loop_input(robot, observer)
     lam, wv = unstable_voltage_mode(robot)
     z = np.exp(2j * math.pi * np.asarray(freqs, dtype=float) * observer.period)
     eye = np.eye(10)
@@ -200,11 +200,11 @@ def linear_peaks(robots, observer, excitation: ArrayLike) -> NDArray[np.float64]
     :func:`~.experiment.design_experiment` check a few.
     """
     from ..analysis.null_controllable import unstable_voltage_mode
-    from .experiment import _loop_input, _loop_matrix
+    from .observer_loop import loop_input, loop_matrix
 
     robots = list(robots)
-    Z = np.array([_loop_matrix(r, observer) for r in robots])
-    bc = [_loop_input(r, observer) for r in robots]
+    Z = np.array([loop_matrix(r, observer) for r in robots])
+    bc = [loop_input(r, observer) for r in robots]
     b = np.array([x[0] for x in bc])
     c_u = np.array([x[1] for x in bc])
     c_nc = np.zeros_like(c_u)

@@ -31,7 +31,7 @@ from scipy.optimize import least_squares
 from ..params import PARAM_FIELDS
 from .shooting import STATE_INDEX, simulate_segments
 
-__all__ = ["ShootingFit", "ShootingProblem", "fit_shooting"]
+__all__ = ["ShootingFit", "ShootingProblem", "fit_shooting", "information", "whitening"]
 
 #: Relative step of the finite differences in the parameters (RK4 with a fixed step is
 #: smooth in them: the truncation error of the difference is ~ step, its rounding error
@@ -43,6 +43,23 @@ STATE_STEP = 1e-6
 #: Whitened residual that stands in for a segment that fell or diverged under trial
 #: parameters (the trust region then rejects the step).
 _FAILED = 1e3
+
+
+def whitening(cov: NDArray[np.float64]) -> NDArray[np.float64]:
+    """W with W^T W = cov^-1 (the inverse Cholesky factor) for a (3, 3) noise covariance
+    of the measured outputs; a tiny floor keeps a noise-free channel finite.
+
+    Examples
+    --------
+    >>> W = whitening(np.diag([4.0, 1.0, 0.25]))
+    >>> np.round(np.diag(W), 6).tolist()
+    [0.5, 1.0, 2.0]
+    """
+    c = np.array(cov, dtype=float)
+    d = np.sqrt(np.clip(np.diag(c), 0, np.inf))
+    floor = 1e-12 * max(float(d.max()), 1e-12)
+    c = c + np.diag(np.full(3, floor**2))
+    return np.linalg.inv(np.linalg.cholesky(c))
 
 
 @dataclass
@@ -118,9 +135,8 @@ class ShootingProblem:
 
     def set_noise(self, cov: NDArray[np.float64]) -> None:
         """Whiten by the noise covariance ``cov`` (3, 3) from now on."""
-        from .identify import _whitening
 
-        self.W = _whitening(cov)
+        self.W = whitening(cov)
         self._cache = {}
 
     def params_row(self, delta: NDArray[np.float64]) -> NDArray[np.float64]:
