@@ -594,6 +594,18 @@ KLEINMAN_TOL = 1e-11
 
 
 @njit(**_JIT)
+def _pivot(A, c):
+    """(row of the largest |A[r, c]| for r >= c, that magnitude): partial pivoting."""
+    p = c
+    big = abs(A[c, c])
+    for r in range(c + 1, A.shape[0]):
+        if abs(A[r, c]) > big:
+            big = abs(A[r, c])
+            p = r
+    return p, big
+
+
+@njit(**_JIT)
 def small_solve(M, rhs):
     """x with M x = rhs (Gaussian elimination, partial pivoting) and whether it worked.
 
@@ -603,12 +615,7 @@ def small_solve(M, rhs):
     """
     n = rhs.shape[0]
     for c in range(n):
-        p = c
-        big = abs(M[c, c])
-        for r in range(c + 1, n):
-            if abs(M[r, c]) > big:
-                big = abs(M[r, c])
-                p = r
+        p, big = _pivot(M, c)
         if not (big > 0.0) or not math.isfinite(big):
             return rhs, False
         if p != c:
@@ -725,12 +732,7 @@ def small_inverse(M):
     inv = np.eye(n)
     logdet = 0.0
     for c in range(n):
-        p = c
-        big = abs(A[c, c])
-        for r in range(c + 1, n):
-            if abs(A[r, c]) > big:
-                big = abs(A[r, c])
-                p = r
+        p, big = _pivot(A, c)
         if not (big > 0.0) or not math.isfinite(big):
             return inv, 0.0, False
         if p != c:
