@@ -21,6 +21,9 @@ end (``converge_tol=0``).  Three comparisons:
     -e '.[bench]'``), and solve_ivp, on the same states, each final-state error against
     DOP853 (rtol 1e-12) printed beside its time; "matched accuracy" is the engine's
     loosest rtol whose error is no worse than diffrax's.
+(e) fixed costs: one trajectory of one step (what a call costs before stepping), 8192
+    trajectories of one step less the stepping (what a trajectory costs: lane load,
+    final check, store), 64 trajectories over 0.1 s; solve_ivp beside each.
 
 Timings are best of 3 on both sides (other jobs may share the machine; its load
 average is printed).  Final states are compared over the reduced state (alpha, beta,
@@ -321,10 +324,62 @@ def main() -> None:
         f"(b) {ratio_b:,.0f}x, (c) 1 kHz {ratios_c[0]:,.0f}x, 200 Hz {ratios_c[1]:,.0f}x "
         f"(target >= 1000x); load average now {os.getloadavg()[0]:.2f}"
     )
+    fixed_cost_section(p, k)
     if not args.no_adaptive:
         adaptive_section(p, args)
     if diff_a > 1e-4:
         raise SystemExit("final states disagree beyond 1e-4")
+
+
+def _per_call(fn: Callable[[], object], reps: int) -> float:
+    """Best over 5 rounds of the mean wall time of ``reps`` calls, s."""
+    fn()
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / reps)
+    return best
+
+
+def fixed_cost_section(p: RobotParams, k: np.ndarray) -> None:
+    """(e) What a call costs before any stepping: one trajectory of one step (the
+    per-call cost: validation, the coarse-step check, set-up, the result), a batch of one
+    step less the stepping (the per-trajectory cost: lane load, final check, store), and
+    a short run; solve_ivp beside each (its per-call cost is per trajectory)."""
+    dt = 1e-3
+    conv = Convergence(tol=0.0)
+    samp = Sampling(dt=dt)
+    x1 = np.array([1e-3, 0, 0, 0, 0, 0])
+    print("\n(e) fixed costs (continuous control, dt 1 ms, paper-slow; best of 5 rounds)")
+
+    def eng(n: int, steps: int) -> Callable[[], object]:
+        X = np.tile(x1, (n, 1))
+        return lambda: simulate(p, X, gains=k, duration=steps * dt, sampling=samp, convergence=conv)
+
+    call = _per_call(eng(1, 1), 400)
+    f = user_rhs(p, k)
+    ivp_call = _per_call(lambda: solve_ivp(f, (0.0, dt), x1, rtol=1e-6), 400)
+    print(
+        f"  one trajectory, one step: engine {call * 1e6:.0f} us a call, "
+        f"solve_ivp {ivp_call * 1e6:.0f} us ({ivp_call / call:.1f}x)"
+    )
+    n = 8192
+    one = _per_call(eng(n, 1), 20)
+    two = _per_call(eng(n, 2), 20)
+    per_traj = (one - (two - one) - call) / n
+    print(
+        f"  {n} trajectories, one step: {one * 1e3:.2f} ms a call; per trajectory "
+        f"{per_traj * 1e6:.2f} us before stepping, {(two - one) / n * 1e9:.0f} ns a step "
+        f"(one step of solve_ivp: {ivp_call * 1e6:.0f} us a trajectory)"
+    )
+    short = _per_call(eng(64, 100), 50)
+    ivp_short = _per_call(lambda: solve_ivp(f, (0.0, 100 * dt), x1, rtol=1e-6), 20)
+    print(
+        f"  64 trajectories, 0.1 s: engine {short * 1e3:.2f} ms a call, solve_ivp "
+        f"{64 * ivp_short * 1e3:.1f} ms for the 64 ({64 * ivp_short / short:,.0f}x)"
+    )
 
 
 #: rtol ladder of the engine's matched-accuracy run, loose to tight (atol = rtol / 1000).

@@ -162,6 +162,13 @@ class Carry:
         return self.h, self.log_err, self.steps
 
 
+#: What a trajectory costs a call besides its steps, in RK4 steps of one lane: loading
+#: it into a lane, the final check with its contact forces, storing it (measured:
+#: 0.2-0.3 us a trajectory against 20-25 ns a step on one core; ``bench_engine.py``
+#: section (e)).  Counted in the work that decides between one thread and all.
+TRAJECTORY_WORK = 10
+
+
 def advance(
     carry: Carry,
     P: NDArray[np.float64],
@@ -254,7 +261,7 @@ def advance(
     if sampling.adaptive:
         h, log_err, steps = carry.adaptive_state()
         # an error-controlled step costs about two RK4 steps and spans tens of grid steps
-        work = idx.size * max(1, span) // 16
+        work = idx.size * (max(1, span) // 16 + TRAJECTORY_WORK)
         kn.run_ts(
             idx, carry.X, P, gains, bias, scale, carry.u, carry.step, carry.inside,
             carry.t_enter, h, log_err, steps, fopt, iopt, carry.outcome, carry.t_event,
@@ -281,7 +288,7 @@ def advance(
         ubuf,
         lp=law,
         ls=law_state,
-        work=idx.size * max(1, span),
+        work=idx.size * (max(1, span) + TRAJECTORY_WORK),
     )
 
 

@@ -79,6 +79,12 @@ def _errors_json(errors: object) -> object:
     return "one MeasurementErrors per trajectory"
 
 
+#: The default option groups, made once (frozen; validating one costs ~5 us a call).
+_DEFAULT_SAMPLING = Sampling()
+_DEFAULT_LIMITS = Limits()
+_DEFAULT_CONVERGENCE = Convergence()
+
+
 def simulate(
     params: RobotParams | Sequence[RobotParams] | ArrayLike,
     x0: ArrayLike,
@@ -161,9 +167,9 @@ def simulate(
     n = X0.shape[0]
     P = params_matrix(params, n)
     K = _per_row("gains", gains, n, "k1..k5 of (4.3)")
-    sampling = Sampling() if sampling is None else sampling
-    limits = Limits() if limits is None else limits
-    convergence = Convergence() if convergence is None else convergence
+    sampling = _DEFAULT_SAMPLING if sampling is None else sampling
+    limits = _DEFAULT_LIMITS if limits is None else limits
+    convergence = _DEFAULT_CONVERGENCE if convergence is None else convergence
     plan = plan_run(duration, sampling, save_every=save_every, n_trajectories=n)
     bias, scale = _error_rows(errors, n)
     lp = ls = None

@@ -174,6 +174,7 @@ def _row_poles(
     return tuple((loop, tuple(complex(lam) for lam in lams)) for loop, lams in poles)
 
 
+@functools.lru_cache(maxsize=4096)
 def _report(
     row: tuple[float, ...], gains: tuple[float, ...] | None, dt: float
 ) -> StepReport | None:
@@ -201,10 +202,10 @@ def _row_dt_ok(row: tuple[float, ...], gains: tuple[float, ...] | None) -> float
 
 def _rows(P: NDArray, K: NDArray | None) -> list[tuple[tuple, tuple | None]]:
     """Distinct (robot, gains) rows of a batch, at most :data:`MAX_ROWS_CHECKED`."""
-    M = P if K is None else np.hstack([P, K])
-    if len(M) <= 1 or (M == M[0]).all():
-        M = M[:1]
+    if len(P) <= 1 or ((P == P[0]).all() and (K is None or (K == K[0]).all())):
+        M = P[:1] if K is None else np.hstack([P[:1], K[:1]])  # one row (no copy of all)
     else:
+        M = P if K is None else np.hstack([P, K])
         if len(M) > MAX_ROWS_CHECKED * 16:
             M = M[np.linspace(0, len(M) - 1, MAX_ROWS_CHECKED * 16).astype(int)]
         M = np.unique(M, axis=0)
