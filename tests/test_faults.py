@@ -324,8 +324,17 @@ def _cases(tmp_path):
         "montecarlo": ["region", "montecarlo", "--n", "4"],
         "table": ["region", "table"],
         "compare": ["compare", "--no-progress", "--controllers", "paper-slow"],
+        "manoeuvre": ["manoeuvre", "transfer", "--no-plot"],
+        "robust": ["robust", "--n", "4", "--controllers", "lqr"],
+        "robust-design": ["robust-design", "--no-store"],
+        "experiment": ["experiment", "--no-plot"],
+        "export-c": ["export-c", "--rate", "200"],
+        "export-mjcf": ["export-mjcf"],
+        "hil": ["hil", "--duration", "0.1"],
     }
     writes = {"demo", "simulate", "slice", "bisect", "montecarlo", "table", "compare"}
+    writes |= {"manoeuvre", "robust", "robust-design", "experiment", "export-c", "export-mjcf"}
+    writes |= {"hil"}
     for name, base in commands.items():
         for f in files.values():
             yield name, [*base, "--params", f]
@@ -349,6 +358,27 @@ def _cases(tmp_path):
     yield "design", ["design", "--poles", "-1,-1,-1,-1,-1"]
     yield "design", ["design", "--poles=1e400,-2,-3,-4,-5"]
     yield "params", ["params", "--out", str(tmp_path)]  # a folder where a file goes
+    yield "manoeuvre", ["manoeuvre", "move", "--to", "5"]
+    yield "manoeuvre", ["manoeuvre", "move", "--hold", "-1"]
+    yield "manoeuvre", ["manoeuvre", "slide", "--beta-dot", "100"]
+    yield "manoeuvre", ["manoeuvre", "tilt", "--alpha", "1"]
+    yield "manoeuvre", ["manoeuvre", "transfer", "--controller", "mpc"]
+    yield "robust", ["robust", "--controllers", "moon"]
+    yield "robust", ["robust", "--tolerance", "1.5"]
+    yield "robust", ["robust", "--sweep", "0.1,abc"]
+    yield "robust-design", ["robust-design", "--tolerance", "-0.1"]
+    yield "experiment", ["experiment", "--rate", "-1"]
+    yield "experiment", ["experiment", "--band", "1,0.1"]
+    yield "identify", ["identify", str(tmp_path / "missing.csv")]
+    yield "identify", ["identify", files["neg"]]  # not a log
+    nan_log = tmp_path / "nan.csv"
+    nan_log.write_text("t,u,alpha,beta,phi_dot\n0,0,nan,0,0\n0.005,0,0,0,0\n")
+    yield "identify", ["identify", str(nan_log)]
+    yield "export-c", ["export-c", "--rate", "0"]
+    yield "export-c", ["export-c", "--rate", "200", "--controller", "mpc"]
+    yield "export-mjcf", ["export-mjcf", "--timestep", "0"]
+    yield "hil", ["hil", "--listen", "999.1.1.1:0"]
+    yield "hil", ["hil", "--listen", "127.0.0.1:99999"]
 
 
 def test_malformed_inputs_across_every_command(tmp_path, capsys):

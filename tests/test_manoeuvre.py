@@ -17,6 +17,7 @@ from equilibrist.analysis.stationary import (
     computed_torque,
 )
 from equilibrist.cli import main
+from equilibrist.errors import ParameterError
 from equilibrist.registry import design_gains
 from equilibrist.sim import Sampling, StateFeedback
 
@@ -160,3 +161,43 @@ def test_11_is_the_linear_increment():
     assert beta_increment_approx(P, 0.02, 6.5) == pytest.approx(
         mv.transfer_reference(P, alpha0=0.02, omega=6.5).summary["beta_increment_1_11"]
     )
+
+
+def test_a_target_beyond_the_tilts_is_refused_not_run_as_nothing():
+    # 5 m needs a 4.6 rad pulse: before, the one correction on the full model scaled it
+    # to a 14 um motion that "converged" at t = 0; now refused with the tilt it needs
+    with pytest.raises(ParameterError, match=r"`to` = 5.0 m .* needs alpha = 4.62 rad"):
+        mv.move_reference(P, to=5.0)
+    with pytest.raises(ParameterError, match=r"`beta_dot` = 100.0 rad/s .* alpha = 16.6 rad"):
+        mv.slide_reference(P, beta_dot=100.0, slide=0.8)
+    # 0.5 m: one correction leaves it 2 % short; more corrections reach it within 1 %,
+    # and the feasibility check then says why it cannot be flown (the voltage)
+    ref = mv.move_reference(P, to=0.5)
+    i = round((2 * 0.6 + 0.6) / mv.REFERENCE_DT)
+    assert 2 * P.R * ref.state[i, 1] == pytest.approx(0.5, rel=mv.REACH_TOLERANCE)
+    assert any("feed-forward" in p for p in mv.feasibility(P, ref).problems)
+
+
+def test_hold_zero_goes_straight_back_and_a_negative_hold_is_refused():
+    assert mv.move_reference(P, to=0.005, hold=0).summary["hold"] == 0.0
+    for bad in (-1.0, math.nan):
+        with pytest.raises(ParameterError, match=r"`hold` must be >= 0 s"):
+            mv.move_reference(P, to=0.005, hold=bad)
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["move", "--to", "5"], "`to` = 5.0 m cannot be reached"),
+        (["move", "--hold", "-1"], "argument --hold: expected a finite number >= 0"),
+        (["slide", "--beta-dot", "100"], "`beta_dot` = 100.0 rad/s cannot be reached"),
+        (["transfer", "--omega", "-1"], "argument --omega: expected a finite number > 0"),
+        (["tilt", "--alpha", "1"], "argument --alpha: expected a tilt"),
+    ],
+)
+def test_the_command_refuses_what_cannot_be_flown(argv, fragment, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["manoeuvre", *argv, "--no-plot", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and fragment in err[0]
+    assert not out.exists()

@@ -97,6 +97,11 @@ class _Profile:
 
 #: Integral of a unit :func:`_bump` over its duration T, in units of T.
 BUMP_AREA = 3.0 / 8.0
+#: Largest |alpha| of a reference, rad: the tilts the manoeuvres of section 1 are made
+#: of (beyond it the board's small-tilt pulses of (1.8) no longer describe the motion).
+TILT_LIMIT = 0.5
+#: Relative miss of the asked speed or position that a corrected reference may keep.
+REACH_TOLERANCE = 0.01
 
 
 def _bump(t0: float, T: float, A: float) -> Callable[[float], tuple[float, float, float]]:
@@ -271,9 +276,12 @@ def transfer_reference(
     and phi'0; alpha(t) = alpha0 cos(omega t) (1.9).  ``summary`` holds the beta
     increment of the full model and of (1.11).
     """
-    if not (isinstance(alpha0, int | float) and math.isfinite(alpha0) and 0 < abs(alpha0) < 0.5):
+    if not (
+        isinstance(alpha0, int | float) and math.isfinite(alpha0) and 0 < abs(alpha0) < TILT_LIMIT
+    ):
         raise ParameterError(
-            f"`alpha0` must be a tilt with 0 < |alpha0| < 0.5 rad: {alpha0!r}", field="alpha0"
+            f"`alpha0` must be a tilt with 0 < |alpha0| < {TILT_LIMIT:g} rad: {alpha0!r}",
+            field="alpha0",
         )
     omega = _positive("omega", omega)
     T = math.pi / omega
@@ -314,9 +322,12 @@ def tilt_reference(
     During the hold beta'' = -g c sin(alpha) / (R a'_bb(alpha)) exactly (the contact
     point accelerates along the board); the ramps are quintic steps of ``ramp`` s.
     """
-    if not (isinstance(alpha, int | float) and math.isfinite(alpha) and 0 < abs(alpha) < 0.5):
+    if not (
+        isinstance(alpha, int | float) and math.isfinite(alpha) and 0 < abs(alpha) < TILT_LIMIT
+    ):
         raise ParameterError(
-            f"`alpha` must be a tilt with 0 < |alpha| < 0.5 rad: {alpha!r}", field="alpha"
+            f"`alpha` must be a tilt with 0 < |alpha| < {TILT_LIMIT:g} rad: {alpha!r}",
+            field="alpha",
         )
     hold, ramp = _positive("hold", hold), _positive("ramp", ramp)
     profile = _Profile((_ramp(0.0, ramp, alpha), _ramp(ramp + hold, ramp, -alpha)), 2 * ramp + hold)
@@ -340,6 +351,53 @@ def tilt_reference(
 def _pulse_area(params: RobotParams) -> float:
     """Linear beta' change per unit of integral of alpha over a pulse: -(g c / R) / (4c + e)."""
     return -(params.g * params.c / params.R) / params.a_betabeta
+
+
+def _check_pulse(name: str, value: float, unit: str, amplitude: float, pulse: float) -> None:
+    """Refuse a speed or position that would need a tilt pulse beyond :data:`TILT_LIMIT`."""
+    if not (math.isfinite(amplitude) and abs(amplitude) < TILT_LIMIT):
+        need = f"alpha = {abs(amplitude):.3g} rad" if math.isfinite(amplitude) else "no finite tilt"
+        raise ParameterError(
+            f"`{name}` = {value!r} {unit} cannot be reached with {pulse:g} s tilt pulses: it "
+            f"needs {need}, beyond the tilts of section 1 (|alpha| < {TILT_LIMIT:g} rad); "
+            "ask for less or give longer pulses",
+            field=name,
+            value=value,
+        )
+
+
+#: Corrections of a pulse amplitude on the full model, at most (the first is always made).
+MAX_CORRECTIONS = 4
+
+
+def _corrected(
+    build: Callable[[float], Reference],
+    A: float,
+    reached: Callable[[Reference], float],
+    name: str,
+    value: float,
+    unit: str,
+    pulse: float,
+) -> Reference:
+    """The reference of pulse amplitude ``A`` scaled on the full model until it reaches
+    ``value`` (one scaling, more only while it misses by over :data:`REACH_TOLERANCE`);
+    refused when a pulse leaves the tilts of section 1 or the target is never reached."""
+    _check_pulse(name, value, unit, A, pulse)
+    got = reached(build(A))
+    for _ in range(MAX_CORRECTIONS):
+        A = A * value / got if math.isfinite(got) and got != 0 else math.inf
+        _check_pulse(name, value, unit, A, pulse)
+        ref = build(A)
+        got = reached(ref)
+        if math.isfinite(got) and abs(got / value - 1.0) <= REACH_TOLERANCE:
+            return ref
+    raise ParameterError(
+        f"`{name}` = {value!r} {unit} is not reached by the tilt pulses of section 1 on the "
+        f"full model: they give {got:.4g} {unit} after {MAX_CORRECTIONS} corrections (more "
+        f"than {REACH_TOLERANCE:.0%} off); ask for less or give longer pulses",
+        field=name,
+        value=value,
+    )
 
 
 def slide_reference(
@@ -374,9 +432,10 @@ def slide_reference(
 
     A = beta_dot / (_pulse_area(params) * pulse * BUMP_AREA)
     # one correction on the full model: the nonlinear gain is the linear one to ~1e-3
-    ref = build(A)
-    got = ref.state[round((pulse + 0.5 * slide) / REFERENCE_DT), 4]
-    return build(A * beta_dot / got)
+    i = round((pulse + 0.5 * slide) / REFERENCE_DT)
+    return _corrected(
+        build, A, lambda r: float(r.state[i, 4]), "beta_dot", beta_dot, "rad/s", pulse
+    )
 
 
 def hold_time(params: RobotParams, beta: float, *, share: float = VOLTAGE_SHARE) -> float:
@@ -416,7 +475,11 @@ def move_reference(
     longest = hold_time(params, beta_star)
     if hold is None:
         hold = 0.5 * longest if math.isfinite(longest) else 1.0
-    hold = _positive("hold", hold) if hold > 0 else 0.0
+    elif not (isinstance(hold, int | float) and math.isfinite(hold) and hold >= 0):
+        raise ParameterError(
+            f"`hold` must be >= 0 s (0: straight back): {hold!r}", field="hold", value=hold
+        )
+    hold = float(hold)
     coast = pulse  # coasting as long as a pulse: beta covers a third of the way in each part
     # linear: each pulse of amplitude A changes beta' by v = k A pulse BUMP_AREA; the
     # travel is about v (pulse + coast)
@@ -442,9 +505,8 @@ def move_reference(
 
     v = beta_star / (pulse + coast)
     A = v / (k * pulse * BUMP_AREA)
-    ref = build(A)  # one correction on the full model, as in slide_reference
-    got = ref.state[round((2 * pulse + coast) / REFERENCE_DT), 1]
-    return build(A * beta_star / got)
+    i = round((2 * pulse + coast) / REFERENCE_DT)  # corrected as in slide_reference
+    return _corrected(build, A, lambda r: 2 * params.R * float(r.state[i, 1]), "to", to, "m", pulse)
 
 
 # ----------------------------------------------------------------- feasibility

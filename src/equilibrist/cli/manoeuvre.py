@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from ..errors import ParameterError
-from ._common import Outputs, add_controller_option, announce_compile, robot
+from ._common import Outputs, add_controller_option, announce_compile, positive, robot
 from .simulate import (
     _outputs,
     add_measurement_options,
@@ -51,6 +51,24 @@ def _number(text: str) -> float:
     return value
 
 
+def _nonzero(text: str) -> float:
+    value = _number(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError(f"expected a nonzero number, got {text!r}")
+    return value
+
+
+def _tilt(text: str) -> float:
+    from ..manoeuvre import TILT_LIMIT
+
+    value = _number(text)
+    if not 0 < abs(value) < TILT_LIMIT:
+        raise argparse.ArgumentTypeError(
+            f"expected a tilt with 0 < |alpha| < {TILT_LIMIT:g} rad, got {text!r}"
+        )
+    return value
+
+
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     run_opts = argparse.ArgumentParser(add_help=False)
     add_controller_option(run_opts, default="dlqr")
@@ -58,7 +76,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     add_measurement_options(run_opts)
     run_opts.add_argument(
         "--settle",
-        type=_number,
+        type=positive(allow_zero=True),
         default=15.0,
         help="seconds the run continues after the motion (default 15)",
     )
@@ -76,27 +94,32 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     )
     kinds = m.add_subparsers(dest="kind", required=True, parser_class=type(m))
     p = kinds.add_parser("transfer", parents=[common, run_opts], help="(1.9): alpha0 -> -alpha0")
-    p.add_argument("--alpha0", type=_number, default=0.02, help="initial tilt, rad (default 0.02)")
+    p.add_argument("--alpha0", type=_tilt, default=0.02, help="initial tilt, rad (default 0.02)")
     p.add_argument(
-        "--omega", type=_number, default=6.5, help="frequency of (1.9), rad/s (default 6.5)"
+        "--omega", type=positive(), default=6.5, help="frequency of (1.9), rad/s (default 6.5)"
     )
     p.add_argument("--beta0", type=_number, default=0.0, help="initial beta, rad")
     p.add_argument("--beta-dot0", type=_number, default=0.0, help="initial beta', rad/s")
     p = kinds.add_parser("tilt", parents=[common, run_opts], help="case 1: hold alpha = const")
-    p.add_argument("--alpha", type=_number, default=0.002, help="tilt to hold, rad (default 0.002)")
-    p.add_argument("--hold", type=_number, default=0.6, help="hold, s (default 0.6)")
-    p.add_argument("--ramp", type=_number, default=0.5, help="tilt and return ramps, s")
+    p.add_argument("--alpha", type=_tilt, default=0.002, help="tilt to hold, rad (default 0.002)")
+    p.add_argument("--hold", type=positive(), default=0.6, help="hold, s (default 0.6)")
+    p.add_argument("--ramp", type=positive(), default=0.5, help="tilt and return ramps, s")
     p = kinds.add_parser("slide", parents=[common, run_opts], help="case 2: alpha = 0, beta' const")
-    p.add_argument("--beta-dot", type=_number, default=0.05, help="sliding speed beta', rad/s")
-    p.add_argument("--slide", type=_number, default=0.8, help="sliding time, s (default 0.8)")
-    p.add_argument("--pulse", type=_number, default=0.4, help="start and stop pulses, s")
+    p.add_argument("--beta-dot", type=_nonzero, default=0.05, help="sliding speed beta', rad/s")
+    p.add_argument("--slide", type=positive(), default=0.8, help="sliding time, s (default 0.8)")
+    p.add_argument("--pulse", type=positive(), default=0.4, help="start and stop pulses, s")
     p = kinds.add_parser("move", parents=[common, run_opts], help="floor position to a target")
     p.add_argument(
-        "--to", type=_number, default=0.005, help="floor position of O', m (default 0.005)"
+        "--to", type=_nonzero, default=0.005, help="floor position of O', m (default 0.005)"
     )
-    p.add_argument("--hold", type=_number, default=0.3, help="hold, s (default 0.3)")
     p.add_argument(
-        "--pulse", type=_number, default=0.55, help="acceleration pulses, s (default 0.55)"
+        "--hold",
+        type=positive(allow_zero=True),
+        default=0.3,
+        help="hold, s (0: straight back; default 0.3)",
+    )
+    p.add_argument(
+        "--pulse", type=positive(), default=0.55, help="acceleration pulses, s (default 0.55)"
     )
     m.set_defaults(func=run_command)
 
@@ -190,8 +213,6 @@ def run_command(args: argparse.Namespace) -> int:
         raise ParameterError(
             "`--duration` is set by the manoeuvre and --settle, not given", field="--duration"
         )
-    if not (args.settle >= 0):
-        raise ParameterError(f"`--settle` must be >= 0 s: {args.settle!r}", field="--settle")
     sampling = sampling_of(args, params)
     if sampling.rate is None:
         raise ParameterError(
@@ -200,7 +221,17 @@ def run_command(args: argparse.Namespace) -> int:
         )
     limits = limits_of(args)
     out = Outputs(args.out, _NAMES if not args.no_plot else _NAMES[:3] + _NAMES[4:])
-    ref = _reference(args, params)
+    try:
+        ref = _reference(args, params)
+    except ParameterError as err:
+        if args.kind != "move" or err.field != "to":
+            raise
+        # a move beyond the tilts of section 1: say how far one can go
+        raise ParameterError(
+            f"{err}; {_proposal(args, params, limits.board_half_length)}",
+            field="--to",
+            value=args.to,
+        ) from None
     check = mv.feasibility(params, ref, board_half_length=limits.board_half_length)
     if not check.ok:
         raise ParameterError(
