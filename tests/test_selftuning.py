@@ -318,11 +318,11 @@ def test_simulate_robust_region_and_compare_commands(tmp_path, capsys):
         engine_budget=Budget(duration=20.0, n_scan=3, bisect_steps=2, n_box=10),
     )
     assert res.rows[0]["path"] == "engine" and res.rows[0]["push"]["outcome"] == "converged"
-    with pytest.raises(ParameterError, match="compare it in the ideal scenario only"):
+    with pytest.raises(ParameterError, match="compare it in the ideal scenario alone"):
         compare(P, controllers=["self-tuning"], scenarios=["ideal", "bias"])
     capsys.readouterr()
     assert main(["compare", "--controllers", "self-tuning", "--out", str(tmp_path / "c")]) == 2
-    assert "ideal scenario only" in capsys.readouterr().err and not (tmp_path / "c").exists()
+    assert "ideal scenario alone (`--scenarios ideal`)" in capsys.readouterr().err and not (tmp_path / "c").exists()
     assert main(["export-c", "--controller", "self-tuning", "--rate", "1000"]) == 2
     assert "not a static-gain law" in capsys.readouterr().err
 

@@ -426,7 +426,7 @@ def _check_fast_laws(controllers: Sequence[str], scenarios: Sequence[str]) -> No
             raise ParameterError(
                 f"`controllers` {name!r} needs fast control (it differences the measured "
                 f"velocities every sample); the {' and '.join(slow)} scenario runs at 100 Hz: "
-                "compare it in the ideal scenario only",
+                "compare it in the ideal scenario alone (`--scenarios ideal`)",
                 field="controllers",
                 value=name,
             )
