@@ -322,7 +322,8 @@ def test_simulate_robust_region_and_compare_commands(tmp_path, capsys):
         compare(P, controllers=["self-tuning"], scenarios=["ideal", "bias"])
     capsys.readouterr()
     assert main(["compare", "--controllers", "self-tuning", "--out", str(tmp_path / "c")]) == 2
-    assert "ideal scenario alone (`--scenarios ideal`)" in capsys.readouterr().err and not (tmp_path / "c").exists()
+    assert "ideal scenario alone (`--scenarios ideal`)" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
     assert main(["export-c", "--controller", "self-tuning", "--rate", "1000"]) == 2
     assert "not a static-gain law" in capsys.readouterr().err
 
