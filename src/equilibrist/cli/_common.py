@@ -41,6 +41,8 @@ __all__ = [
     "Parser",
     "UsageError",
     "add_controller_option",
+    "add_dask_options",
+    "add_out_option",
     "controller_gains",
     "controller_law",
     "float_list",
@@ -189,6 +191,19 @@ def robot_and_tolerances(args: argparse.Namespace) -> tuple[RobotParams, Toleran
             field="--params",
         )
     return load_robot(path)
+
+
+def add_out_option(parser: Any, default: str, *, what: str = "output folder") -> None:
+    """``--out DIR`` with its documented default: the one output rule of every command
+    that writes files (:class:`Outputs` creates it and its missing parents)."""
+    help_ = f"{what} (default ./{default})"
+    parser.add_argument("--out", default=default, metavar="DIR", help=help_)
+
+
+def add_dask_options(parser: Any) -> None:
+    """``--workers`` and ``--scheduler``: where a chunked run goes (none: this process)."""
+    parser.add_argument("--workers", type=int, default=None, help="start a local Dask cluster")
+    parser.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
 
 
 def add_controller_option(

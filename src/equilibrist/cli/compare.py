@@ -9,7 +9,7 @@ import math
 from dataclasses import replace
 
 from ..registry import controller_names
-from ._common import Outputs, announce_compile, count, name_list, robot
+from ._common import Outputs, add_out_option, announce_compile, count, name_list, robot
 
 __all__ = ["register"]
 
@@ -82,13 +82,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         default=0,
         help="seed of the box samples and the camera noise, integer >= 0 (default 0)",
     )
-    p.add_argument(
-        "--out",
-        metavar="DIR",
-        default=DEFAULT_OUT,
-        help=f"output folder: compare.md, compare.json and the finished rows in rows/ "
-        f"(default ./{DEFAULT_OUT})",
-    )
+    what = "output folder: compare.md, compare.json and the finished rows in rows/"
+    add_out_option(p, DEFAULT_OUT, what=what)
     p.add_argument(
         "--tolerance",
         type=float,

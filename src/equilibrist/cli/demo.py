@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from ._common import Outputs, announce_compile, robot
+from ._common import Outputs, add_out_option, announce_compile, robot
 
 __all__ = ["register"]
 
@@ -37,9 +37,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "and a move of the floor position in closed loop under 12 V; write the HTML "
         "report (findings first), plots and animations, all together.",
     )
-    p.add_argument(
-        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
-    )
+    add_out_option(p, DEFAULT_OUT)
     p.add_argument("--no-animation", action="store_true", help="skip the MP4/GIF (faster)")
     p.add_argument(
         "--exaggerate",

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 
 from ..errors import ParameterError
-from ._common import Outputs, float_list, positive, robot_and_tolerances
+from ._common import Outputs, add_out_option, float_list, positive, robot_and_tolerances
 
 __all__ = ["DEFAULT_OUT", "register", "run"]
 
@@ -148,9 +148,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="largest board tilt |alpha| along the run, rad (default 0.05)",
     )
     p.add_argument("--no-plot", action="store_true", help="do not write experiment.png")
-    p.add_argument(
-        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
-    )
+    add_out_option(p, DEFAULT_OUT)
     p.set_defaults(func=run)
 
 

@@ -13,7 +13,7 @@ import argparse
 import math
 
 from ..errors import require
-from ._common import Outputs, add_controller_option, float_list, robot
+from ._common import Outputs, add_controller_option, add_out_option, float_list, robot
 
 __all__ = ["DEFAULT_OUT", "register", "run"]
 
@@ -72,9 +72,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         default=0.3,
         help="observer: voltage disturbance standing for model error, V (default 0.3)",
     )
-    p.add_argument(
-        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
-    )
+    add_out_option(p, DEFAULT_OUT)
     p.set_defaults(func=run)
 
 

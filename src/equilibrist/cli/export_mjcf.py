@@ -11,7 +11,7 @@ import argparse
 import math
 
 from ..errors import ParameterError, require
-from ._common import Outputs, robot
+from ._common import Outputs, add_out_option, robot
 
 __all__ = ["DEFAULT_OUT", "register", "run"]
 
@@ -81,9 +81,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument(
         "--beta0", type=float, default=0.0, help="keyframe 'initial': beta, rad (default 0)"
     )
-    p.add_argument(
-        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
-    )
+    add_out_option(p, DEFAULT_OUT)
     p.set_defaults(func=run)
 
 

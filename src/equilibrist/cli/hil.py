@@ -17,7 +17,7 @@ import math
 import socket
 
 from ..errors import ParameterError, require
-from ._common import Outputs, float_list, note, robot
+from ._common import Outputs, add_out_option, float_list, note, robot
 
 __all__ = ["DEFAULT_OUT", "parse_listen", "register", "run"]
 
@@ -118,9 +118,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument(
         "--wait", type=float, default=30.0, help="seconds to wait for the controller (default 30)"
     )
-    p.add_argument(
-        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
-    )
+    add_out_option(p, DEFAULT_OUT)
     p.set_defaults(func=run)
 
 

@@ -11,7 +11,7 @@ import argparse
 import json
 
 from ..errors import ParameterError
-from ._common import Outputs, name_list, positive, robot_and_tolerances
+from ._common import Outputs, add_out_option, name_list, positive, robot_and_tolerances
 
 __all__ = ["DEFAULT_OUT", "register", "run"]
 
@@ -68,9 +68,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="do not estimate constant offsets of the three sensors",
     )
     p.add_argument("--no-plot", action="store_true", help="do not write fit.png")
-    p.add_argument(
-        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
-    )
+    add_out_option(p, DEFAULT_OUT)
     p.set_defaults(func=run)
 
 

@@ -17,7 +17,14 @@ import math
 import numpy as np
 
 from ..errors import ParameterError
-from ._common import Outputs, add_controller_option, announce_compile, positive, robot
+from ._common import (
+    Outputs,
+    add_controller_option,
+    add_out_option,
+    announce_compile,
+    positive,
+    robot,
+)
 from .simulate import (
     _outputs,
     add_measurement_options,
@@ -81,9 +88,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="seconds the run continues after the motion (default 15)",
     )
     run_opts.add_argument("--no-plot", action="store_true", help="do not write the PNG")
-    run_opts.add_argument(
-        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
-    )
+    add_out_option(run_opts, DEFAULT_OUT)
     m = sub.add_parser(
         "manoeuvre",
         help="the motions of section 1 in closed loop: transfer, tilt, slide, move",

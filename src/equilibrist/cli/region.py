@@ -29,6 +29,8 @@ from ..registry import controller_names
 from ._common import (
     Outputs,
     add_controller_option,
+    add_dask_options,
+    add_out_option,
     announce_compile,
     controller_law,
     count,
@@ -160,11 +162,8 @@ def register(
     """Add ``region`` with its sub-commands; returns the ``region`` parser."""
     sim = argparse.ArgumentParser(add_help=False)
     add_run_options(sim, duration=None, rate=1000.0)
-    sim.add_argument(
-        "--out", metavar="DIR", default=DEFAULT_OUT, help=f"output folder (default ./{DEFAULT_OUT})"
-    )
-    sim.add_argument("--workers", type=int, default=None, help="start a local Dask cluster")
-    sim.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
+    add_out_option(sim, DEFAULT_OUT)
+    add_dask_options(sim)
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
     sim.add_argument(
         "--max-hours",

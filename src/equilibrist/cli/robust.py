@@ -20,7 +20,16 @@ from typing import Any
 
 from ..errors import ParameterError
 from ..registry import controller_names
-from ._common import Outputs, count, float_list, name_list, note, robot_and_tolerances
+from ._common import (
+    Outputs,
+    add_dask_options,
+    add_out_option,
+    count,
+    float_list,
+    name_list,
+    note,
+    robot_and_tolerances,
+)
 from .simulate import add_run_options, limits_of, sampling_of
 
 __all__ = ["register"]
@@ -116,11 +125,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument(
         "--margins-n", type=count, default=200, help="robots for the margin spread (default 200)"
     )
-    p.add_argument(
-        "--out", metavar="DIR", default=DEFAULT_OUT, help=f"output folder (default ./{DEFAULT_OUT})"
-    )
-    p.add_argument("--workers", type=int, default=None, help="start a local Dask cluster")
-    p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
+    add_out_option(p, DEFAULT_OUT)
+    add_dask_options(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -143,12 +149,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     d.add_argument("--n-train", type=count, default=None, help="training robots (default 400)")
     d.add_argument("--maxiter", type=count, default=None, help="generations (default 40)")
     d.add_argument("--seed", type=int, default=None, help="seed of the training robots")
-    d.add_argument(
-        "--out",
-        metavar="DIR",
-        default=DEFAULT_DESIGN_OUT,
-        help=f"output folder (default ./{DEFAULT_DESIGN_OUT})",
-    )
+    add_out_option(d, DEFAULT_DESIGN_OUT)
     d.add_argument(
         "--sampled",
         action="store_true",

@@ -29,6 +29,7 @@ from ..registry import get_controller
 from ._common import (
     Outputs,
     add_controller_option,
+    add_out_option,
     announce_compile,
     controller_gains,
     controller_law,
@@ -343,9 +344,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "the true state) as NAME in --out, .csv or .npz; runs the sampled loop",
     )
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
-    p.add_argument(
-        "--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})"
-    )
+    add_out_option(p, DEFAULT_OUT)
     p.set_defaults(func=run)
 
 
