@@ -54,6 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ParameterError, check_seed
+from .fileio import json_ready
 from .params import RobotParams
 from .registry import controller_names, design_gains, engine_law, get_controller, make_controller
 from .sim.options import Convergence, Sampling
@@ -512,17 +513,7 @@ class Comparison:
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict (non-finite numbers as None)."""
-
-        def clean(v: Any) -> Any:
-            if isinstance(v, float) and not math.isfinite(v):
-                return None
-            if isinstance(v, dict):
-                return {k: clean(x) for k, x in v.items()}
-            if isinstance(v, list | tuple):
-                return [clean(x) for x in v]
-            return v
-
-        return clean(asdict(self))
+        return json_ready(asdict(self))
 
     def to_markdown(self) -> str:
         """The rows as a markdown table, with the budget notes."""

@@ -13,17 +13,21 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import secrets
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
+
+import numpy as np
 
 from .errors import OutputError
 
 __all__ = [
     "Content",
     "atomic_write_bytes",
+    "json_ready",
     "make_folder",
     "render",
     "write_files",
@@ -32,6 +36,26 @@ __all__ = [
 #: What a file holds: its bytes, or an iterable of byte chunks (streamed, for outputs
 #: too large to hold in memory).
 Content = bytes | Iterable[bytes]
+
+
+def json_ready(value: Any) -> Any:
+    """``value`` with non-finite floats as None and tuples and arrays as lists, nested
+    through dicts and lists: what a result's ``to_json()`` gives (strict JSON).
+
+    Examples
+    --------
+    >>> json_ready({"a": (1.0, float("nan")), "b": [float("inf")]})
+    {'a': [1.0, None], 'b': [None]}
+    """
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_ready(x) for k, x in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(x) for x in value]
+    if isinstance(value, np.ndarray):
+        return json_ready(value.tolist())
+    return value
 
 
 def render(write: Callable[[IO[bytes]], object]) -> bytes:

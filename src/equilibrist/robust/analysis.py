@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 from ..analysis.camera import MeasurementErrors
 from ..analysis.null_controllable import unstable_voltage_mode
 from ..errors import ParameterError, check_seed
+from ..fileio import json_ready
 from ..params import PARAM_FIELDS, RobotParams
 from ..region.runner import MAX_STATES, ProgressBar, RowInputs, RunConfig, evaluate
 from ..region.theory import reduced
@@ -372,17 +373,7 @@ class RobustResult:
         raise KeyError(controller)
 
     def to_json(self) -> dict[str, Any]:
-        def clean(v: Any) -> Any:
-            if isinstance(v, float) and not math.isfinite(v):
-                return None
-            if isinstance(v, dict):
-                return {k: clean(x) for k, x in v.items()}
-            if isinstance(v, list | tuple):
-                return [clean(x) for x in v]
-            if isinstance(v, np.ndarray):
-                return clean(v.tolist())
-            return v
-
+        """A JSON-ready dict (non-finite numbers as None)."""
         d = {
             k: getattr(self, k)
             for k in (
@@ -396,7 +387,7 @@ class RobustResult:
                 "parameters",
             )
         }
-        return clean(d)
+        return json_ready(d)
 
     def to_markdown(self) -> str:
         """The per-controller summary as a markdown table, with notes."""
