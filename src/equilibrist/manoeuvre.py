@@ -261,6 +261,18 @@ def _positive(name: str, value: float) -> float:
     return float(value)
 
 
+def _tilt(name: str, value: float) -> float:
+    """``value`` if it is a tilt of section 1: 0 < |value| < :data:`TILT_LIMIT` rad."""
+    if isinstance(value, bool) or not (
+        isinstance(value, int | float) and math.isfinite(value) and 0 < abs(value) < TILT_LIMIT
+    ):
+        raise ParameterError(
+            f"`{name}` must be a tilt with 0 < |{name}| < {TILT_LIMIT:g} rad: {value!r}",
+            field=name,
+        )
+    return float(value)
+
+
 def transfer_reference(
     params: RobotParams,
     *,
@@ -276,13 +288,7 @@ def transfer_reference(
     and phi'0; alpha(t) = alpha0 cos(omega t) (1.9).  ``summary`` holds the beta
     increment of the full model and of (1.11).
     """
-    if not (
-        isinstance(alpha0, int | float) and math.isfinite(alpha0) and 0 < abs(alpha0) < TILT_LIMIT
-    ):
-        raise ParameterError(
-            f"`alpha0` must be a tilt with 0 < |alpha0| < {TILT_LIMIT:g} rad: {alpha0!r}",
-            field="alpha0",
-        )
+    alpha0 = _tilt("alpha0", alpha0)
     omega = _positive("omega", omega)
     T = math.pi / omega
     w2 = omega**2
@@ -322,13 +328,7 @@ def tilt_reference(
     During the hold beta'' = -g c sin(alpha) / (R a'_bb(alpha)) exactly (the contact
     point accelerates along the board); the ramps are quintic steps of ``ramp`` s.
     """
-    if not (
-        isinstance(alpha, int | float) and math.isfinite(alpha) and 0 < abs(alpha) < TILT_LIMIT
-    ):
-        raise ParameterError(
-            f"`alpha` must be a tilt with 0 < |alpha| < {TILT_LIMIT:g} rad: {alpha!r}",
-            field="alpha",
-        )
+    alpha = _tilt("alpha", alpha)
     hold, ramp = _positive("hold", hold), _positive("ramp", ramp)
     profile = _Profile((_ramp(0.0, ramp, alpha), _ramp(ramp + hold, ramp, -alpha)), 2 * ramp + hold)
     ref = _make(
