@@ -1895,15 +1895,9 @@ def _put6(L, off, l, f0, f1, f2, f3, f4, f5):
 
 
 @njit(**_JIT)
-def _ts_stage2(L, nl, quant, cont):
-    for l in range(nl):
-        h = L[O_H + l]
-        L[O_Y0 + l] = _arg2(L, C0, l, h)
-        L[O_Y1 + l] = _arg2(L, C1_, l, h)
-        L[O_Y3 + l] = _arg2(L, C3_, l, h)
-        L[O_Y4 + l] = _arg2(L, C4_, l, h)
-        L[O_Y5 + l] = _arg2(L, C5_, l, h)
-    _lane_sincos(L, O_Y0, nl)
+def _ts_rates(L, nl, quant, cont, out):
+    """f(y) of the stage argument y (at ``O_Y*``, sines and cosines done) into the stage
+    slope at offset ``out``: the law (4.5) (``cont``) or the held voltage, then (1.6)."""
     for l in range(nl):
         # written out, not a helper returning the six values: such a helper keeps LLVM
         # from vectorizing the loop (6x slower, measured)
@@ -1914,7 +1908,20 @@ def _ts_stage2(L, nl, quant, cont):
         y5 = L[O_Y5 + l]
         u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
         a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
-        _put6(L, O_KS2, l, y3, y4, y5, a, b, p)
+        _put6(L, out, l, y3, y4, y5, a, b, p)
+
+
+@njit(**_JIT)
+def _ts_stage2(L, nl, quant, cont):
+    for l in range(nl):
+        h = L[O_H + l]
+        L[O_Y0 + l] = _arg2(L, C0, l, h)
+        L[O_Y1 + l] = _arg2(L, C1_, l, h)
+        L[O_Y3 + l] = _arg2(L, C3_, l, h)
+        L[O_Y4 + l] = _arg2(L, C4_, l, h)
+        L[O_Y5 + l] = _arg2(L, C5_, l, h)
+    _lane_sincos(L, O_Y0, nl)
+    _ts_rates(L, nl, quant, cont, O_KS2)
 
 
 @njit(**_JIT)
@@ -1927,17 +1934,7 @@ def _ts_stage3(L, nl, quant, cont):
         L[O_Y4 + l] = _arg3(L, C4_, l, h)
         L[O_Y5 + l] = _arg3(L, C5_, l, h)
     _lane_sincos(L, O_Y0, nl)
-    for l in range(nl):
-        # written out, not a helper returning the six values: such a helper keeps LLVM
-        # from vectorizing the loop (6x slower, measured)
-        y0 = L[O_Y0 + l]
-        y1 = L[O_Y1 + l]
-        y3 = L[O_Y3 + l]
-        y4 = L[O_Y4 + l]
-        y5 = L[O_Y5 + l]
-        u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
-        a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
-        _put6(L, O_KS3, l, y3, y4, y5, a, b, p)
+    _ts_rates(L, nl, quant, cont, O_KS3)
 
 
 @njit(**_JIT)
@@ -1950,17 +1947,7 @@ def _ts_stage4(L, nl, quant, cont):
         L[O_Y4 + l] = _arg4(L, C4_, l, h)
         L[O_Y5 + l] = _arg4(L, C5_, l, h)
     _lane_sincos(L, O_Y0, nl)
-    for l in range(nl):
-        # written out, not a helper returning the six values: such a helper keeps LLVM
-        # from vectorizing the loop (6x slower, measured)
-        y0 = L[O_Y0 + l]
-        y1 = L[O_Y1 + l]
-        y3 = L[O_Y3 + l]
-        y4 = L[O_Y4 + l]
-        y5 = L[O_Y5 + l]
-        u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
-        a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
-        _put6(L, O_KS4, l, y3, y4, y5, a, b, p)
+    _ts_rates(L, nl, quant, cont, O_KS4)
 
 
 @njit(**_JIT)
@@ -1973,17 +1960,7 @@ def _ts_stage5(L, nl, quant, cont):
         L[O_Y4 + l] = _arg5(L, C4_, l, h)
         L[O_Y5 + l] = _arg5(L, C5_, l, h)
     _lane_sincos(L, O_Y0, nl)
-    for l in range(nl):
-        # written out, not a helper returning the six values: such a helper keeps LLVM
-        # from vectorizing the loop (6x slower, measured)
-        y0 = L[O_Y0 + l]
-        y1 = L[O_Y1 + l]
-        y3 = L[O_Y3 + l]
-        y4 = L[O_Y4 + l]
-        y5 = L[O_Y5 + l]
-        u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
-        a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
-        _put6(L, O_KS5, l, y3, y4, y5, a, b, p)
+    _ts_rates(L, nl, quant, cont, O_KS5)
 
 
 @njit(**_JIT)
@@ -1996,17 +1973,7 @@ def _ts_stage6(L, nl, quant, cont):
         L[O_Y4 + l] = _arg6(L, C4_, l, h)
         L[O_Y5 + l] = _arg6(L, C5_, l, h)
     _lane_sincos(L, O_Y0, nl)
-    for l in range(nl):
-        # written out, not a helper returning the six values: such a helper keeps LLVM
-        # from vectorizing the loop (6x slower, measured)
-        y0 = L[O_Y0 + l]
-        y1 = L[O_Y1 + l]
-        y3 = L[O_Y3 + l]
-        y4 = L[O_Y4 + l]
-        y5 = L[O_Y5 + l]
-        u = _lane_voltage(L, l, y0, y1, y3, y4, y5, quant) if cont else L[O_U + l]
-        a, b, p = _lane_accelerations(L, l, y1, y3, y4, y5, u)
-        _put6(L, O_KS6, l, y3, y4, y5, a, b, p)
+    _ts_rates(L, nl, quant, cont, O_KS6)
 
 
 @njit(**_JIT)
