@@ -19,10 +19,12 @@ nav:
   - Regions of attraction: regions.md
   - Better controllers: controllers.md
   - Robustness: robustness.md
+  - Sensors and output feedback: sensors.md
   - Manoeuvres: manoeuvres.md
   - C controllers and MuJoCo: export.md
   - Hardware in the loop: hil.md
   - Identify your robot: identification.md
+  - From the datasheet to balance: commissioning.md
   - Errata: errata.md
   - Architecture: architecture.md
   - API reference:
@@ -32,6 +34,7 @@ nav:
       - analysis: api/analysis.md
       - design: api/design.md
       - sim: api/sim.md
+      - runs: api/runs.md
       - region: api/region.md
       - robust: api/robust.md
       - viz: api/viz.md
@@ -40,6 +43,7 @@ nav:
       - experiments: api/experiments.md
       - manoeuvres and findings: api/manoeuvre.md
       - ident: api/ident.md
+      - commissioning: api/commission.md
       - reproduce: api/reproduce.md
 
 markdown_extensions:

@@ -167,6 +167,16 @@ def best_of(n: int, fn: Callable[[], object]) -> tuple[float, object]:
     return best, out
 
 
+def best_cpu(n: int, fn: Callable[[], object]) -> float:
+    """Least process CPU time (all threads) of ``n`` calls."""
+    best = math.inf
+    for _ in range(n):
+        c0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - c0)
+    return best
+
+
 def steps_done(batch, steps: int, dt: float) -> float:
     """Steps actually taken: a trajectory stops at its first event."""
     return float(np.where(batch.outcome == 0, steps, np.round(batch.t_event / dt)).sum())
@@ -410,6 +420,7 @@ def adaptive_section(p: RobotParams, args: argparse.Namespace) -> None:
         f"{n_ref}, x_ref from DOP853 rtol 1e-12 atol 1e-14; times best of 3"
     )
     summary = []
+    rk4_summary = []
     for name in ("paper-slow", "lqr"):
         k = design_gains(name, p)
         ref, _ = ivp_set(
@@ -421,8 +432,8 @@ def adaptive_section(p: RobotParams, args: argparse.Namespace) -> None:
             t, b = best_of(3, lambda: simulate(p, X0, gains=k, sampling=s, **opts))
             return t, b, max_err(b.final_state[:n_ref], ref)
 
-        t, _b, e = engine(Sampling(dt=1e-3))
-        rows.append(("engine RK4, dt 1 ms", t / n, e, f"{round(T / 1e-3)}"))
+        t_rk4, _b, e = engine(Sampling(dt=1e-3))
+        rows.append(("engine RK4, dt 1 ms", t_rk4 / n, e, f"{round(T / 1e-3)}"))
         t_ts, b_ts, e_ts = engine(Sampling(method="tsit5"))
         acc, rej = b_ts.steps.mean(axis=0)
         rows.append(
@@ -443,34 +454,54 @@ def adaptive_section(p: RobotParams, args: argparse.Namespace) -> None:
         )
         t_dfx = e_dfx = math.nan
         if peers_jax is not None:
-            fin, steps, _, t_dfx = peers_jax.diffrax_tsit5(
+            fin, steps, _, t_dfx, _ = peers_jax.diffrax_tsit5(
                 p, k, X0, T, rtol=1e-6, atol=1e-9, pcoeff=0.0, icoeff=1.0
             )
             e_dfx = max_err(fin[:n_ref], ref)
             rows.append(("diffrax Tsit5 + PIDController, rtol 1e-6 atol 1e-9", t_dfx / n, e_dfx,
                          f"{steps:.1f}"))  # fmt: skip
-            fin, _, t_jr = peers_jax.jax_rk4(p, k, X0, T, 1e-3)
+            fin, steps_x, _, t_dfx_x, _ = peers_jax.diffrax_tsit5(
+                p, k, X0, T, rtol=1e-6, atol=1e-9, pcoeff=0.0, icoeff=1.0, fast_sincos=True
+            )
+            e_dfx_x = max_err(fin[:n_ref], ref)
+            rows.append(("diffrax Tsit5, sharded, hand-vectorized sin/cos (expert)", t_dfx_x / n,
+                         e_dfx_x, f"{steps_x:.1f}"))  # fmt: skip
+            fin, _, t_jr, _ = peers_jax.jax_rk4(p, k, X0, T, 1e-3)
             rows.append(("JAX RK4 port, dt 1 ms", t_jr / n, max_err(fin[:n_ref], ref),
                          f"{round(T / 1e-3)}"))  # fmt: skip
-            # matched accuracy: the loosest engine tolerance as accurate as diffrax
-            for rtol in RTOL_LADDER:
-                s = Sampling(method="tsit5", rtol=rtol, atol=rtol * 1e-3)
-                trial = simulate(p, X0[:n_ref], gains=k, sampling=s, **opts)
-                if max_err(trial.final_state, ref) <= e_dfx:
-                    break
-            t_m, b_m, e_m = engine(s)
-            rows.append((f"engine Tsit5 at matched accuracy, rtol {rtol:g}", t_m / n, e_m,
-                         f"{b_m.steps[:, 0].mean():.1f}"))  # fmt: skip
-            summary.append((name, t_dfx / t_m, e_m, e_dfx))
+            fin, _, t_jx, cpu_jx = peers_jax.jax_rk4(p, k, X0, T, 1e-3, expert=True)
+            rows.append(("JAX RK4 port, expert (arrays of the batch, vectorized sin/cos)",
+                         t_jx / n, max_err(fin[:n_ref], ref), f"{round(T / 1e-3)}"))  # fmt: skip
+            cpu_rk4 = best_cpu(3, lambda k=k: simulate(p, X0, gains=k, sampling=Sampling(), **opts))
+            rk4_summary.append((name, cpu_jx / cpu_rk4, t_jx / t_rk4))
+            # matched accuracy: the loosest engine tolerance as accurate as each diffrax
+            for label, e_peer, t_peer in (
+                ("diffrax", e_dfx, t_dfx),
+                ("expert diffrax", e_dfx_x, t_dfx_x),
+            ):
+                for rtol in RTOL_LADDER:
+                    s = Sampling(method="tsit5", rtol=rtol, atol=rtol * 1e-3)
+                    trial = simulate(p, X0[:n_ref], gains=k, sampling=s, **opts)
+                    if max_err(trial.final_state, ref) <= e_peer:
+                        break
+                t_m, b_m, e_m = engine(s)
+                rows.append((f"engine Tsit5 at the accuracy of {label}, rtol {rtol:g}", t_m / n,
+                             e_m, f"{b_m.steps[:, 0].mean():.1f}"))  # fmt: skip
+                summary.append((name, label, t_peer / t_m, e_m, e_peer))
         print(f"\n  {name}:")
         print("  | run | us per trajectory | final-state error | steps |")
         print("  |---|---:|---:|---:|")
         for label, t_per, err, steps in rows:
             print(f"  | {label} | {t_per * 1e6:,.2f} | {err:.2e} | {steps} |")
-    for name, ratio, e_m, e_dfx in summary:
+    for name, label, ratio, e_m, e_dfx in summary:
         print(
-            f"  {name}: engine at matched accuracy ({e_m:.2e} <= diffrax {e_dfx:.2e}) is "
-            f"{ratio:.1f}x faster per trajectory than diffrax (target >= 2x)"
+            f"  {name}: engine at matched accuracy ({e_m:.2e} <= {label} {e_dfx:.2e}) is "
+            f"{ratio:.2f}x faster per trajectory than {label} (target >= 2x)"
+        )
+    for name, cpu_ratio, wall_ratio in rk4_summary:
+        print(
+            f"  {name}: engine RK4 against the expert JAX RK4 port: {cpu_ratio:.2f}x in CPU "
+            f"time, {wall_ratio:.2f}x in wall time (target >= 1.5x)"
         )
     print(f"  load average now {os.getloadavg()[0]:.2f}")
 

@@ -48,8 +48,8 @@ from equilibrist.analysis.camera import CameraSetup
 from equilibrist.ident.experiment import design_experiment
 from equilibrist.ident.identify import identify
 from equilibrist.ident.validate import alpha_limit
-from equilibrist.region.runner import ProgressBar
 from equilibrist.rowcache import RowCache, fingerprint
+from equilibrist.runner import ProgressBar
 from equilibrist.sim import CameraMeasurement, simulate_loop
 from equilibrist.tolerance import sample_robots, uniform_tolerances
 

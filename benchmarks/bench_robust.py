@@ -38,26 +38,22 @@ import time
 import numpy as np
 
 from equilibrist import RobotParams
-from equilibrist.analysis.camera import CameraSetup
 from equilibrist.analysis.null_controllable import largest_along
 from equilibrist.design.robust import ROBUST_PARAMETERS, robust_gains
 from equilibrist.registry import engine_law, make_controller
 from equilibrist.robust.analysis import MonteCarlo, clopper_pearson, robust_analysis
+from equilibrist.scenarios import default_camera
 from equilibrist.sim import Sampling, simulate
 from equilibrist.sim.loop import simulate_loop
-from equilibrist.sim.measurement import CameraMeasurement, IdealMeasurement
+from equilibrist.sim.measurement import IdealMeasurement
 from equilibrist.tolerance import sample_robots, uniform_tolerances
 
 P = RobotParams()
-CAMERA = CameraSetup(z1=P.a, z2=P.l, h=3.0, k=400.0, delta2=1e-3, delta3=5e-4)
 
 
 def _camera_errors():
     """The static errors of the camera of `compare` (its bias scenario)."""
-    from dataclasses import replace
-
-    static = CameraMeasurement(P, CAMERA).static_errors()
-    return replace(static, dp_alpha=0.02, dp_beta=0.02, dpbar_phi=0.01)
+    return default_camera(P).biased(P).engine_errors()
 
 
 def _line(label, row):
@@ -89,7 +85,7 @@ def targets(n: int) -> None:
             fast[:-1],
         ),
     ]
-    from equilibrist.compare import LOOSE_BALL
+    from equilibrist.scenarios import LOOSE_BALL
     from equilibrist.sim import Convergence
 
     for label, p, a0, sampling, errors, names in cases:
@@ -184,8 +180,8 @@ class NoisyState:
 
 
 def noise(n: int) -> None:
-    from equilibrist.compare import LOOSE_BALL
     from equilibrist.robust.analysis import recoverable
+    from equilibrist.scenarios import LOOSE_BALL
 
     robots = sample_robots(P, uniform_tolerances(0.2, ROBUST_PARAMETERS), n, seed=1)
     x0 = np.zeros((n, 6))

@@ -1,6 +1,9 @@
-"""Shared fixtures and Hypothesis strategies."""
+"""Shared fixtures, command-line helpers and Hypothesis strategies."""
 
 from __future__ import annotations
+
+import contextlib
+import signal
 
 import numpy as np
 import pytest
@@ -10,6 +13,32 @@ from equilibrist import RobotParams
 
 #: Section 7 robot (the paper's numbers are for it).
 PAPER = RobotParams()
+
+
+def run_cli(capsys, *argv: object) -> tuple[int, str, str]:
+    """Run the command line in this process: (exit code, stdout, stderr)."""
+    from equilibrist.cli import main
+
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def one_line_error(code: int, out: str, err: str, *fragments: str, quiet: bool = False) -> str:
+    """The one line of a refused command, checked: exit code 2, no traceback, a single
+    line on stderr that starts with ``equilibrist: error:`` and holds every fragment,
+    nothing written (no ``wrote`` on stdout; with ``quiet``, nothing on stdout at all)."""
+    assert code == 2, (out, err)
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("equilibrist: error: "), lines[0]
+    for fragment in fragments:
+        assert fragment in lines[0], (fragment, lines[0])
+    assert "wrote" not in out, out
+    if quiet:
+        assert out == "", out
+    return lines[0]
 
 
 @pytest.fixture
@@ -67,3 +96,24 @@ def robots(draw) -> RobotParams:
         m=draw(_pos(0.1, 50.0)),
         g=draw(_pos(1.0, 25.0)),
     )
+
+
+@contextlib.contextmanager
+def hang_guard(seconds: float = 300.0):
+    """Fail a block that never returns (a hang), after a generous ``seconds``.
+
+    This is a hang guard, not a speed assertion: tests never assert wall-clock budgets
+    (speed is measured in benchmarks/). Pick ``seconds`` far beyond what a loaded
+    machine needs, so only a block that would wait forever trips it.
+    """
+
+    def _trip(signum, frame):
+        raise TimeoutError(f"hang guard: the block did not return within {seconds:g} s")
+
+    old = signal.signal(signal.SIGALRM, _trip)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -12,12 +11,12 @@ from scipy.stats import beta as beta_dist
 from equilibrist import RobotParams
 from equilibrist.analysis.null_controllable import largest_along
 from equilibrist.cli import main
-from equilibrist.compare import Budget, Comparison, compare
+from equilibrist.compare import Comparison, Effort, compare
 from equilibrist.errors import ParameterError
 
 P = RobotParams()
-SMALL = Budget(duration=20.0, n_scan=8, n_box=64)
-TINY_LOOP = Budget(duration=10.0, n_scan=2, bisect_steps=1, n_box=4)
+SMALL = Effort(duration=20.0, n_scan=8, n_box=64)
+TINY_LOOP = Effort(duration=10.0, n_scan=2, bisect_steps=1, n_box=4)
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +73,7 @@ def test_markdown_and_json(ideal):
 
 
 def test_camera_scenario_recovers_from_the_push_within_12_v():
-    loop = Budget(duration=20.0, n_scan=2, bisect_steps=1, n_box=4)
+    loop = Effort(duration=20.0, n_scan=2, bisect_steps=1, n_box=4)
     res = compare(
         P,
         controllers=("saturation-aware",),
@@ -92,6 +91,48 @@ def test_camera_scenario_recovers_from_the_push_within_12_v():
     # on a 20 s horizon the tilt limit is set by the horizon, and the row says so
     assert row["failure"][0] == "timeout"
     assert row["alpha_bracket"][1] < res.limits["alpha"]
+
+
+def test_noise_free_ideal_suite_is_the_ideal_scenario():
+    """--sensors ideal: exact whole-state sensors, the engine, the ideal scenario's row."""
+    from equilibrist.sensors import SUITES
+
+    res = compare(
+        P,
+        controllers=("saturation-aware",),
+        scenarios=("ideal",),
+        engine_budget=SMALL,
+        loop_budget=TINY_LOOP,
+        suite=SUITES["ideal"],
+    )
+    a, b = res.row("ideal", "saturation-aware"), res.row("sensors:ideal", "saturation-aware")
+    assert b["path"] == "engine"
+    for key in ("alpha", "beta", "alpha_bracket", "beta_bracket", "fraction", "push"):
+        assert a[key] == b[key], key
+    assert res.sensors == SUITES["ideal"].to_toml()
+
+
+def test_camera_suite_runs_at_its_frame_rate_with_its_noise():
+    """--sensors camera: the loop at 100 Hz, one frame, the suite's noise; the push is
+    judged held or not as well as converged (1 mrad stays far inside u0)."""
+    from equilibrist.sensors import SUITES
+
+    loop = Effort(duration=20.0, n_scan=2, bisect_steps=1, n_box=4)
+    res = compare(
+        P,
+        controllers=("saturation-aware",),
+        scenarios=("ideal",),
+        engine_budget=SMALL,
+        loop_budget=loop,
+        suite=SUITES["camera"],
+    )
+    row = res.row("sensors:camera", "saturation-aware")
+    assert row["path"] == "loop" and row["rate"] == 100.0 and row["delay"] == 1
+    push = row["push"]
+    assert push["outcome"] in ("converged", "timeout")  # no fall, no floor
+    assert isinstance(push["held"], bool) and 0 < push["voltage_rms"] < 1.0
+    assert 0 < push["peak_u"] < 0.5 * P.u0
+    assert "sensors:camera" in res.to_markdown()
 
 
 def test_brackets_in_rows(ideal):
@@ -148,7 +189,7 @@ def test_interrupt_and_resume(ideal, tmp_path, capsys):
         ({"rate": float("inf")}, "`rate` must be a finite rate"),
         ({"mpc_rate": 0.0}, "`mpc_rate` must be a finite rate"),
         ({"seed": -1}, "`seed` must be an integer >= 0: -1"),
-        ({"engine_budget": "fast"}, "`engine_budget` must be a Budget"),
+        ({"engine_budget": "fast"}, "`engine_budget` must be an Effort"),
     ],
 )
 def test_bad_inputs_fail_before_any_work(kwargs, match, monkeypatch):
@@ -162,9 +203,9 @@ def test_bad_inputs_fail_before_any_work(kwargs, match, monkeypatch):
 @pytest.mark.parametrize(
     ("make", "match"),
     [
-        (lambda: Budget(tolerance=0.0), "`tolerance` must be in"),
-        (lambda: Budget(duration=0.0005), "`duration` must be > 0 s"),
-        (lambda: Budget(n_box=0), r"`n_box` must be in \[1, 1e\+08\]"),
+        (lambda: Effort(tolerance=0.0), "`tolerance` must be in"),
+        (lambda: Effort(duration=0.0005), "`duration` must be > 0 s"),
+        (lambda: Effort(n_box=0), r"`n_box` must be in \[1, 1e\+08\]"),
     ],
 )
 def test_budgets_validate_themselves(make, match):
@@ -202,6 +243,8 @@ def test_cli_in_process(tmp_path, capsys):
         (["--duration", "0.0005"], "`--duration` must be"),
         (["--n-box", "0"], "`--n-box` must be"),
         (["--out", ""], "`--out` must be a folder path"),
+        (["--sensors", "bogus"], "`--sensors` must be one of ideal, camera, camera+gyro"),
+        (["--sensors", "file"], "`--sensors` file needs a robot file with a [sensors] table"),
     ],
 )
 def test_cli_mistakes_are_one_line_and_immediate(argv, fragment, tmp_path, capsys, monkeypatch):
@@ -209,10 +252,9 @@ def test_cli_mistakes_are_one_line_and_immediate(argv, fragment, tmp_path, capsy
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(mod, "_runner", lambda *a, **k: pytest.fail("simulated"))
-    t0 = time.perf_counter()
-    code = main(["compare", "--no-progress", *argv])
+    code = main(["compare", "--no-progress", *argv])  # the run itself would fail the test
     _, err = capsys.readouterr()
-    assert code == 2 and time.perf_counter() - t0 < 5
+    assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("equilibrist: error: ") and fragment in lines[0]
     assert "Traceback" not in err and list(tmp_path.iterdir()) == []  # nothing created

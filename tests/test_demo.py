@@ -12,19 +12,47 @@ import re
 
 import numpy as np
 import pytest
+import tomli_w
 
 from equilibrist import RobotParams
 from equilibrist import manoeuvre as mv
 from equilibrist.cli import main
-from equilibrist.demo import run_demo
+from equilibrist.demo import DEMO_STAGES, run_demo
+from equilibrist.progress import Stages
 from equilibrist.sim.results import Outcome
 
+from .conftest import one_line_error, run_cli
+
 P = RobotParams()
+#: the stages the fixture's demo went through (issue 22 item 17: progress through the run)
+STAGES = Stages(False, "demo", DEMO_STAGES)
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    return run_demo(out_dir=tmp_path_factory.mktemp("demo") / "out", animations=False)
+    out = tmp_path_factory.mktemp("demo") / "out"
+    return run_demo(out_dir=out, animations=False, progress=STAGES)
+
+
+def test_the_demo_reports_every_stage_in_order(demo):
+    assert STAGES.seen == list(DEMO_STAGES)
+    assert set(STAGES.seconds) == set(DEMO_STAGES)
+
+
+def test_the_demo_command_shows_its_progress(tmp_path, monkeypatch):
+    import equilibrist.demo as mod
+
+    seen = {}
+
+    def fake(*args, **kwargs):
+        seen.update(kwargs)
+        raise KeyboardInterrupt  # stop here: only the call is checked
+
+    monkeypatch.setattr(mod, "run_demo", fake)
+    assert main(["demo", "--out", str(tmp_path / "a")]) == 130
+    assert seen["progress"] is True
+    assert main(["demo", "--no-progress", "--out", str(tmp_path / "b")]) == 130
+    assert seen["progress"] is False
 
 
 def _data(html: str) -> dict:
@@ -179,6 +207,7 @@ def test_demo_cli_bad_output_folder(tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_demo_of_another_robot_is_not_labelled_section_7(tmp_path, capsys):
     import dataclasses
 
@@ -209,3 +238,63 @@ def test_the_headline_says_which_way_the_claim_is_wrong():
         "The region (5.18) for this robot is 5.0 times smaller than what can be recovered"
     )
     assert "about the limit" in _claim_title(False, 0.051, 0.05)
+
+
+def test_the_readme_quotes_the_demo_transfer_and_move(demo):
+    # issue 22 item 22: one source for each quoted number - the manoeuvre table of the
+    # README is the demo's run (dlqr at 200 Hz, one sample of delay: `--delay 1`)
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    tr, move = demo.transfer, demo.move
+    assert (tr.alpha0, tr.omega, tr.delay) == (0.02, 6.5, 1)
+    row = next(ln for ln in readme.splitlines() if ln.startswith("| transfer alpha0 = 0.02"))
+    assert "`--delay 1`" in row
+    assert f"beta increment {tr.increment_closed_loop:.4f} rad" in row
+    assert f"peak \\|u\\| {tr.peak_u_motion:.3g} V" in row
+    assert f"(1.11) {tr.increment_1_11:.5f}, nonlinear {tr.increment_nonlinear:.5f}" in row
+    assert f"({tr.error:.1%})".replace("%", " %") in row
+    row = next(ln for ln in readme.splitlines() if ln.startswith("| move O' to"))
+    assert f"move O' to {move.target * 1e3:.3g} mm, hold {move.hold:g} s" in row
+    assert f"held at {move.held * 1e3:.4g} mm" in row
+
+
+def test_the_figures_label_every_axis_and_keep_legends_off_the_lines(demo):
+    # issue 22 item 23: regions.png labelled only the left y axis, and its legend covered
+    # the (5.18) lines; transfer.png showed neither the reference nor the phases
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from equilibrist.viz.plots import trajectory_figure
+    from equilibrist.viz.region_plot import basins_figure
+
+    fig = basins_figure(demo.region)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    for ax in fig.axes:
+        assert ax.get_ylabel() == "beta0, rad" and ax.get_xlabel() == "alpha0, rad"
+        legend = ax.get_legend()
+        assert legend is not None
+        box, frame = legend.get_window_extent(renderer), ax.get_window_extent(renderer)
+        assert box.y1 <= frame.y0  # below the panel, not over its lines
+    tr, ref = demo.transfer.run, demo.transfer.reference
+    fig = trajectory_figure(
+        P, tr.t, tr.states, tr.u, reference=(ref.t, ref.state, ref.u), phases=ref.phases
+    )
+    top = fig.axes[0]
+    assert "reference" in [line.get_label() for line in top.get_lines()]
+    assert "feed-forward" in [line.get_label() for line in fig.axes[3].get_lines()]
+    texts = [t.get_text() for t in top.texts]
+    assert "transfer" in texts and "then the feedback alone" in texts
+    assert len(top.patches) == len(ref.phases)
+
+
+# ---------------------------------------------------------------------- refusals
+def test_a_refused_robot_leaves_no_demo_folder(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(tomli_w.dumps({**P.to_dict(), "M": 1e100}))
+    out = tmp_path / "demo"
+    one_line_error(
+        *run_cli(capsys, "demo", "--params", str(path), "--out", str(out)), "`M` must be in"
+    )
+    assert not out.exists()

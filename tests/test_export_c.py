@@ -94,9 +94,9 @@ def _export(tmp_path: Path, estimator: str, *, quantization: float, delay: int =
         rate=RATE,
         estimator=estimator,
         delay=delay,
-        quantization=quantization if estimator == "observer" else 0.0,
+        quantization=quantization if estimator in ("observer", "robust") else 0.0,
     )
-    q = None if estimator == "observer" else quantization
+    q = None if estimator in ("observer", "robust") else quantization
     files = c_sources(tables_of(controller, params=params, rate=RATE, quantization=q), label="t")
     for name, data in files.items():
         (tmp_path / name).write_bytes(data)
@@ -143,7 +143,13 @@ def closed_loop(tmp_path, estimator, *, single, quantization, delay=0, seed=1):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("estimator", "delay", "quantization"),
-    [("state", 0, 0.01), ("fd", 0, 0.01), ("observer", 1, 0.01), ("observer", 0, 0.0)],
+    [
+        ("state", 0, 0.01),
+        ("fd", 0, 0.01),
+        ("observer", 1, 0.01),
+        ("observer", 0, 0.0),
+        ("robust", 1, 0.01),
+    ],
 )
 def test_double_precision_equals_python(tmp_path, estimator, delay, quantization):
     out = closed_loop(tmp_path, estimator, single=False, quantization=quantization, delay=delay)
@@ -225,6 +231,14 @@ def test_mpc_is_refused_in_one_line(tmp_path, capsys):
         (["--rate", "200", "--estimator", "fd", "--delay", "1"], "--delay"),
         (["--rate", "200", "--quantization", "20"], "--quantization"),
         (["--rate", "200", "--controller", "nope"], "--controller"),
+        ([], "`--rate` must be given (or a camera suite's --sensors): not given"),
+        (["--sensors", "bogus"], "`--sensors` must be one of ideal, camera"),
+        (["--sensors", "file"], "`--sensors` file needs a robot file"),
+        (["--sensors", "camera", "--rate", "200"], "`--rate` must be 100 for --sensors camera"),
+        (["--sensors", "camera", "--delay", "2"], "`--delay` must be 1 for --sensors camera"),
+        (["--sensors", "camera", "--measurement-std", "1,1,1"], "left out with --sensors"),
+        (["--sensors", "noisy-state", "--rate", "200", "--estimator", "fd"], "state for"),
+        (["--sensors", "camera", "--estimator", "state"], "fd or observer or robust for"),
     ],
 )
 def test_bad_options_are_one_line(tmp_path, capsys, argv, fragment):
@@ -247,3 +261,84 @@ def test_command_writes_sources_that_compile(tmp_path, capsys):
     assert b"#define EQ_RATE_HZ 250.0" in (out / "eq_controller.h").read_bytes()
     for single in (False, True):
         compile_library(out, single=single)
+
+
+def test_the_default_delay_says_what_hil_needs(tmp_path, capsys):
+    # issue 22 item 20: export-c's default --delay 0 does not fit `hil` (>= 1) silently
+    assert (
+        main(["export-c", "--controller", "dlqr", "--rate", "200", "--out", str(tmp_path / "a")])
+        == 0
+    )
+    _, err = capsys.readouterr()
+    assert "`equilibrist hil` applies it one sample later" in err and "--delay 1" in err
+    argv = ["export-c", "--controller", "dlqr", "--rate", "200", "--delay", "1"]
+    assert main([*argv, "--out", str(tmp_path / "b")]) == 0
+    assert "hil" not in capsys.readouterr().err
+
+
+def test_robust_estimator_exports_the_robust_filter():
+    """``robust`` writes the observer with the filter of make_controller's default, and
+    ``robust-output`` its own gains with it."""
+    from equilibrist.design.output_feedback import CAMERA_DESIGN
+    from equilibrist.registry import make_controller
+
+    params = RobotParams()
+    c = controller_for_export("robust", params, rate=100.0, estimator="robust", delay=1)
+    ref = make_controller(
+        "robust", params, rate=100.0, delay=1, outputs=("alpha", "beta", "phi_dot")
+    )
+    assert np.array_equal(tables_of(c, params=params).M, ref.M)
+    ro = controller_for_export(
+        "robust-output",
+        params,
+        rate=100.0,
+        estimator="robust",
+        delay=1,
+        measurement_std=CAMERA_DESIGN.measurement_std,
+    )
+    assert np.array_equal(ro.gains, np.asarray(CAMERA_DESIGN.gains))
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    ("suite_name", "controller"), [("camera", "robust-output"), ("camera+gyro", "robust")]
+)
+def test_sensor_suite_export_equals_the_loop_controller(tmp_path, capsys, suite_name, controller):
+    """``export-c --sensors NAME``: the suite's rate, latency, outputs (the gyro's alpha'
+    too) and noise; the C voltage equals, to 1e-12 V over 2000 samples on the suite's
+    noisy measurement, that of the controller ``simulate --sensors NAME`` runs
+    (:func:`equilibrist.scenarios.loop_controller`, built by the registry, not the
+    exporter)."""
+    from equilibrist.scenarios import loop_controller
+    from equilibrist.sensors import SUITES, measurement
+    from equilibrist.sim.options import Sampling
+
+    params, suite = RobotParams(), SUITES[suite_name]
+    out = tmp_path / "c"
+    argv = ["export-c", "--controller", controller, "--sensors", suite_name, "--out", str(out)]
+    assert main(argv) == 0
+    capsys.readouterr()
+    header = (out / "eq_controller.h").read_bytes()
+    assert b"#define EQ_RATE_HZ 100.0" in header
+    assert (out / "hil_client.c").exists() == (suite.outputs == ("alpha", "beta", "phi_dot"))
+    py = loop_controller(controller, params, suite, Sampling(rate=100.0, delay=1))
+    n_y = len(suite.outputs)
+    lib = CController(compile_library(out, single=False), single=False, delay=1, n_y=n_y)
+    m = measurement(params, suite, rate=100.0, seed=3)
+    stepper = Stepper(params, period=0.01, substeps=10)
+    py.reset(1, rng=np.random.default_rng(0))
+    m.reset(1)
+    x = np.array([[0.005, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    pending = [0.0]
+    worst = 0.0
+    for j in range(2000):
+        y = m(j / 100.0, x)
+        v_py = float(limit_voltage(float(py(j / 100.0, y)[0]), params.u0))
+        u_c, _ = lib.step(y[0])
+        worst = max(worst, abs(u_c - v_py))
+        pending.append(u_c)
+        r = stepper.advance(x, pending.pop(0))
+        assert r.outcome[0] == 0, f"the loop failed at t = {j / 100:.2f} s"
+        x = r.states
+    assert worst <= 1e-12, worst
+    assert np.abs(x[0, :2]).max() < 0.05  # balanced

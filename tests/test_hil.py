@@ -249,24 +249,31 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _hello(s: socket.socket, port: int) -> bytes:
+    """Connect ``s`` to the server on ``port``, say hello until it is up, and return its
+    first sensor packet (the socket then waits up to 10 s a packet)."""
+    s.connect(("127.0.0.1", port))
+    s.settimeout(0.2)
+    for _ in range(100):  # until the server is up
+        try:
+            s.send(wire.pack_voltage(0, 0.0, hello=True))
+            data = s.recv(4096)
+            break
+        except TimeoutError:
+            continue
+        except OSError:  # refused: nobody listens yet
+            time.sleep(0.2)
+    s.settimeout(10.0)
+    return data
+
+
 def test_command_with_image_points_writes_a_log_identification_reads(tmp_path, capsys):
     port = _free_port()
     got: list[bytes] = []
 
     def client() -> None:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.connect(("127.0.0.1", port))
-            s.settimeout(0.2)
-            for _ in range(100):  # until the server is up
-                try:
-                    s.send(wire.pack_voltage(0, 0.0, hello=True))
-                    data = s.recv(4096)
-                    break
-                except TimeoutError:
-                    continue
-                except OSError:  # refused: nobody listens yet
-                    time.sleep(0.2)
-            s.settimeout(10.0)
+            data = _hello(s, port)
             while True:
                 got.append(data)
                 flags, seq, _, _ = wire.unpack_sensor(data)
@@ -312,6 +319,49 @@ def test_command_with_image_points_writes_a_log_identification_reads(tmp_path, c
     assert summary["outcome"] == "timeout" and summary["counts"]["sent"] == 61
 
 
+def _constant_voltage_client(port: int, volts: float) -> threading.Thread:
+    """A controller that answers every sample with ``volts`` until the end flag."""
+
+    def client() -> None:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            data = _hello(s, port)
+            while True:
+                flags, seq, _, _ = wire.unpack_sensor(data)
+                if flags & wire.FLAG_END:
+                    return
+                s.send(wire.pack_voltage(seq, volts))
+                data = s.recv(4096)
+
+    th = threading.Thread(target=client, daemon=True)
+    th.start()
+    return th
+
+
+def test_a_robot_that_falls_exits_1_and_still_writes_its_files(tmp_path, capsys):
+    # issue 22 item 20: `hil` exited 0 when the robot fell
+    port = _free_port()
+    th = _constant_voltage_client(port, 12.0)  # full voltage one way: over it goes
+    out = tmp_path / "hil"
+    argv = ["hil", "--listen", f"127.0.0.1:{port}", "--rate", "100", "--duration", "5"]
+    code = main([*argv, "--alpha0", "0.01", "--out", str(out)])
+    th.join(timeout=10)
+    _, err = capsys.readouterr()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] not in ("converged", "timeout"), summary["outcome"]
+    assert code == 1, err
+    assert f"the robot did not stay up: {summary['outcome']} (exit code 1)" in err
+    assert (out / "log.csv").exists()
+
+
+def test_help_says_the_delay_default_it_uses(capsys):
+    with pytest.raises(SystemExit):
+        main(["hil", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default 0)" not in text.split("--delay DELAY", 2)[-1].split("--quantization")[0]
+    assert ">= 1 (a voltage computed from sample j reaches the drive at tick j + 1" in text
+    assert "(default 1)" in text and "1: it fell" in text
+
+
 @pytest.mark.parametrize(
     ("argv", "fragment"),
     [
@@ -324,6 +374,13 @@ def test_command_with_image_points_writes_a_log_identification_reads(tmp_path, c
         (["--noise", "-1"], "`--noise`"),
         (["--alpha0", "2"], "`--alpha0`"),
         (["--wait", "0.3"], "no controller sent a hello"),
+        (["--suite", "bogus"], "`--suite` must be one of ideal, camera"),
+        (["--suite", "file"], "`--suite` file needs a robot file"),
+        (["--suite", "camera+gyro"], "`--suite` must be a camera suite without a gyro"),
+        (["--suite", "noisy-state"], "`--suite` must be a camera suite without a gyro"),
+        (["--suite", "camera", "--rate", "200"], "`--rate` must be 100 for --suite camera"),
+        (["--suite", "camera", "--noise", "1e-3"], "left out with --suite"),
+        (["--suite", "camera", "--sensors", "images"], "angles with --suite"),
     ],
 )
 def test_mistakes_are_one_line(tmp_path, capsys, argv, fragment):
@@ -341,3 +398,79 @@ def test_a_busy_port_is_one_line(tmp_path, capsys):
         )
     _, err = capsys.readouterr()
     assert code == 2 and "cannot bind" in err and err.count("\n") == 1
+
+
+@pytest.mark.skipif(CC is None, reason="no system C compiler (cc)")
+def test_robust_estimator_in_c_balances_the_camera_suite_robot(tmp_path, capsys):
+    """``hil --suite camera`` sends the suite's measurements (100 Hz, one frame, its
+    noise and misalignment, the encoder's counts) and the C controller of ``export-c
+    --controller robust-output --sensors camera`` (the robust filter) balances the robot
+    over loopback: 5 s, the packets' alpha off the true one by the camera's noise, the
+    run within 1e-3 rad of the same loop offline with the same noise."""
+    from equilibrist.scenarios import loop_controller
+    from equilibrist.sensors import SUITES, measurement
+
+    c_dir = tmp_path / "c"
+    argv = ["export-c", "--controller", "robust-output", "--sensors", "camera"]
+    assert main([*argv, "--out", str(c_dir)]) == 0
+    flags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"]
+    build = [CC, *flags, "hil_client.c", "eq_controller.c", "-o", "hil_client", "-lm"]
+    subprocess.run(build, cwd=c_dir, check=True, capture_output=True)
+    capsys.readouterr()
+    port = _free_port()
+    client = subprocess.Popen(
+        [str(c_dir / "hil_client"), "127.0.0.1", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    out = tmp_path / "hil"
+    try:
+        code = main(
+            [
+                "hil",
+                "--listen",
+                f"127.0.0.1:{port}",
+                "--suite",
+                "camera",
+                "--duration",
+                "5",
+                "--alpha0",
+                "0.005",
+                "--until-end",
+                "--seed",
+                "4",
+                "--out",
+                str(out),
+            ]
+        )
+        cout, cerr = client.communicate(timeout=20)
+    finally:
+        client.kill()
+    printed, err = capsys.readouterr()
+    assert code == 0 and client.returncode == 0, err + cerr
+    assert "outcome: " in printed and "answered 500 samples" in cout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] in ("timeout", "converged"), summary["outcome"]  # no failure
+    assert summary["options"]["rate"] == 100.0 and summary["counts"]["sent"] == 501
+    log = load_log(out / "log.csv")
+    err_alpha = log["alpha"] - log["true_alpha"]
+    # the camera's noise (2.8e-4 rad) plus its misalignment bias, not exact angles
+    assert 1e-4 < np.std(err_alpha) < 1e-3
+    suite = SUITES["camera"]
+    sampling = Sampling(dt=1e-3, rate=100.0, delay=1)
+    py = loop_controller("robust-output", P, suite, sampling)
+    offline = simulate_loop(
+        P,
+        [0.005, 0.0, 0.0, 0.0, 0.0, 0.0],
+        py,
+        measurement=measurement(P, suite, rate=100.0, seed=4),
+        duration=5.0,
+        sampling=sampling,
+        convergence=Convergence(tol=0.0),
+        save_every=10,
+    ).trajectory(0)
+    c = summary["counts"]
+    diff = np.abs(log["true_alpha"] - offline["alpha"]).max()
+    assert diff < 1e-3, f"{diff:.3g} rad from the offline loop ({c['late']} late, {c['lost']} lost)"
+    assert np.abs(log["true_alpha"][-100:]).max() < 5e-3  # balanced at the end

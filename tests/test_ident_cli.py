@@ -115,6 +115,7 @@ def test_identify_refusals(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_an_unexcited_simulated_run_is_refused(tmp_path, capsys):
     run = tmp_path / "run"
     # balancing under camera and encoder noise, nothing added: the noise moves the
@@ -168,6 +169,7 @@ def test_simulate_log_is_the_engine_run(tmp_path, capsys):
     assert set(log.columns) >= {"t", "u", "u_command", "alpha", "beta", "alpha_dot", "phi_dot"}
 
 
+@pytest.mark.slow
 def test_simulate_schedule_and_log_refusals(robot_files, tmp_path, capsys):
     d, _ = robot_files
     exp = tmp_path / "exp"
@@ -220,5 +222,39 @@ def test_experiment_refusals(tmp_path, capsys):
     _fails(["experiment", "--ramp", "-1", "--out", out], capsys, "--ramp")
     _fails(
         ["experiment", "--excitation", "chirp", "--out", out], capsys, "optimal, multisine, prbs"
+    )
+    assert not (tmp_path / "exp").exists()
+
+
+def test_experiment_through_a_sensor_suite(tmp_path, capsys):
+    """``experiment --sensors camera``: the camera's frame rate, and the observer told
+    the suite's noise on alpha, beta and phi' (the encoder's with its counts at 100 Hz)."""
+    from equilibrist.sensors import SUITES
+
+    out = tmp_path / "exp"
+    argv = ["experiment", "--duration", "10", "--robots", "1", "--linear-robots", "10"]
+    assert main([*argv, "--no-plot", "--sensors", "camera", "--out", str(out)]) == 0
+    assert "0 lost" in capsys.readouterr().out
+    data = json.loads((out / "schedule.json").read_text())
+    assert data["rate"] == 100.0
+    want = SUITES["camera"].noise_std(RobotParams(), 100.0)
+    np.testing.assert_allclose(data["observer"]["measurement_std"], want, rtol=1e-12)
+    # the counts of a 4096-count encoder at 100 Hz dominate its 1e-3 rad/s of noise
+    assert data["observer"]["measurement_std"][2] > 5e-3
+
+
+def test_experiment_suite_refusals(tmp_path, capsys):
+    out = str(tmp_path / "exp")
+    _fails(["experiment", "--sensors", "bogus", "--out", out], capsys, "`--sensors` must be one")
+    _fails(["experiment", "--sensors", "file", "--out", out], capsys, "needs a robot file")
+    _fails(
+        ["experiment", "--sensors", "camera", "--rate", "200", "--out", out],
+        capsys,
+        "`--rate` must be 100 for --sensors camera",
+    )
+    _fails(
+        ["experiment", "--sensors", "camera", "--noise", "1e-3", "--out", out],
+        capsys,
+        "`--noise` must be left out with --sensors",
     )
     assert not (tmp_path / "exp").exists()

@@ -12,10 +12,12 @@ from equilibrist import RobotParams
 from equilibrist.errors import ParameterError
 from equilibrist.ident.experiment import (
     ACCELERATION_LADDER,
+    EXPERIMENT_STAGES,
     design_experiment,
     load_schedule,
     observer_loop_growth,
 )
+from equilibrist.progress import Stages
 from equilibrist.registry import design_gains
 from equilibrist.sim.controllers import ObserverFeedback
 from equilibrist.tolerance import uniform_tolerances
@@ -58,11 +60,25 @@ def test_the_linear_loop_growth_predicts_the_nonlinear_loop():
     assert b.outcome_names[0] not in ("timeout", "converged")
 
 
+#: the stages the fixture's design went through (issue 22 item 17)
+STAGES = Stages(False, "experiment", EXPERIMENT_STAGES)
+
+
 @pytest.fixture(scope="module")
 def schedule():
     return design_experiment(
-        P, uniform_tolerances(0.2, UNKNOWN), duration=10.0, robots=4, sensor_std=STD, seed=1
+        P,
+        uniform_tolerances(0.2, UNKNOWN),
+        duration=10.0,
+        robots=4,
+        sensor_std=STD,
+        seed=1,
+        progress=STAGES,
     )
+
+
+def test_the_design_reports_every_stage_in_order(schedule):
+    assert STAGES.seen == list(EXPERIMENT_STAGES)
 
 
 def test_the_design_is_safe_on_every_drawn_robot(schedule):
@@ -86,6 +102,7 @@ def test_the_design_is_safe_on_every_drawn_robot(schedule):
     assert all(worst[n] >= c["expected_relative_std_error"][n] for n in UNKNOWN)
 
 
+@pytest.mark.slow
 def test_the_limits_hold_beyond_the_drawn_robots(schedule):
     # 4 nonlinear runs and 300 linear ones set the amplitude; on 500 other robots from
     # the same tolerance the peaks stay within a few per cent of the limits (with the
@@ -119,6 +136,7 @@ def test_the_schedule_is_its_lines_faded_in(schedule):
     assert schedule.excitation[0] == 0.0  # faded in from nothing
 
 
+@pytest.mark.slow
 def test_a_flat_multisine_still_has_its_rms():
     s = design_experiment(
         P,
@@ -166,6 +184,7 @@ def test_bad_schedule_files_are_refused(schedule, tmp_path, edit, words):
         load_schedule(path)
 
 
+@pytest.mark.slow
 def test_an_unsafe_amplitude_and_a_runtime_controller_are_refused():
     with pytest.raises(ParameterError, match=r"`rms` = 11\.0 V is not safe"):
         design_experiment(
@@ -181,6 +200,7 @@ def test_an_unsafe_amplitude_and_a_runtime_controller_are_refused():
         design_experiment(P, uniform_tolerances(0.2, UNKNOWN), controller="mpc", duration=5.0)
 
 
+@pytest.mark.slow
 def test_the_optimal_multisine_tells_more_than_the_flat_one_at_the_same_limits():
     # the same safety limits on the same drawn robots; the worst expected errors (the
     # fit's Fisher information on each robot's noise-free run): the designed line powers

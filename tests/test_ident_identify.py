@@ -8,7 +8,8 @@ import pytest
 from equilibrist import RobotParams
 from equilibrist.analysis.camera import CameraSetup
 from equilibrist.errors import ParameterError
-from equilibrist.ident.identify import identify
+from equilibrist.ident.identify import IDENTIFY_STAGES, identify
+from equilibrist.progress import Stages
 from equilibrist.registry import design_gains
 from equilibrist.runlog import RunLog
 from equilibrist.sim import CameraMeasurement, Sampling, simulate_loop
@@ -57,7 +58,9 @@ def _truths(n, seed):
 def test_noise_free_run_is_identified_exactly_by_both_stages():
     truth = _truths(1, seed=5)[0]
     log = _run(truth, camera_noise=0.0, encoder=0.0)
-    r = identify(log, PRIOR, free=UNKNOWN)
+    stages = Stages(False, "identify", IDENTIFY_STAGES)
+    r = identify(log, PRIOR, free=UNKNOWN, progress=stages)
+    assert stages.seen == list(IDENTIFY_STAGES)  # progress through the fit (issue 22 item 17)
     true = np.array([getattr(truth, n) for n in UNKNOWN])
     np.testing.assert_allclose(r.values, true, rtol=1e-6)  # output error: the model itself
     # equation error on state-variable-filtered signals: the filter's O(T^2) error only

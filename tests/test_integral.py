@@ -88,10 +88,13 @@ def test_camera_in_the_loop_robust_integral_brings_the_flywheel_to_rest():
     b = simulate_loop(P, X0, ctl, measurement=meas, duration=40.0, sampling=SAMPLING, save_every=10)
     assert b.outcome_names == ["converged"]
     assert _phi_dot_settles(b) < 30.0
-    # the integral holds the voltage the biases would ask for: k_I I = -k . bias
+    # the integral holds the voltage the biased estimate would ask for, so that the robot
+    # at rest gets none: k_I I = -k . x-hat (the robust filter's steady estimate; with
+    # differences x-hat would be the biases themselves)
     k = robust_gains(P, rate=100.0)
+    assert ctl.observer is not None
     assert ctl.integral_gain * ctl.integral[0] == pytest.approx(
-        -float(np.dot(k[:2], [static.d_alpha, static.d_beta])), rel=0.05
+        -float(np.dot(k, ctl.observer._xbar[0])), rel=0.05
     )
     # without the integral the same loop keeps the flywheel spinning
     plain = simulate_loop(

@@ -1,9 +1,12 @@
-"""The example notebooks in examples/ execute without error (and quickly)."""
+"""The example notebooks in examples/ execute without error.
+
+How fast they run is not asserted here (tests never assert wall-clock budgets;
+benchmarks measure speed). ``HANG_GUARD_S`` only stops a cell that never returns.
+"""
 
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import pytest
@@ -17,9 +20,9 @@ pytest.importorskip("ipykernel", reason="notebook checks need an ipykernel to ru
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SRC = Path(__file__).resolve().parents[1] / "src"
 NOTEBOOKS = sorted(EXAMPLES.glob("*.ipynb"))
-#: Ceiling per notebook, s: twice the 30 s the examples are written for (measured 3-13 s
-#: with cold numba compiles), so a slow CI machine does not flake.
-BUDGET_S = 60.0
+#: Hang guard per cell, s: not a speed assertion. A cell takes 1-13 s with cold numba
+#: compiles; 600 s is far beyond any loaded machine and only stops a cell that never ends.
+HANG_GUARD_S = 600
 
 
 def test_the_three_notebooks_are_there():
@@ -40,11 +43,12 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "Agg")
     book = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(
-        book, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+        book,
+        timeout=HANG_GUARD_S,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(tmp_path)}},
     )
-    start = time.perf_counter()
     client.execute()  # raises CellExecutionError on the first failing cell
-    elapsed = time.perf_counter() - start
     errors = [
         o
         for c in book.cells
@@ -53,4 +57,3 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
         if o.output_type == "error"
     ]
     assert not errors
-    assert elapsed < BUDGET_S, f"{path.name} took {elapsed:.1f} s"

@@ -8,7 +8,7 @@ import pytest
 from equilibrist import ParameterError, RobotParams
 from equilibrist.design.paper import paper_slow_gains
 from equilibrist.sim import Limits, Outcome, Sampling, StateFeedback, limit_voltage, simulate
-from equilibrist.sim._kernel import SERIAL_BELOW
+from equilibrist.sim.kernel import SERIAL_BELOW
 from equilibrist.sim.stepper import RUNNING, TERMINAL_OUTCOMES, Stepper
 
 PAPER = RobotParams()

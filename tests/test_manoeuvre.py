@@ -201,3 +201,41 @@ def test_the_command_refuses_what_cannot_be_flown(argv, fragment, tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and fragment in err[0]
     assert not out.exists()
+
+
+def test_the_linear_move_reference_agrees_with_the_full_model():
+    # the quick refusal of `manoeuvre move` and its farthest-move proposal rest on it
+    for to, hold in ((0.005, 0.3), (-0.02, 0.1)):
+        lin = mv.linear_move_reference(P, to=to, hold=hold, pulse=0.55)
+        full = mv.move_reference(P, to=to, hold=hold, pulse=0.55)
+        assert lin.t.shape == full.t.shape
+        a, b = mv.feasibility(P, lin), mv.feasibility(P, full)
+        # measured: 6e-5 (5 mm) and 1e-3 (20 mm) on the voltage and speed, 2.4e-3 on the
+        # null-controllable value; the tilts of a move are small
+        assert a.u_peak == pytest.approx(b.u_peak, rel=2e-3)
+        assert a.phi_dot_peak == pytest.approx(b.phi_dot_peak, rel=2e-3)
+        assert a.recoverable == pytest.approx(b.recoverable, rel=4e-3)
+        # it reaches the asked position at the end of the go phase (coast = pulse)
+        i = round(3 * 0.55 / mv.REFERENCE_DT)
+        assert 2 * P.R * lin.state[i, 1] == pytest.approx(to, rel=1e-12)
+    # and every load is proportional to the move
+    one, two = (
+        mv.feasibility(P, mv.linear_move_reference(P, to=d, hold=0.3, pulse=0.55))
+        for d in (0.001, 0.002)
+    )
+    assert two.u_peak == pytest.approx(2 * one.u_peak, rel=1e-12)
+    assert two.recoverable == pytest.approx(2 * one.recoverable, rel=1e-12)
+
+
+def test_a_far_move_is_refused_on_the_linear_model_with_a_move_that_fits(capsys, tmp_path):
+    out = tmp_path / "o"
+    assert main(["manoeuvre", "move", "--to", "0.02", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "`move` does not fit: on the linear model (3.1)" in err
+    assert "needs 39.8 V of feed-forward" in err and "no position but 0 can be kept" in err
+    # the proposal is for the move asked: its pulses and its hold (default 0.3 s)
+    d = float(err.split("with 0.55 s pulses and a 0.3 s hold is ")[1].split(" mm")[0]) * 1e-3
+    # the proposal fits on the full model, and a move 3 % farther does not
+    assert mv.feasibility(P, mv.move_reference(P, to=d, hold=0.3, pulse=0.55)).ok
+    assert not mv.feasibility(P, mv.move_reference(P, to=1.03 * d, hold=0.3, pulse=0.55)).ok
+    assert not out.exists()

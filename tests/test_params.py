@@ -100,7 +100,7 @@ def test_delta_closed_form_and_delta0_positive(p):
         ("a", True, "`a` must be a real number"),
         ("gamma", -300.0, "too near gamma*"),
         ("gamma", -300.2, "too near gamma*"),
-        # issue 10, item 12: huge values failed later with OverflowError tracebacks
+        # huge values once failed later with OverflowError tracebacks
         ("M", 1e300, "`M` must be in [1e-06, 1e+06] (kg; the range in which the model"),
         ("M", 1e150, "`M` must be in [1e-06, 1e+06]"),
         ("J_u", 1e-20, "`J_u` must be in [1e-12, 1e+06]"),

@@ -1,4 +1,4 @@
-"""Regions of attraction: theory limits, slices, bisection, Monte-Carlo, resume, Dask."""
+"""Regions of attraction: theory limits, slices, bisection, Monte-Carlo, the command."""
 
 from __future__ import annotations
 
@@ -22,18 +22,20 @@ from equilibrist.model import voltage_state_space
 from equilibrist.region import (
     RunConfig,
     bracket_boundary,
-    evaluate,
     largest_recoverable,
     limit_along,
     recoverable_fraction,
     region_slice,
     slab_coefficients,
 )
-from equilibrist.region.tasks import scan_grid
+from equilibrist.region.tasks import SCALE_FLOOR, scan_grid
 from equilibrist.region.theory import reduced, slab_lines
 from equilibrist.sim import Outcome, Sampling, simulate
 
-from .conftest import robots
+from .conftest import one_line_error, robots, run_cli
+
+#: A coarse step and a slow control rate: the runs these tests start are short.
+QUICK = ["--dt", "0.002", "--rate", "250", "--no-progress"]
 
 P = RobotParams()
 CFG = RunConfig(
@@ -141,264 +143,6 @@ def test_unstable_voltage_mode_is_a_normalised_left_eigenvector(p):
     np.testing.assert_allclose(w @ A, lam * w, atol=1e-8 * np.abs(A).max() * np.abs(w).max())
     assert w @ B[:, 0] == pytest.approx(1.0)
     assert lam > 0
-
-
-# ------------------------------------------------------------------------ runner
-def _states(n, seed=0):
-    rng = np.random.default_rng(seed)
-    x = np.zeros((n, 6))
-    x[:, 0] = rng.uniform(-0.006, 0.006, n)
-    x[:, 1] = rng.uniform(-0.1, 0.1, n)
-    return x
-
-
-def test_evaluate_equals_direct_simulation():
-    X = _states(60)
-    labels = evaluate(CFG, X, chunk_size=17, progress=False)
-    direct = simulate(P, X, **CFG.simulate_kwargs()).outcome
-    np.testing.assert_array_equal(labels, direct)
-    assert len(set(labels.tolist())) >= 2  # the sample mixes outcomes
-
-
-def test_interrupt_and_resume_gives_the_same_result(tmp_path):
-    X = _states(90, seed=3)
-    full = evaluate(CFG, X, chunk_size=10, progress=False)
-
-    class Stop(Exception):
-        pass
-
-    def stop_after_third(ci):
-        if ci == 2:
-            raise Stop
-
-    out = tmp_path / "chunks"
-    with pytest.raises(Stop):
-        evaluate(CFG, X, chunk_size=10, out_dir=out, progress=False, on_chunk=stop_after_third)
-    (run,) = out.iterdir()  # one sub-folder per run, named by its fingerprint
-    assert len(run.name) == 12 and (run / "manifest.json").is_file()
-    assert len(list(run.glob("chunk-*.npy"))) == 3
-    assert not list(out.rglob(".*tmp*"))  # nothing half-written
-    seen = []
-    resumed = evaluate(CFG, X, chunk_size=10, out_dir=out, progress=False, on_chunk=seen.append)
-    assert seen == list(range(3, 9))  # only the missing chunks ran
-    np.testing.assert_array_equal(resumed, full)
-    # a third call computes nothing
-    seen.clear()
-    again = evaluate(CFG, X, chunk_size=10, out_dir=out, progress=False, on_chunk=seen.append)
-    assert seen == [] and np.array_equal(again, full)
-
-
-def test_runs_with_other_options_share_one_folder(tmp_path):
-    X = _states(20)
-    seen: list[int] = []
-    a = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
-    b = evaluate(CFG, X * 1.01, chunk_size=10, out_dir=tmp_path, progress=False)
-    assert len(list(tmp_path.iterdir())) == 2  # two runs side by side
-    # each resumes from its own chunks (nothing recomputed)
-    again_a = evaluate(
-        CFG, X, chunk_size=10, out_dir=tmp_path, progress=False, on_chunk=seen.append
-    )
-    again_b = evaluate(
-        CFG, X * 1.01, chunk_size=10, out_dir=tmp_path, progress=False, on_chunk=seen.append
-    )
-    assert seen == [] and np.array_equal(a, again_a) and np.array_equal(b, again_b)
-
-
-def test_chunk_folder_with_a_foreign_manifest_is_left_alone(tmp_path):
-    # two fingerprints sharing 12 hex digits: the second run uses its full fingerprint
-    X = _states(20)
-    ref = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
-    (run,) = tmp_path.iterdir()
-    foreign = '{"fingerprint": "' + run.name + 'ffff"}'
-    (run / "manifest.json").write_text(foreign)
-    again = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
-    np.testing.assert_array_equal(again, ref)
-    assert (run / "manifest.json").read_text() == foreign
-    assert sorted(len(p.name) for p in tmp_path.iterdir()) == [12, 64]
-
-
-# ------------------------------------------------- issue 10, items 6, 8, 10: faults
-def test_a_truncated_or_wrong_chunk_is_named_and_computed_again(tmp_path):
-    from equilibrist.errors import EquilibristWarning
-
-    X = _states(30)
-    ref = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
-    (run,) = tmp_path.iterdir()
-    good = (run / "chunk-000002.npy").stat().st_mtime_ns
-    data = (run / "chunk-000000.npy").read_bytes()
-    (run / "chunk-000000.npy").write_bytes(data[: len(data) // 2])  # a disk-full leftover
-    np.save(run / "chunk-000001.npy", np.zeros(3, dtype=np.int8))  # the wrong length
-    (run / "manifest.json").write_text("")  # an empty manifest is written again
-    with pytest.warns(EquilibristWarning) as seen:
-        again = evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
-    np.testing.assert_array_equal(again, ref)
-    text = " ".join(str(w.message) for w in seen)
-    assert "chunk-000000.npy unreadable" in text and "chunk-000001.npy holds int8[3]" in text
-    assert (run / "chunk-000002.npy").stat().st_mtime_ns == good  # the valid one is kept
-    assert json.loads((run / "manifest.json").read_text())["n"] == 30
-
-
-def test_a_short_chunk_write_fails_the_run_and_the_resume_completes(tmp_path, monkeypatch):
-    import os
-
-    from equilibrist.errors import OutputError
-
-    X = _states(30)
-    ref = evaluate(CFG, X, chunk_size=10, progress=False)
-    real = os.fstat
-    calls = []
-
-    class Short:
-        def __init__(self, st):
-            self._st = st
-
-        def __getattr__(self, name):
-            return 100 if name == "st_size" else getattr(self._st, name)
-
-    def fstat(fd):
-        calls.append(fd)
-        return Short(real(fd)) if len(calls) == 3 else real(fd)  # the manifest, chunk 0, 1
-
-    monkeypatch.setattr(os, "fstat", fstat)
-    with pytest.raises(OutputError, match="bytes reached the disk"):
-        evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
-    monkeypatch.setattr(os, "fstat", real)
-    (run,) = tmp_path.iterdir()
-    assert sorted(p.name for p in run.iterdir()) == ["chunk-000000.npy", "manifest.json"]
-    np.testing.assert_array_equal(
-        evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False), ref
-    )
-
-
-def _silent_server():
-    """A TCP server that accepts and never answers (an HTTP server, not Dask)."""
-    import socket
-    import threading
-
-    srv = socket.socket()
-    srv.bind(("127.0.0.1", 0))
-    srv.listen(8)
-    conns = []
-
-    def serve():
-        while True:
-            try:
-                conns.append(srv.accept()[0])
-            except OSError:
-                return
-
-    threading.Thread(target=serve, daemon=True).start()
-    return srv, conns
-
-
-def test_a_live_port_that_is_not_dask_is_refused_in_time(tmp_path, monkeypatch):
-    pytest.importorskip("distributed")
-    import time
-
-    from equilibrist.errors import OutputError
-    from equilibrist.region import runner
-
-    monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT", 1.0)
-    srv, _ = _silent_server()
-    address = f"tcp://127.0.0.1:{srv.getsockname()[1]}"
-    t0 = time.perf_counter()
-    with pytest.raises(OutputError, match="no Dask scheduler answered within 1 s"):
-        evaluate(CFG, _states(4), scheduler=address, out_dir=tmp_path / "o", progress=False)
-    assert time.perf_counter() - t0 < 10
-    assert not (tmp_path / "o").exists()  # nothing created for a run that never started
-    srv.close()
-
-
-@pytest.mark.parametrize(
-    ("address", "fragment"),
-    [
-        ("tls://127.0.0.1:8786", "tls:// needs TLS certificates"),
-        ("http://127.0.0.1:8786", "must be a Dask scheduler address like tcp://host:8786"),
-        ("localhost", "must be a Dask scheduler address"),
-        ("tcp://host:99999", "must be a Dask scheduler address"),
-    ],
-)
-def test_scheduler_addresses_are_checked_first(address, fragment, tmp_path):
-    with pytest.raises(ParameterError, match=fragment):
-        evaluate(CFG, _states(4), scheduler=address, out_dir=tmp_path / "o", progress=False)
-    assert not (tmp_path / "o").exists()
-
-
-def test_a_cluster_without_workers_and_a_lost_scheduler_end_with_one_line(tmp_path, monkeypatch):
-    distributed = pytest.importorskip("distributed")
-    from equilibrist.errors import OutputError
-    from equilibrist.region import runner
-
-    monkeypatch.setattr(runner, "NO_WORKER_LIMIT", 1.0)
-    monkeypatch.setattr(runner, "WORKER_POLL", 0.3)
-    with distributed.LocalCluster(
-        n_workers=0, processes=False, protocol="tcp", dashboard_address=None
-    ) as empty:
-        with pytest.raises(OutputError, match="has had no workers for 1 s"):
-            evaluate(CFG, _states(4), scheduler=empty.scheduler_address, progress=False)
-    cluster = distributed.LocalCluster(
-        n_workers=1,
-        threads_per_worker=1,
-        processes=False,
-        protocol="tcp",
-        dashboard_address=None,
-    )
-
-    def lose(ci):
-        cluster.close()
-
-    with pytest.raises(OutputError, match=r"lost the Dask scheduler.*finished chunks are kept"):
-        evaluate(
-            CFG,
-            _states(40),
-            chunk_size=4,
-            scheduler=cluster.scheduler_address,
-            out_dir=tmp_path,
-            progress=False,
-            on_chunk=lose,
-        )
-    (run,) = tmp_path.iterdir()
-    assert len(list(run.glob("chunk-*.npy"))) >= 1  # the chunk that arrived is kept
-
-
-def test_manifest_is_written_atomically_with_the_fingerprint(tmp_path):
-    X = _states(20)
-    evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
-    (run,) = tmp_path.iterdir()
-    meta = json.loads((run / "manifest.json").read_text())
-    assert meta["fingerprint"].startswith(run.name) and len(meta["fingerprint"]) == 64
-    assert meta["n"] == 20 and meta["chunk_size"] == 10
-    assert sorted(p.name for p in run.iterdir()) == [
-        "chunk-000000.npy",
-        "chunk-000001.npy",
-        "manifest.json",
-    ]
-
-
-def test_chunks_depend_on_the_work_only(tmp_path, monkeypatch):
-    # issue 10, item 9: the chunking (and so the chunk folder) once depended on
-    # os.cpu_count() and on Dask, so a run resumed elsewhere recomputed everything
-    from equilibrist.region.runner import CHUNK_STEPS, chunk_size_for
-
-    assert chunk_size_for(CFG) == CHUNK_STEPS // CFG.steps  # 2000 steps: 10000 per chunk
-    X = _states(30)
-    evaluate(CFG, X, chunk_size=10, out_dir=tmp_path, progress=False)
-    first = sorted(tmp_path.iterdir())
-    monkeypatch.setattr("os.cpu_count", lambda: 64)
-    evaluate(CFG, X, out_dir=tmp_path / "b", progress=False)
-    evaluate(CFG, X, out_dir=tmp_path / "b", progress=False)
-    assert (
-        len(list((tmp_path / "b").iterdir())) == 1 and sorted(tmp_path.iterdir())[:1] == first[:1]
-    )
-
-
-def test_dask_local_cluster_equals_single_process(tmp_path):
-    pytest.importorskip("distributed")
-    X = _states(40, seed=7)
-    single = evaluate(CFG, X, chunk_size=8, progress=False)
-    dist = evaluate(CFG, X, chunk_size=8, workers=2, progress=False, out_dir=tmp_path / "c")
-    np.testing.assert_array_equal(dist, single)
-    assert len(list((tmp_path / "c").glob("*/chunk-*.npy"))) == 5
 
 
 # ------------------------------------------------------------------------- tasks
@@ -596,16 +340,6 @@ def test_state_count_is_bounded():
 
 
 # ------------------------------------------------------------------- CLI mistakes
-def _one_line_error(capsys, argv) -> str:
-    code = main(argv)
-    out, err = capsys.readouterr()
-    assert code == 2, (out, err)
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    assert lines[0].startswith("equilibrist")
-    return lines[0]
-
-
 _FAST = ["--duration", "4", "--dt", "0.002", "--rate", "250", "--no-progress"]
 
 
@@ -621,6 +355,9 @@ _FAST = ["--duration", "4", "--dt", "0.002", "--rate", "250", "--no-progress"]
         (["region", "montecarlo", "--n", "1e11"], "--n"),
         (["region", "montecarlo", "--box", "alpha=-2:2"], "`alpha` must stay within (-pi/2"),
         (["region", "montecarlo", "--box", "beta=0:1,beta=0:2"], "`beta` is given twice"),
+        (["region", "montecarlo", "--sensors", "bogus"], "`--sensors` must be one of ideal"),
+        (["region", "montecarlo", "--sensors", "file"], "`--sensors` file needs a robot file"),
+        (["region", "montecarlo", "--sensors", "camera"], "`--rate` must be 100 for --sensors"),
         (
             ["region", "slice", "--x", "alpha:-0.01:0.01:100000", "--y", "beta:0:1:100000"],
             "`--x` x `--y` is a grid of 100000 x 100000 = 1e+10 points; at most 1e+08",
@@ -638,24 +375,19 @@ _FAST = ["--duration", "4", "--dt", "0.002", "--rate", "250", "--no-progress"]
     ],
 )
 def test_cli_mistakes_are_one_line(tmp_path, capsys, argv, fragment):
-    line = _one_line_error(capsys, [*argv, "--out", str(tmp_path / "o"), *_FAST])
+    line = one_line_error(*run_cli(capsys, *argv, "--out", str(tmp_path / "o"), *_FAST))
     assert fragment in line
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").rglob("*.json"))
 
 
 def test_cli_unreachable_scheduler_is_one_line(tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed")
-    from equilibrist.region import runner
+    from equilibrist import runner
 
     monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT", 0.5)
     out = tmp_path / "new" / "out"
-    line = _one_line_error(
-        capsys,
-        [
-            "region", "montecarlo", "--n", "4", "--scheduler", "tcp://127.0.0.1:1",
-            "--out", str(out), *_FAST,
-        ],
-    )  # fmt: skip
+    argv = ["region", "montecarlo", "--n", "4", "--scheduler", "tcp://127.0.0.1:1"]
+    line = one_line_error(*run_cli(capsys, *argv, "--out", str(out), *_FAST))
     assert "`--scheduler` 'tcp://127.0.0.1:1': no Dask scheduler answered within 0.5 s" in line
     # nothing was computed, so nothing is left: not even the folders the run created
     assert not (tmp_path / "new").exists()
@@ -714,3 +446,118 @@ def test_cli_table_prints_brackets(tmp_path, capsys):
     lo, hi = rows[0]["brackets"]["paper-fast"]
     assert rows[0]["paper-fast"] == lo and hi - lo <= 1e-3 * hi
     assert f"| \\|alpha0\\| (rad) | {lo:.4g} [{lo:.5g}, {hi:.5g}] |" in text
+
+
+# ----------------------------------------------- bisection, horizons, large runs
+@pytest.mark.parametrize("s_max", [1.0, 1e3, 1e6])
+def test_the_bracket_is_bisected_whatever_s_max(s_max):
+    boundary = 1.9e-5
+
+    def labels_of(states):
+        return np.where(np.abs(states[:, 1]) < boundary, 1, 3).astype(np.int8)  # beta
+
+    direction = np.zeros((1, 6))
+    direction[0, 1] = 1.0
+    lo, hi, code, steps = bracket_boundary(labels_of, direction, s_max=s_max, tolerance=1e-3)
+    assert lo[0] < boundary <= hi[0] and hi[0] - lo[0] <= 1e-3 * hi[0]
+    assert code[0] == 3 and steps <= 60
+    # a controller that recovers nothing ends at the absolute floor, not at 1e-9 s_max
+    lo, hi, _, _ = bracket_boundary(
+        lambda s: np.full(len(s), 3, np.int8), direction, s_max=s_max, tolerance=1e-3
+    )
+    assert lo[0] == 0.0 and hi[0] <= 2 * SCALE_FLOOR
+
+
+def test_s_max_beyond_the_physical_range_is_refused(tmp_path, capsys):
+    line = one_line_error(
+        *run_cli(
+            capsys, *["region", "bisect", "--s-max", "1e6", "--out", str(tmp_path / "o"), *QUICK]
+        )
+    )
+    assert "`--s-max` = 1e+06 puts alpha at 1e+06 rad" in line and "1.5708" in line
+    assert not (tmp_path / "o").exists()
+    from equilibrist.region import RunConfig, largest_recoverable
+
+    cfg = RunConfig(params=P, gains=(0.0,) * 5)
+    with pytest.raises(ParameterError, match="`s_max` = 2 puts alpha at 2 rad"):
+        largest_recoverable(cfg, np.eye(6)[:1], s_max=2.0, progress=False)
+
+
+def test_default_horizon_follows_the_controller(tmp_path, capsys):
+    from equilibrist.region.theory import default_horizon
+    from equilibrist.registry import design_gains
+
+    conv = {"tol": 1e-3, "tol_phi_dot": 1e-2, "hold_time": 0.5}
+    h, settle = default_horizon(P, design_gains("paper-slow", P), **conv)
+    assert h == 59.0 and settle == pytest.approx(19.26, abs=0.02)
+    assert default_horizon(P, design_gains("paper-fast", P), **conv)[0] == 10.0
+    code, out, err = run_cli(
+        capsys,
+        "region",
+        "bisect",
+        "--direction",
+        "alpha=1",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+    )
+    assert code == 0 and "horizon 59 s" in err
+    # the reviewer's 5.1e-5 "(fails with: timeout)" was the 10 s horizon; 0.0028 is the limit
+    assert "largest recoverable 0.002788" in out and "fails with: floor" in out
+
+
+def test_timeouts_setting_the_limit_are_named(tmp_path, capsys):
+    argv = ["region", "bisect", "--direction", "alpha=1", "--duration", "10", "--no-progress"]
+    code, out, err = run_cli(capsys, *argv, "--out", str(tmp_path))
+    assert code == 0 and "fails with: timeout" in out
+    assert "every failure is a timeout" in err and "try --duration 20" in err
+
+
+def test_a_large_slice_csv_is_streamed(tmp_path):
+    from equilibrist.cli.region import _slice_csv
+    from equilibrist.region.tasks import SliceResult
+
+    res = SliceResult(
+        axes=("alpha", "beta"),
+        x_values=np.linspace(0, 1, 700),
+        y_values=np.linspace(0, 1, 700),
+        base=np.zeros(6),
+        outcome=np.ones((700, 700), np.int8),
+        config=None,
+    )
+    blocks = list(_slice_csv(res, {1: "converged"}))
+    assert len(blocks) > 2 and max(len(b) for b in blocks) < 10 << 20
+    text = b"".join(blocks).decode()
+    assert text.count("\n") == 700 * 700 + 1 and text.startswith("alpha,beta,outcome")
+
+
+def test_cli_montecarlo_ideal_suite_is_the_engine_run(tmp_path, capsys):
+    """--sensors ideal (exact whole state): the engine, the same file byte for byte."""
+    base = ["region", "montecarlo", "--controller", "robust", "--n", "40", "--duration", "10"]
+    base += ["--box", "alpha=-0.01:0.01", "--no-progress"]
+    assert main([*base, "--out", str(tmp_path / "a")]) == 0
+    assert main([*base, "--sensors", "ideal", "--out", str(tmp_path / "b")]) == 0
+    capsys.readouterr()
+    a = (tmp_path / "a" / "montecarlo.json").read_bytes()
+    assert a == (tmp_path / "b" / "montecarlo.json").read_bytes()
+
+
+def test_cli_montecarlo_through_the_camera_suite_reports_held(tmp_path, capsys):
+    """--sensors camera: the sampled loop at the camera's 100 Hz and one frame, its noise;
+    the camera's misalignment leaves a constant flywheel speed (E4) outside even the loose
+    ball, so none converge, yet the robust gains hold the robot (measured 40 of 40 over
+    30 s from |alpha0| <= 0.01 rad)."""
+    out = tmp_path / "mc"
+    argv = ["region", "montecarlo", "--controller", "robust", "--sensors", "camera"]
+    argv += ["--n", "20", "--duration", "30", "--box", "alpha=-0.01:0.01", "--no-progress"]
+    assert main([*argv, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "through camera: held" in printed
+    data = json.loads((out / "montecarlo.json").read_text())
+    assert data["path"] == "loop" and data["sensors"]["name"] == "camera"
+    assert data["config"]["sampling"]["rate"] == 100.0
+    assert data["config"]["sampling"]["delay"] == 1
+    held = data["held"]
+    assert held["n"] == 20 and held["count"] >= 18
+    assert held["ci"][0] < held["share"] <= held["ci"][1]
+    assert data["counts"]["fallen"] == data["counts"]["floor"] == 0

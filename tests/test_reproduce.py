@@ -79,7 +79,7 @@ def test_format_table_has_all_rows():
     assert lines[0].split()[:5] == ["name", "paper", "computed", "rel.diff", "status"]
 
 
-# ---------------------------------------------------------------- issue 10, item 4
+# ------------------------------------------------ another robot: computed, no errata
 def test_another_robot_is_computed_not_called_an_erratum(tmp_path, capsys):
     import dataclasses
 
@@ -113,7 +113,7 @@ def test_a_robot_failing_4_6_gets_the_rest_of_the_table(tmp_path, capsys):
     assert main(["reproduce", "--params", str(tmp_path / "s.toml"), "--json"]) == 0
     rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
     assert len(rows) == 16
-    assert rows["chi"]["computed"] != rows["chi"]["computed"]  # NaN: no k4 = 0 design
+    assert rows["chi"]["computed"] is None  # null, strict JSON (issue 22): no k4 = 0 design
     assert "criterion (4.6) fails" in rows["k1_fast"]["note"]
     assert rows["k1_slow"]["computed"] == pytest.approx(-14.3187, rel=1e-4)
     assert rows["mu2"]["computed"] > 0

@@ -16,10 +16,10 @@ from equilibrist.design.paper import paper_slow_gains
 from equilibrist.errors import ParameterError
 from equilibrist.model.linear import voltage_state_space
 from equilibrist.params import PARAM_FIELDS
-from equilibrist.region.runner import RowInputs, RunConfig, evaluate
 from equilibrist.robust.analysis import MonteCarlo, clopper_pearson, robust_analysis
 from equilibrist.robust.margins import input_margins
 from equilibrist.robust.sensitivity import first_order_indices
+from equilibrist.runner import RowInputs, RunConfig, evaluate
 from equilibrist.sim import Sampling, simulate
 from equilibrist.tolerance import sample_robots, uniform_tolerances
 

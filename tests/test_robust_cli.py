@@ -10,7 +10,7 @@ import tomli_w
 
 from equilibrist import RobotParams
 from equilibrist.cli import main
-from equilibrist.compare import Budget, compare
+from equilibrist.compare import Effort, compare
 from equilibrist.tolerance import uniform_tolerances
 
 P = RobotParams()
@@ -154,7 +154,7 @@ def test_compare_gains_a_robustness_section():
         P,
         controllers=["lqr"],
         scenarios=["ideal"],
-        engine_budget=Budget(duration=10.0, n_scan=4, bisect_steps=2, n_box=20),
+        engine_budget=Effort(duration=10.0, n_scan=4, bisect_steps=2, n_box=20),
         tolerances=uniform_tolerances(0.2, ("c2", "R")),
         robust_n=40,
     )
@@ -177,3 +177,61 @@ def test_region_montecarlo_with_a_tolerance(tmp_path, capsys):
         ["region", "montecarlo", "--n", "30", "--tolerance", "table", *FAST, "--out", str(out)]
     )
     assert code == 2 and "[tolerance] table" in capsys.readouterr().err
+
+
+def test_robust_design_through_a_sensor_suite(tmp_path, capsys):
+    """``robust-design --sensors camera``: gains and filter designed together for the
+    suite (a short search here); the law it writes holds the nominal robot through the
+    camera suite in the sampled nonlinear loop, a check the linear score does not make."""
+    import numpy as np
+
+    from equilibrist.sensors import SUITES, measurement
+    from equilibrist.sim.controllers import ObserverFeedback
+    from equilibrist.sim.held import held
+    from equilibrist.sim.loop import simulate_loop
+    from equilibrist.sim.options import Sampling
+
+    out = tmp_path / "d"
+    argv = ["robust-design", "--sensors", "camera", "--tolerance", "0.1", "--n-train", "5"]
+    assert main([*argv, "--maxiter", "40", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "robust-output gains k = " in printed and "for camera" in printed
+    d = json.loads((out / "design.json").read_text())
+    assert d["law"] == "robust-output" and d["sensors"]["name"] == "camera"
+    assert d["rate"] == 100.0 and d["delay"] == 1 and d["outputs"] == ["alpha", "beta", "phi_dot"]
+    p, suite = RobotParams(), SUITES["camera"]
+    law = ObserverFeedback(
+        p,
+        d["gains"],
+        rate=d["rate"],
+        delay=d["delay"],
+        outputs=tuple(d["outputs"]),
+        measurement_std=np.array(d["measurement_std"]),
+        process_std=d["process_std"],
+        acceleration_std=np.array(d["acceleration_std"]),
+    )
+    b = simulate_loop(
+        p,
+        [0.01, 0, 0, 0, 0, 0],
+        law,
+        measurement=measurement(p, suite, rate=100.0, seed=2),
+        duration=30.0,
+        sampling=Sampling(rate=100.0, delay=1),
+        save_every=10,
+    )
+    assert bool(held(b)["held"][0])
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["--sensors", "bogus"], "`--sensors` must be one of ideal"),
+        (["--sensors", "noisy-state"], "a camera suite with one frame of latency"),
+        (["--sensors", "camera", "--sampled"], "`--sampled` is not used with --sensors"),
+    ],
+)
+def test_robust_design_suite_mistakes_are_one_line(tmp_path, capsys, argv, fragment):
+    code = main(["robust-design", *argv, "--tolerance", "0.1", "--out", str(tmp_path / "d")])
+    _, err = capsys.readouterr()
+    assert code == 2 and err.count("\n") == 1 and fragment in err, err
+    assert not (tmp_path / "d").exists()

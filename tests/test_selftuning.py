@@ -30,7 +30,7 @@ from equilibrist.registry import (
 )
 from equilibrist.robust.analysis import slab_position
 from equilibrist.sim import Sampling, simulate
-from equilibrist.sim import _kernel as kn
+from equilibrist.sim.kernel import selftuning as kn
 from equilibrist.sim.loop import simulate_loop
 from equilibrist.sim.selftuning import SelfTuningFeedback, law_vector
 from equilibrist.tolerance import Tolerances, sample_robots, uniform_tolerances
@@ -290,7 +290,7 @@ def test_simulate_robust_region_and_compare_commands(tmp_path, capsys):
     import json
 
     from equilibrist.cli import main
-    from equilibrist.compare import Budget, compare
+    from equilibrist.compare import Effort, compare
 
     fast = ["--rate", "1000", "--duration", "20", "--no-progress"]
     out = tmp_path / "s"
@@ -315,7 +315,7 @@ def test_simulate_robust_region_and_compare_commands(tmp_path, capsys):
         P,
         controllers=["self-tuning"],
         scenarios=["ideal"],
-        engine_budget=Budget(duration=20.0, n_scan=3, bisect_steps=2, n_box=10),
+        engine_budget=Effort(duration=20.0, n_scan=3, bisect_steps=2, n_box=10),
     )
     assert res.rows[0]["path"] == "engine" and res.rows[0]["push"]["outcome"] == "converged"
     with pytest.raises(ParameterError, match="compare it in the ideal scenario alone"):

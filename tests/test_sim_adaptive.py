@@ -21,7 +21,7 @@ from equilibrist.sim import (
     simulate,
     simulate_loop,
 )
-from equilibrist.sim import _kernel as kn
+from equilibrist.sim.kernel import tsit5 as kn
 from equilibrist.sim.options import ATOL_RANGE, RTOL_RANGE
 from equilibrist.sim.reference import closed_loop_rhs
 
@@ -46,24 +46,18 @@ def _small_tilts(n: int, seed: int = 2002) -> np.ndarray:
 
 def test_tableau_is_consistent():
     """Row sums of a equal c; b and b_hat sum to 1; the dense output ends at b."""
-    a = [
-        [kn.TS_A21],
-        [kn.TS_A31, kn.TS_A32],
-        [kn.TS_A41, kn.TS_A42, kn.TS_A43],
-        [kn.TS_A51, kn.TS_A52, kn.TS_A53, kn.TS_A54],
-        [kn.TS_A61, kn.TS_A62, kn.TS_A63, kn.TS_A64, kn.TS_A65],
-    ]
     c = [0.161, 0.327, 0.9, 0.9800255409045097, 1.0]
-    for row, ci in zip(a, c, strict=True):
-        assert sum(row) == pytest.approx(ci, abs=1e-14)
-    b = [kn.TS_B1, kn.TS_B2, kn.TS_B3, kn.TS_B4, kn.TS_B5, kn.TS_B6, 0.0]
-    e = [kn.TS_E1, kn.TS_E2, kn.TS_E3, kn.TS_E4, kn.TS_E5, kn.TS_E6, kn.TS_E7]
-    assert sum(b) == pytest.approx(1.0, abs=1e-14)
-    assert sum(bi - ei for bi, ei in zip(b, e, strict=True)) == pytest.approx(1.0, abs=1e-14)
-    assert kn._ts_weights(1.0) == pytest.approx(b, abs=1e-12)
-    assert kn._ts_weights(0.0) == pytest.approx([0.0] * 7, abs=0)
+    for j, ci in enumerate(c):
+        assert sum(kn.TS_A[j][: j + 1]) == pytest.approx(ci, abs=1e-14)
+        assert not any(kn.TS_A[j][j + 1 :])  # explicit: stage j + 2 uses stages 1..j + 1
+    b, e = np.array(kn.TS_B), np.array(kn.TS_E)
+    assert b.sum() == pytest.approx(1.0, abs=1e-14)
+    assert (b - e).sum() == pytest.approx(1.0, abs=1e-14)
+    assert kn.dense_weights(1.0) == pytest.approx(b, abs=1e-12)
+    assert kn.dense_weights(0.0) == pytest.approx([0.0] * 7, abs=0)
 
 
+@pytest.mark.slow
 def test_final_states_converge_with_the_tolerance():
     """Against DOP853 at rtol 1e-12: error below rtol at rtol 1e-6, 50x smaller at 1e-8.
 

@@ -13,34 +13,18 @@ import numpy as np
 import pytest
 
 from equilibrist import RobotParams, fileio
-from equilibrist.cli import main
 from equilibrist.errors import OutputError, ParameterError
 from equilibrist.model.contact import board_clearance
 from equilibrist.sim import Sampling
 from equilibrist.sim import io as sim_io
 from equilibrist.sim.options import DEFAULT_BOARD_HALF_LENGTH, MAX_STEPS, plan_run
 
+from .conftest import one_line_error, run_cli
+
 PAPER = RobotParams()
 #: Short and cheap runs unless a test says otherwise.
 FAST = ("--duration", "0.05", "--no-plot")
 NAMES = ("trajectory.csv", "trajectory.npz", "summary.json", "trajectory.png")
-
-
-def _run(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def _assert_one_line_error(code, out, err, *fragments):
-    assert code == 2, (out, err)
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("equilibrist: error: ")
-    for fragment in fragments:
-        assert fragment in lines[0]
-    assert "wrote" not in out
 
 
 def _files(folder):
@@ -67,8 +51,8 @@ def _files(folder):
 )
 def test_run_that_cannot_fit_is_one_line_error(tmp_path, capsys, argv, option):
     out = tmp_path / "run"
-    _assert_one_line_error(
-        *_run(capsys, "simulate", "--no-plot", *argv, "--out", str(out)), option, argv[-1]
+    one_line_error(
+        *run_cli(capsys, "simulate", "--no-plot", *argv, "--out", str(out)), option, argv[-1]
     )
     assert not out.exists()
 
@@ -76,13 +60,13 @@ def test_run_that_cannot_fit_is_one_line_error(tmp_path, capsys, argv, option):
 def test_limits_at_the_edge_are_accepted(tmp_path, capsys):
     # the last delay whose voltage arrives within the run, save_every = all steps
     argv = ["--duration", "1", "--rate", "10", "--delay", "9", "--save-every", "1000"]
-    code, out, err = _run(capsys, "simulate", "--no-plot", *argv, "--out", str(tmp_path))
+    code, out, err = run_cli(capsys, "simulate", "--no-plot", *argv, "--out", str(tmp_path))
     assert code == 0, err
     assert "outcome:" in out
 
 
 def test_default_save_every_follows_a_short_run(tmp_path, capsys):
-    code, _, err = _run(
+    code, _, err = run_cli(
         capsys, "simulate", "--duration", "0.005", "--no-plot", "--out", str(tmp_path)
     )
     assert code == 0, err
@@ -116,7 +100,7 @@ def test_library_bounds_name_the_option():
 def test_out_is_an_existing_file(tmp_path, capsys):
     target = tmp_path / "taken"
     target.write_text("keep me")
-    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", str(target)), "`--out`")
+    one_line_error(*run_cli(capsys, "simulate", *FAST, "--out", str(target)), "`--out`")
     assert target.read_text() == "keep me"
     assert _files(tmp_path) == ["taken"]
 
@@ -124,12 +108,12 @@ def test_out_is_an_existing_file(tmp_path, capsys):
 def test_out_below_a_file(tmp_path, capsys):
     (tmp_path / "taken").write_text("")
     out = tmp_path / "taken" / "run"
-    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", str(out)), "`--out`")
+    one_line_error(*run_cli(capsys, "simulate", *FAST, "--out", str(out)), "`--out`")
     assert _files(tmp_path) == ["taken"]
 
 
 def test_out_cannot_be_created(capsys):
-    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", "/proc/nope/run"), "`--out`")
+    one_line_error(*run_cli(capsys, "simulate", *FAST, "--out", "/proc/nope/run"), "`--out`")
     assert not os.path.exists("/proc/nope")
 
 
@@ -137,20 +121,20 @@ def test_out_cannot_be_created(capsys):
 def test_out_holds_a_folder_where_a_file_goes(tmp_path, capsys, name):
     (tmp_path / name).mkdir()
     argv = ("simulate", "--duration", "0.05", "--out", str(tmp_path))
-    _assert_one_line_error(*_run(capsys, *argv), "`--out`", name)
+    one_line_error(*run_cli(capsys, *argv), "`--out`", name)
     assert _files(tmp_path) == [name]
 
 
 def test_folder_in_the_way_of_the_plot_is_fine_without_plot(tmp_path, capsys):
     (tmp_path / "trajectory.png").mkdir()
-    code, _, err = _run(capsys, "simulate", *FAST, "--out", str(tmp_path))
+    code, _, err = run_cli(capsys, "simulate", *FAST, "--out", str(tmp_path))
     assert code == 0, err
     assert (tmp_path / "trajectory.csv").is_file()
 
 
 def test_empty_out_is_an_error(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)  # Path('') would be the current folder
-    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", ""), "`--out`")
+    one_line_error(*run_cli(capsys, "simulate", *FAST, "--out", ""), "`--out`")
     assert _files(tmp_path) == []
 
 
@@ -165,7 +149,7 @@ def test_empty_out_is_an_error(tmp_path, capsys, monkeypatch):
 )
 def test_empty_values_are_errors(tmp_path, capsys, argv, option):
     out = tmp_path / "run"
-    _assert_one_line_error(*_run(capsys, "simulate", *FAST, *argv, "--out", str(out)), option)
+    one_line_error(*run_cli(capsys, "simulate", *FAST, *argv, "--out", str(out)), option)
     assert not out.exists()
 
 
@@ -181,8 +165,8 @@ def test_failed_write_leaves_nothing(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(os, "fsync", full_disk)
     out = tmp_path / "a" / "run"
-    _assert_one_line_error(
-        *_run(capsys, "simulate", *FAST, "--out", str(out)), "`--out`", "No space left"
+    one_line_error(
+        *run_cli(capsys, "simulate", *FAST, "--out", str(out)), "`--out`", "No space left"
     )
     assert _files(tmp_path) == []  # no file, no temporary file, no folder made by the call
 
@@ -197,7 +181,7 @@ def test_failed_write_keeps_the_files_it_did_not_reach(tmp_path, capsys, monkeyp
         return real_replace(src, dst)
 
     monkeypatch.setattr(os, "replace", replace)
-    _assert_one_line_error(*_run(capsys, "simulate", *FAST, "--out", str(tmp_path)), "`--out`")
+    one_line_error(*run_cli(capsys, "simulate", *FAST, "--out", str(tmp_path)), "`--out`")
     assert _files(tmp_path) == ["summary.json"]
     assert (tmp_path / "summary.json").read_text() == "old"
 
@@ -256,7 +240,7 @@ def test_plot_file_mode_follows_the_umask(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     old = os.umask(0o022)
     try:
-        code, _, err = _run(capsys, "simulate", "--duration", "0.05", "--out", str(tmp_path))
+        code, _, err = run_cli(capsys, "simulate", "--duration", "0.05", "--out", str(tmp_path))
     finally:
         os.umask(old)
     assert code == 0, err
@@ -270,9 +254,9 @@ def test_plot_file_mode_follows_the_umask(tmp_path, capsys):
 
 def test_alpha0_through_the_floor(tmp_path, capsys):
     out = tmp_path / "run"
-    code, stdout, err = _run(capsys, "simulate", *FAST, "--alpha0", "1.5", "--out", str(out))
+    code, stdout, err = run_cli(capsys, "simulate", *FAST, "--alpha0", "1.5", "--out", str(out))
     limit = 2 * math.atan(PAPER.R / DEFAULT_BOARD_HALF_LENGTH)
-    _assert_one_line_error(code, stdout, err, "`--alpha0`", "1.5", "floor", f"{limit:.4g}")
+    one_line_error(code, stdout, err, "`--alpha0`", "1.5", "floor", f"{limit:.4g}")
     assert not out.exists()
 
 
@@ -287,9 +271,9 @@ def test_alpha0_limit_is_the_engines_floor_criterion(tmp_path, capsys, beta0):
         assert board_clearance(PAPER, inside, beta0, board_half_length=L) > 0
         assert board_clearance(PAPER, outside, beta0, board_half_length=L) <= 0
         argv = ("simulate", *FAST, "--beta0", str(beta0), "--out", str(tmp_path / "r"))
-        code, out, err = _run(capsys, *argv, f"--alpha0={outside!r}")
-        _assert_one_line_error(code, out, err, "`--alpha0`")
-        code, out, err = _run(capsys, *argv, f"--alpha0={inside!r}")
+        code, out, err = run_cli(capsys, *argv, f"--alpha0={outside!r}")
+        one_line_error(code, out, err, "`--alpha0`")
+        code, out, err = run_cli(capsys, *argv, f"--alpha0={inside!r}")
         assert code == 0, err
         assert "at t = 0.000 s" not in out  # the run did not end at its start
 
@@ -298,16 +282,16 @@ def test_alpha0_limit_is_the_engines_floor_criterion(tmp_path, capsys, beta0):
 def test_alpha0_fallen(tmp_path, capsys, alpha0):
     out = tmp_path / "run"
     argv = ("simulate", *FAST, f"--alpha0={alpha0}", "--out", str(out))
-    _assert_one_line_error(*_run(capsys, *argv), "`--alpha0`")
+    one_line_error(*run_cli(capsys, *argv), "`--alpha0`")
     assert not out.exists()
 
 
 @pytest.mark.parametrize("beta0", ["1e6", "-10", "10.0"])
 def test_beta0_off_the_board(tmp_path, capsys, beta0):
     out = tmp_path / "run"
-    code, stdout, err = _run(capsys, "simulate", *FAST, f"--beta0={beta0}", "--out", str(out))
+    code, stdout, err = run_cli(capsys, "simulate", *FAST, f"--beta0={beta0}", "--out", str(out))
     limit = DEFAULT_BOARD_HALF_LENGTH / PAPER.R
-    _assert_one_line_error(code, stdout, err, "`--beta0`", "off the board", f"{limit:.4g}")
+    one_line_error(code, stdout, err, "`--beta0`", "off the board", f"{limit:.4g}")
     assert not out.exists()
 
 
@@ -335,7 +319,7 @@ def test_library_still_reports_an_impossible_start_as_data():
 def test_camera_lists_are_checked(tmp_path, capsys, option, value):
     out = tmp_path / "run"
     argv = ("simulate", *FAST, "--rate", "100", "--measurement", "camera")
-    _assert_one_line_error(*_run(capsys, *argv, f"{option}={value}", "--out", str(out)), option)
+    one_line_error(*run_cli(capsys, *argv, f"{option}={value}", "--out", str(out)), option)
     assert not out.exists()
 
 
@@ -354,6 +338,6 @@ def test_camera_lists_reach_the_camera(tmp_path, capsys):
         "--out",
         str(tmp_path),
     ]
-    code, _, err = _run(capsys, *argv)
+    code, _, err = run_cli(capsys, *argv)
     assert code == 0, err
     assert (tmp_path / "summary.json").is_file()

@@ -4,6 +4,9 @@ numpy oracle, and its three callers (engine, Stepper, loop) against each other."
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
@@ -24,7 +27,7 @@ from equilibrist.sim import (
     simulate,
     simulate_loop,
 )
-from equilibrist.sim import _kernel as kn
+from equilibrist.sim import kernel as kn
 from equilibrist.sim.core import (
     HELD,
     Carry,
@@ -34,6 +37,7 @@ from equilibrist.sim.core import (
     compiled_rhs,
     params_matrix,
 )
+from equilibrist.sim.kernel import physics
 
 from .conftest import scaled_robots
 
@@ -102,19 +106,19 @@ def test_sincos_matches_libm(rng):
     X = np.concatenate(
         [
             rng.uniform(-4.0, 4.0, 20000),
-            rng.uniform(-kn.SINCOS_FAST_MAX, kn.SINCOS_FAST_MAX, 20000),
+            rng.uniform(-physics.SINCOS_FAST_MAX, physics.SINCOS_FAST_MAX, 20000),
             10.0 ** rng.uniform(-300, 0, 200),
-            [0.0, -0.0, math.pi / 4, math.pi / 2, math.pi, kn.SINCOS_FAST_MAX, 3e7, -1e300],
+            [0.0, -0.0, math.pi / 4, math.pi / 2, math.pi, physics.SINCOS_FAST_MAX, 3e7, -1e300],
         ]
     )
     out = np.empty((X.size, 2))
-    kn.sincos_batch(X, out)
+    physics.sincos_batch(X, out)
     np.testing.assert_allclose(out[:, 0], np.sin(X), rtol=0, atol=2.3e-16)
     np.testing.assert_allclose(out[:, 1], np.cos(X), rtol=0, atol=2.3e-16)
     small = np.abs(X) < 1.0
     np.testing.assert_allclose(out[small, 0], np.sin(X[small]), rtol=4e-16, atol=0)
     bad = np.empty((2, 2))
-    kn.sincos_batch(np.array([math.inf, math.nan]), bad)
+    physics.sincos_batch(np.array([math.inf, math.nan]), bad)
     assert np.all(np.isnan(bad))
 
 
@@ -281,3 +285,37 @@ def test_serial_and_parallel_paths_agree(rng):
     for lo in range(0, n, kn.SERIAL_BELOW // 2):
         part = simulate(PAPER, X0[lo : lo + kn.SERIAL_BELOW // 2], gains=K_SLOW, duration=1.0)
         assert np.array_equal(part.final_state, big.final_state[lo : lo + kn.SERIAL_BELOW // 2])
+
+
+@pytest.mark.slow
+# ------------------------------------------------------------ numba's cache
+def test_no_writable_cache_still_runs_with_one_warning(tmp_path):
+    script = textwrap.dedent(
+        """
+        import sys
+        import numba.core.caching as c
+
+        def refuse(self):
+            raise PermissionError(13, "Permission denied")
+
+        c._CacheLocator.ensure_cache_path = refuse  # as with a read-only install and home
+        from equilibrist.cli import main
+
+        sys.exit(main(sys.argv[1:]))
+        """
+    )
+    (tmp_path / "run.py").write_text(script)
+    # --help does not load the compiled core (tests/test_cli_structure.py), so it has
+    # nothing to warn about; a run does, once
+    for argv, n_warnings in (
+        (["--help"], 0),
+        (["simulate", "--duration", "0.05", "--no-plot", "--out", str(tmp_path / "o")], 1),
+    ):
+        proc = subprocess.run(
+            [sys.executable, str(tmp_path / "run.py"), *argv], capture_output=True, text=True
+        )
+        assert proc.returncode == 0, proc.stderr
+        warnings = [line for line in proc.stderr.splitlines() if "warning" in line]
+        assert len(warnings) == n_warnings
+        assert all(w.startswith("equilibrist: warning: numba cannot cache") for w in warnings)
+        assert "Traceback" not in proc.stderr

@@ -411,7 +411,7 @@ def test_loop_batch_writes_with_io(tmp_path):
     write_csv(b, tmp_path / "t.csv")
     write_npz(b, tmp_path / "t.npz")
     s = json.loads(write_summary(b, tmp_path / "s.json").read_text())
-    assert "CameraMeasurement" in s["options"]["measurement"]
+    assert s["options"]["measurement"]["kind"] == "CameraMeasurement"
     assert Outcome(int(b.outcome[0])) is Outcome.TIMEOUT
 
 
@@ -515,8 +515,8 @@ def test_cli_camera_observer(tmp_path, capsys):
     )
     assert "outcome: timeout at t = 1.000 s" in capsys.readouterr().out
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert "ObserverFeedback" in s["options"]["controller"]
-    assert "delta2=1e-05" in s["options"]["measurement"]
+    assert s["options"]["controller"]["kind"] == "ObserverFeedback"
+    assert s["options"]["measurement"]["camera"]["delta2"] == 1e-05
 
 
 def test_cli_ideal_loop_equals_engine(tmp_path):
@@ -530,7 +530,7 @@ def test_cli_ideal_loop_equals_engine(tmp_path):
 @pytest.mark.parametrize(
     ("argv", "option", "value"),
     [
-        (["--measurement", "camera"], "--rate", "None"),
+        (["--measurement", "camera"], "--rate", "not given"),
         (["--rate", "200", "--measurement", "eyes"], "--measurement", "eyes"),
         (["--rate", "200", "--estimator", "kalman"], "--estimator", "kalman"),
         (["--rate", "200", "--noise", "1e-3"], "--noise", "0.001"),

@@ -1,14 +1,14 @@
-"""Coarse RK4 steps are refused or warned about, with the number (issue 10, item 1)."""
+"""Coarse RK4 steps are refused or warned about, with the number."""
 
 from __future__ import annotations
 
+import json
 import math
 import warnings
 
 import numpy as np
 import pytest
 
-from equilibrist.cli import main
 from equilibrist.errors import CoarseStepWarning, ParameterError
 from equilibrist.params import RobotParams
 from equilibrist.registry import design_gains
@@ -20,6 +20,8 @@ from equilibrist.sim.stepcheck import (
     rk4_stable,
     step_report,
 )
+
+from .conftest import run_cli
 
 PAPER = RobotParams()
 #: Issue 10's first example: at dt <= 1e-3 the board hits the floor at 2.594 s.
@@ -119,26 +121,29 @@ def test_threshold_is_one_percent():
 # ---------------------------------------------------------------- the commands
 
 
-def _run(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 def test_cli_simulate_example_warns_in_one_line(capsys, tmp_path):
-    code, _out, err = _run(
-        capsys, "simulate", "--controller", "paper-fast", "--alpha0=-0.001897959184",
+    argv = (
+        "simulate", "--controller", "paper-fast", "--alpha0=-0.001897959184",
         "--beta0=-0.02510204082", "--duration", "30", "--dt", "0.1", "--no-plot",
         "--out", str(tmp_path / "o"),
     )  # fmt: skip
+    # 40 % off is refused (issue 22 item 6: the run claims `converged`, the true run
+    # hits the floor at 2.59 s) ...
+    code, _out, err = run_cli(capsys, *argv)
+    assert code == 2 and "40% off (more than 10%)" in err and "--force-step" in err
+    assert not (tmp_path / "o").exists()
+    # ... unless the user insists; then the warning is in the results file too
+    code, _out, err = run_cli(capsys, *argv, "--force-step")
     assert code == 0
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("equilibrist: warning: `--dt` = 0.1 s")
     assert "40%" in lines[0] and "`--method` = tsit5" in lines[0]
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["warnings"] == [lines[0].removeprefix("equilibrist: warning: ")]
 
 
 def test_cli_region_example_is_refused(capsys, tmp_path):
-    code, _out, err = _run(
+    code, _out, err = run_cli(
         capsys, "region", "slice", "--controller", "lqr", "--x", "alpha:-0.04:0.04:60",
         "--y", "beta:-0.5:0.5:60", "--duration", "20", "--rate", "0", "--dt", "0.1",
         "--no-progress", "--out", str(tmp_path / "r"),
@@ -151,7 +156,7 @@ def test_cli_region_example_is_refused(capsys, tmp_path):
 
 def test_cli_tsit5_needs_no_fine_dt(capsys, tmp_path):
     """The same example with error-controlled steps: silent and right (floor)."""
-    code, out, err = _run(
+    code, out, err = run_cli(
         capsys, "simulate", "--controller", "paper-fast", "--alpha0=-0.001897959184",
         "--beta0=-0.02510204082", "--duration", "30", "--dt", "0.1", "--method", "tsit5",
         "--no-plot", "--out", str(tmp_path / "o"),
@@ -161,6 +166,6 @@ def test_cli_tsit5_needs_no_fine_dt(capsys, tmp_path):
 
 
 def test_cli_bad_tolerance_is_one_line(capsys, tmp_path):
-    code, _out, err = _run(capsys, "simulate", "--method", "tsit5", "--rtol", "0.5",
+    code, _out, err = run_cli(capsys, "simulate", "--method", "tsit5", "--rtol", "0.5",
                           "--no-plot", "--out", str(tmp_path / "o"))  # fmt: skip
     assert code == 2 and err.startswith("equilibrist: error: `--rtol` must be in")

@@ -136,22 +136,31 @@ def test_scrub_changes_state_and_pixels(page):
     assert _canvas(page) != pixels0
 
 
-def test_speed_selector(page):
-    page.select_option("#speed", "0.25")
-    assert page.evaluate("equilibristPlayer.speed") == 0.25
-    page.evaluate("equilibristPlayer.setFrame(0)")
-    page.click("#play")
-    page.wait_for_timeout(600)
-    page.click("#play")
-    slow = page.evaluate("equilibristPlayer.state().t")
-    page.select_option("#speed", "2")
-    page.evaluate("equilibristPlayer.setFrame(0)")
-    page.click("#play")
-    page.wait_for_timeout(600)
-    page.click("#play")
-    fast = page.evaluate("equilibristPlayer.state().t")
-    assert 0.0 <= slow < 0.35 and fast > 3 * slow  # 0.25x vs 2x over the same wall time
-    page.select_option("#speed", "1")
+def test_speed_selector(browser):
+    # the page's clock is Playwright's fake one (Date, performance, requestAnimationFrame),
+    # paused: 600 ms of playback are 600 ms of the page's time, however loaded the machine
+    pg = browser.context.new_page()
+    try:
+        pg.clock.install(time=0)
+        pg.goto((browser.folder / "report.html").as_uri())
+        pg.wait_for_function("window.equilibristPlayer !== undefined")
+        pg.clock.pause_at(120_000)  # from here the page's time moves by run_for only
+        played = {}
+        for speed in ("0.25", "2"):
+            pg.select_option("#speed", speed)
+            assert pg.evaluate("equilibristPlayer.speed") == float(speed)
+            pg.evaluate("equilibristPlayer.setFrame(0)")
+            pg.click("#play")
+            pg.clock.run_for(600)
+            pg.click("#play")
+            played[speed] = pg.evaluate("equilibristPlayer.state().t")
+        # sim time = speed x 600 ms of page time, less up to two animation frames (16 ms
+        # each: the first tick only starts the count) and the frame grid (1/30 s)
+        for speed, t in played.items():
+            assert t == pytest.approx(float(speed) * 0.6, abs=float(speed) * 2 / 60 + 1 / 30)
+        assert played["2"] > 6 * played["0.25"]
+    finally:
+        pg.close()
 
 
 @pytest.fixture(scope="module")

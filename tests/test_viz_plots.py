@@ -67,3 +67,26 @@ def test_plot_artifact(tmp_path):
         title="slow design (4.5), alpha0 = 0.003 rad",
     )
     assert out.read_bytes().startswith(PNG)
+
+
+def test_the_robustness_plot_uses_the_shares_of_its_legend_and_tables():
+    # issue 22 item 23: the plot was in percent while its legend ("level 0.99") and the
+    # tables give shares
+    from equilibrist.viz.robust_plot import sweep_figure
+
+    pts = [
+        {"p": p, "success_recoverable": s, "ci_recoverable": [s - 0.01, min(s + 0.01, 1.0)]}
+        for p, s in ((0.05, 1.0), (0.2, 0.9231))
+    ]
+    data = {
+        "rows": [{"controller": "robust", "sweep": pts}],
+        "level": 0.99,
+        "monte_carlo": {"initial": [0.02, 0, 0, 0, 0, 0], "box": None, "duration": 40.0},
+    }
+    fig = sweep_figure(data)
+    (ax,) = fig.axes
+    curve, level = ax.get_lines()
+    assert list(curve.get_ydata()) == [1.0, 0.9231] and list(curve.get_xdata()) == [5.0, 20.0]
+    assert level.get_label() == "level 0.99" and list(level.get_ydata()) == [0.99, 0.99]
+    assert ax.get_ylim()[1] < 1.1 and "share" in ax.get_ylabel()
+    assert ax.get_title() == "success against tolerance (from rest at alpha0 = 0.02 rad, 40 s)"

@@ -174,3 +174,23 @@ def test_report_artifact(tmp_path):
     np.testing.assert_allclose(falls["panels"][0]["u"][-1], np.interp(3.0, tf, uf), atol=1e-6)
     # all 16 printed numbers of section 7 are tabled
     assert sum(html.count(f'data-name="{r.name}"') for r in reproduce(P)) == 16
+
+
+def test_the_player_never_shows_minus_zero_volts():
+    # issue 22 item 23: the player showed "-0.00 V" for a voltage that rounds to zero
+    import re
+    import shutil
+    import subprocess
+
+    from equilibrist.viz._player import JS
+
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("needs node to run the player's JavaScript (the browser test runs it too)")
+    src = re.search(r"function uText\(u, sat\) \{.*?\n  \}", JS, re.S).group(0)
+    cases = [-0.001, -0.004, 0.0, -0.0, 0.004, -0.006, 1.234, -12.0]
+    script = src + "\nconsole.log(JSON.stringify(" + str(cases) + ".map(u => uText(u, false))));"
+    out = subprocess.run([node, "-e", script], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == (
+        '["0.00 V","0.00 V","0.00 V","0.00 V","0.00 V","-0.01 V","+1.23 V","-12.00 V"]'
+    )

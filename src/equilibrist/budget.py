@@ -18,11 +18,19 @@ from pathlib import Path
 from .errors import ParameterError
 
 __all__ = [
+    "DURATION_OPTIONS",
     "ENGINE_STEPS_PER_CORE",
     "LOOP_SECONDS_PER_SAMPLE",
+    "MAX_DURATION_OPTION",
+    "MAX_WORKERS_PER_CORE",
+    "WORKER_MEMORY",
     "Estimate",
     "available_memory",
     "check",
+    "check_duration",
+    "check_memory",
+    "check_options",
+    "check_workers",
 ]
 
 #: Trajectory-steps per second one core of the compiled engine runs (measured 3.5-4e7
@@ -33,6 +41,19 @@ ENGINE_STEPS_PER_CORE = 2.5e7
 LOOP_SECONDS_PER_SAMPLE = {"mpc": 1.5e-4, "linear": 2e-6}
 #: The share of the available memory a run may plan to use.
 MEMORY_SHARE = 0.5
+#: Memory of one local Dask worker process (Python, numpy, numba, the compiled core,
+#: distributed's nanny): 40 MB measured idle, taken high for a working one.
+WORKER_MEMORY = 150 * 2**20
+#: Local worker processes per core at most: more only share the cores (no run is
+#: faster) and multiply the memory.
+MAX_WORKERS_PER_CORE = 2
+#: Bound of every duration-like option of a command other than ``--duration`` (which
+#: the run's step count bounds, :func:`equilibrist.sim.options.plan_run`), s.
+MAX_DURATION_OPTION = 3600.0
+#: The duration-like options (attribute names of the parsed command line) bounded by
+#: :func:`check_options`: a manoeuvre's hold, settle, pulses, ramps and slide, an
+#: identification segment, a wait.
+DURATION_OPTIONS = ("hold", "settle", "pulse", "ramp", "slide", "segment", "wait")
 
 
 def available_memory() -> int:
@@ -84,6 +105,7 @@ def check(
     value: object,
     max_hours: float | None,
     out: str | os.PathLike[str] | None = None,
+    dask: bool = True,
 ) -> None:
     """Refuse a run the machine cannot do, naming ``option``, its value and the estimate.
 
@@ -107,8 +129,12 @@ def check(
     if max_hours is not None and estimate.seconds > max_hours * 3600:
         raise ParameterError(
             f"`{option}` = {value!r} would take {estimate.text()} on {_cores()} cores, more "
-            f"than --max-hours = {max_hours:g}: make it smaller, raise --max-hours, or run "
-            "it on a Dask cluster (--scheduler)",
+            f"than --max-hours = {max_hours:g}: make it smaller"
+            + (
+                ", raise --max-hours, or run it on a Dask cluster (--scheduler)"
+                if dask
+                else " or raise --max-hours"
+            ),
             field=option,
             value=value,
         )
@@ -122,3 +148,67 @@ def check(
                 field=option,
                 value=value,
             )
+
+
+def check_memory(nbytes: float, *, what: str, field: str, value: object) -> None:
+    """Refuse work that plans more than :data:`MEMORY_SHARE` of the available memory,
+    saying ``what`` needs how much (``what``: e.g. "`x0` holds 200,000,000 initial
+    states")."""
+    mem = available_memory()
+    if nbytes > MEMORY_SHARE * mem:
+        raise ParameterError(
+            f"{what}: that needs about {nbytes / 2**30:.3g} GiB of memory; "
+            f"{mem / 2**30:.3g} GiB are available and a run may plan half: make it smaller "
+            "or split it",
+            field=field,
+            value=value,
+        )
+
+
+def check_workers(workers: object, *, option: str = "workers") -> None:
+    """Refuse a local Dask cluster of more processes than :data:`MAX_WORKERS_PER_CORE`
+    per core, or than the memory holds (:data:`WORKER_MEMORY` each)."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        return  # not a count: each command names what it allows
+    cores = _cores()
+    limit = MAX_WORKERS_PER_CORE * cores
+    need = workers * WORKER_MEMORY
+    if workers > limit:
+        raise ParameterError(
+            f"`{option}` = {workers} would start {workers} worker processes on {cores} "
+            f"core(s), about {need / 2**30:.2g} GiB of memory, and run no faster than "
+            f"{cores}: give at most {limit} ({MAX_WORKERS_PER_CORE} per core), or a Dask "
+            "cluster (--scheduler) for more",
+            field=option,
+            value=workers,
+        )
+    check_memory(need, what=f"`{option}` = {workers} worker processes", field=option, value=workers)
+
+
+def check_duration(name: str, value: object, *, limit: float = MAX_DURATION_OPTION) -> None:
+    """Refuse a duration-like option that is not a finite number in [0, ``limit``] s."""
+    import math
+
+    if value is None:
+        return
+    ok = (
+        not isinstance(value, bool)
+        and isinstance(value, int | float)
+        and math.isfinite(value)
+        and 0 <= value <= limit
+    )
+    if not ok:
+        raise ParameterError(
+            f"`{name}` must be a duration in [0, {limit:g}] s: {value!r}",
+            field=name,
+            value=value,
+        )
+
+
+def check_options(args: object) -> None:
+    """The limits every command shares, checked on its parsed options before any work:
+    each of :data:`DURATION_OPTIONS` within :data:`MAX_DURATION_OPTION`, ``--workers``
+    within the machine (:func:`check_workers`)."""
+    for name in DURATION_OPTIONS:
+        check_duration(f"--{name}", getattr(args, name, None))
+    check_workers(getattr(args, "workers", None), option="--workers")

@@ -14,7 +14,8 @@ For every controller and scenario :func:`compare` measures
 It returns a :class:`Comparison` (``to_markdown()``, ``to_json()``); the command
 ``equilibrist compare`` (:mod:`equilibrist.cli.compare`) prints and writes it.
 
-Scenarios (:data:`SCENARIOS`):
+Scenarios (:data:`SCENARIOS`; their sensors from :mod:`equilibrist.scenarios`, the camera
+:func:`~equilibrist.scenarios.default_camera`):
 
 ``ideal``
     exact state, control at ``rate`` (1 kHz) for the linear laws; MPC at ``mpc_rate``
@@ -33,7 +34,15 @@ Scenarios (:data:`SCENARIOS`):
 
 With measurement errors the robot cannot settle exactly (a bias leaves a constant
 flywheel speed, erratum E4; noise never stops); there a run counts as recovered when it
-stays within :data:`LOOSE_BALL` for its hold time.
+stays within :data:`~equilibrist.scenarios.LOOSE_BALL` for its hold time.
+
+``sensors:NAME``
+    a :class:`~equilibrist.sensors.SensorSuite` (``compare(..., suite=...)``,
+    ``equilibrist compare --sensors NAME``): the suite's measurement in the sampled loop
+    at its camera's frame rate and latency (a whole-state suite at the scenario rates;
+    the noise-free ``ideal`` suite on the engine, as the ``ideal`` scenario), the
+    estimator the observer tuned for the nominal robot as in ``camera``; recovered =
+    inside :data:`~equilibrist.scenarios.LOOSE_BALL` when the suite has noise.
 
 MPC and observer runs are Python loops: they run with a smaller budget (fewer scan
 points, bisection steps and Monte-Carlo samples, a shorter horizon), stated in the
@@ -47,139 +56,47 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .effort import DT, ENGINE_EFFORT, LOOP_EFFORT, Effort
 from .errors import ParameterError, check_seed
 from .fileio import json_ready
+from .names import COMPARE_CONTROLLERS, COMPARE_SCENARIOS
 from .params import RobotParams
-from .registry import controller_names, design_gains, engine_law, get_controller, make_controller
+from .registry import controller_names, design_gains, engine_law, get_controller
+from .scenarios import IDEAL, LOOSE_BALL, default_camera, loop_controller
 from .sim.options import Convergence, Sampling
+from .sim.results import Outcome
 
 __all__ = [
     "CONTROLLERS",
-    "LOOSE_BALL",
     "SCENARIOS",
-    "Budget",
     "Comparison",
+    "Effort",
     "compare",
-    "default_camera",
     "estimate",
+    "estimate_parts",
 ]
 
 #: Controllers compared by default, in table order (names of the registry).
-CONTROLLERS: tuple[str, ...] = ("paper-slow", "paper-fast", "dlqr", "saturation-aware", "mpc")
+CONTROLLERS: tuple[str, ...] = COMPARE_CONTROLLERS
 #: Scenarios, see the module docstring.
-SCENARIOS: tuple[str, ...] = ("ideal", "bias", "camera")
-#: Convergence ball with measurement errors: |alpha|, |beta|, |alpha'|, |beta'| <= 0.02
-#: (rad, rad/s; ten times the camera's alpha bias) and |phi'| <= 3 rad/s (a quarter of
-#: the no-load speed 12.6 rad/s), held for 2 s.
-LOOSE_BALL = Convergence(tol=0.02, tol_phi_dot=3.0, hold_time=2.0)
-
-_CONVERGED = 1  # Outcome.CONVERGED
-
+SCENARIOS: tuple[str, ...] = COMPARE_SCENARIOS
 #: Standard push: alpha0 = 1 mrad from rest (inside every controller's ideal region).
 PUSH_ALPHA = 1e-3
 #: Box of the Monte-Carlo fraction (full state: alpha, beta, phi, alpha', beta', phi').
 BOX_LOW = (-0.02, -0.2, 0.0, -0.02, -0.2, -1.0)
 BOX_HIGH = (0.02, 0.2, 0.0, 0.02, 0.2, 1.0)
-#: Integration step of every run, s.
-DT = 1e-3
 #: Bumped when a row's content changes meaning, so old cached rows are not reused.
-_CACHE_VERSION = 3
+_CACHE_VERSION = 4
+#: Prefix of the scenario of a sensor suite (``sensors:NAME``).
+SUITE_SCENARIO = "sensors:"
 #: Measurements per row (region, box fraction, push): the ticks of the progress bar.
 _STEPS_PER_ROW = 3
-
-
-def _whole_steps(duration: float) -> bool:
-    """Whether ``duration`` > 0 is finite and a whole number of steps :data:`DT`."""
-    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
-        return False
-    steps = duration / DT
-    return round(steps) >= 1 and abs(steps - round(steps)) <= 1e-9 * steps
-
-
-@dataclass(frozen=True)
-class Budget:
-    """How much simulation one controller gets in one scenario.
-
-    Attributes
-    ----------
-    duration
-        Horizon of each run, s (a whole number of 1 ms steps).
-    n_scan
-        Uniform scan points per direction before bisection.
-    bisect_steps
-        Bisection steps after the scan (None: down to ``tolerance``, at most
-        :data:`~equilibrist.region.tasks.MAX_BISECTION_STEPS`).
-    tolerance
-        Final bisection bracket relative to its upper end, in (0, 1).
-    n_box
-        Monte-Carlo samples.
-    n_scan_log
-        Geometric scan points below the first uniform one
-        (:func:`~equilibrist.region.tasks.scan_grid`; None: as many as ``n_scan``).
-
-    Raises
-    ------
-    ParameterError
-        Naming the field, its value and what is allowed.
-    """
-
-    duration: float = 60.0
-    n_scan: int = 32
-    bisect_steps: int | None = None
-    tolerance: float = 2e-3
-    n_box: int = 1000
-    n_scan_log: int | None = None
-
-    def __post_init__(self) -> None:
-        from .region import MAX_STATES
-
-        b = self
-        for name, value, ok, allowed in (
-            ("duration", b.duration, _whole_steps(b.duration), f"> 0 s, a multiple of {DT:g} s"),
-            ("n_scan", b.n_scan, b.n_scan >= 1, ">= 1"),
-            ("n_scan_log", b.n_scan_log, b.n_scan_log is None or b.n_scan_log >= 0, ">= 0"),
-            ("bisect_steps", b.bisect_steps, b.bisect_steps is None or b.bisect_steps >= 0, ">= 0"),
-            ("tolerance", b.tolerance, 0 < b.tolerance < 1, "in (0, 1)"),
-            ("n_box", b.n_box, 1 <= b.n_box <= MAX_STATES, f"in [1, {MAX_STATES:.0e}]"),
-        ):
-            if not ok:
-                raise ParameterError(
-                    f"`{name}` must be {allowed}: {value!r}", field=name, value=value
-                )
-
-
-#: Default budgets: the compiled engine (linear laws) and Python loops (MPC, observers).
-ENGINE_BUDGET = Budget()
-LOOP_BUDGET = Budget(duration=30.0, n_scan=8, bisect_steps=5, n_box=40, n_scan_log=0)
-
-
-def default_camera(params: RobotParams):
-    """The camera of the ``bias``/``camera`` scenarios and its errors.
-
-    Markers at the centre of mass and the flywheel (z1 = a, z2 = l), 3 m away, 400
-    image units per metre, misaligned by delta2 = 1 mrad, delta3 = 0.5 mrad (alpha
-    bias -1 mrad, beta bias 15 mrad); 2 % scale errors on alpha, beta, 1 % on phi';
-    image noise 0.02 units (sigma_alpha = 0.16 mrad, sigma_beta = 1.4 mrad) and encoder
-    noise 0.01 rad/s.
-
-    Returns
-    -------
-    camera : CameraSetup
-    errors : MeasurementErrors
-    noise : dict
-        ``noise_std`` and ``encoder_noise_std`` for :class:`CameraMeasurement`.
-    """
-    from .analysis.camera import CameraSetup, MeasurementErrors
-
-    cam = CameraSetup(z1=params.a, z2=params.l, h=3.0, k=400.0, delta2=1e-3, delta3=5e-4)
-    errors = MeasurementErrors(dp_alpha=0.02, dp_beta=0.02, dpbar_phi=0.01)
-    return cam, errors, {"noise_std": 0.02, "encoder_noise_std": 0.01}
 
 
 # ---------------------------------------------------------------------------- runners
@@ -190,7 +107,7 @@ class _Runner:
     params: RobotParams
     label: str
     sampling: Sampling
-    budget: Budget
+    budget: Effort
     convergence: Convergence = field(default_factory=Convergence)
     errors: Any = None  # MeasurementErrors of the engine path
     gains: NDArray[np.float64] | None = None  # linear law on the engine
@@ -203,7 +120,7 @@ class _Runner:
         return self.gains is not None
 
     def config(self):
-        from .region import RunConfig
+        from .runner import RunConfig
 
         return RunConfig(
             params=self.params,
@@ -237,7 +154,7 @@ class _Runner:
 
     def labels(self, states: NDArray) -> NDArray[np.int8]:
         if self.engine:
-            from .region import evaluate
+            from .runner import evaluate
 
             return evaluate(self.config(), states, progress=False)
         return self._loop(states).outcome.astype(np.int8)
@@ -273,7 +190,7 @@ def _largest(runner: _Runner, limits: Sequence[float]) -> tuple[NDArray, NDArray
         max_iterations=MAX_BISECTION_STEPS if b.bisect_steps is None else b.bisect_steps,
     )
     fail = [
-        "none up to s_max" if not np.isfinite(h) else Outcome(int(c)).name.lower()
+        "none up to s_max" if not np.isfinite(h) else Outcome(int(c)).label
         for h, c in zip(hi, code, strict=True)
     ]
     return lo, hi, fail
@@ -289,7 +206,7 @@ def _fraction(runner: _Runner, seed: int) -> dict[str, Any]:
     lo, hi = np.array(BOX_LOW), np.array(BOX_HIGH)
     samples = lo + (hi - lo) * rng.random((runner.budget.n_box, 6))
     lab = runner.labels(samples)
-    k = int(np.sum(lab == _CONVERGED))
+    k = int(np.sum(lab == Outcome.CONVERGED))
     n = int(samples.shape[0])
     ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
     inside = np.abs(null_controllable_value(runner.params, reduced(samples))) < 1.0
@@ -310,12 +227,22 @@ def _push(runner: _Runner) -> dict[str, Any]:
     b = runner.push(x0)
     tr = b.trajectory(0)
     code = int(b.outcome[0])
-    return {
-        "outcome": Outcome(code).name.lower(),
-        "settling_time": float(b.t_event[0]) if code == _CONVERGED else math.nan,
+    out = {
+        "outcome": Outcome(code).label,
+        "settling_time": float(b.t_event[0]) if code == Outcome.CONVERGED else math.nan,
         "peak_u": float(np.max(np.abs(tr["u"]))),
         "peak_phi_dot": float(np.max(np.abs(tr["phi_dot"]))),
+        "held": None,
+        "voltage_rms": None,
     }
+    if not runner.engine:
+        # a noisy loop that balances is held, not a failure (sim/held.py's band)
+        from .sim.held import held
+
+        h = held(b)
+        out["held"] = bool(h["held"][0])
+        out["voltage_rms"] = float(h["voltage_rms"][0])
+    return out
 
 
 def _runner(
@@ -325,66 +252,107 @@ def _runner(
     *,
     rate: float,
     mpc_rate: float,
-    engine_budget: Budget,
-    loop_budget: Budget,
+    engine_budget: Effort,
+    loop_budget: Effort,
     seed: int,
+    suite: Any = None,
 ) -> _Runner:
-    linear = get_controller(name).linear
+    spec = get_controller(name)
+    if scenario.startswith(SUITE_SCENARIO):
+        return _suite_runner(
+            name,
+            suite,
+            params,
+            rate=rate,
+            mpc_rate=mpc_rate,
+            budgets=(engine_budget, loop_budget),
+            seed=seed,
+        )
     if scenario == "ideal":
-        r = rate if get_controller(name).engine else mpc_rate
+        r = rate if spec.engine else mpc_rate
         sampling = Sampling(dt=DT, rate=r)
-        if get_controller(name).engine:
+        if spec.engine:
             gains, law = engine_law(name, params, rate=r)
             return _Runner(params, name, sampling, engine_budget, gains=gains, law=law)
-        return _Runner(
-            params,
-            name,
-            sampling,
-            loop_budget,
-            make_loop=lambda: (make_controller(name, params, rate=r), None),
-        )
-    from .sim.measurement import CameraMeasurement, IdealMeasurement
-
-    cam, errors, noise = default_camera(params)
-    r, delay = 100.0, 1
-    sampling = Sampling(dt=DT, rate=r, delay=delay)
-    if scenario == "bias":
-        static = CameraMeasurement(params, cam, errors=errors).static_errors()
-        errs = replace(
-            static, dp_alpha=errors.dp_alpha, dp_beta=errors.dp_beta, dpbar_phi=errors.dpbar_phi
-        )
-        if linear:
-            return _Runner(
-                params,
-                name,
-                sampling,
-                engine_budget,
-                LOOSE_BALL,
-                errors=errs,
-                gains=design_gains(name, params, rate=r),
-            )
-        return _Runner(
-            params,
-            name,
-            sampling,
-            loop_budget,
-            LOOSE_BALL,
-            make_loop=lambda: (
-                make_controller(name, params, rate=r, delay=delay),
-                IdealMeasurement(errors=errs),
-            ),
-        )
-    meas = CameraMeasurement(params, cam, errors=errors, seed=seed, **noise)
-    std = (*meas.angle_noise_std(), noise["encoder_noise_std"])
+        sensors, ball = IDEAL, Convergence()
+    else:
+        sensors, ball = default_camera(params), LOOSE_BALL
+        sampling = Sampling(dt=DT, rate=sensors.rate, delay=sensors.delay)
+        if scenario == "bias":
+            sensors = sensors.biased(params)
+            if spec.linear:
+                return _Runner(
+                    params,
+                    name,
+                    sampling,
+                    engine_budget,
+                    ball,
+                    errors=sensors.engine_errors(),
+                    gains=design_gains(name, params, rate=sampling.rate),
+                )
 
     def make():
-        m = CameraMeasurement(params, cam, errors=errors, seed=seed, **noise)
-        c = make_controller(
-            name, params, rate=r, delay=delay, outputs=m.outputs, measurement_std=std
+        # the nominal robot: the filter tuned for it (the robust filter, the default
+        # elsewhere, trades this robot's quiet for the robots around it; docs/sensors.md)
+        return (
+            loop_controller(name, params, sensors, sampling, estimator="observer"),
+            sensors.measurement(params, seed=seed),
         )
-        return c, m
 
-    return _Runner(params, name, sampling, loop_budget, LOOSE_BALL, make_loop=make)
+    return _Runner(params, name, sampling, loop_budget, ball, make_loop=make)
+
+
+def _suite_runner(name, suite, params, *, rate, mpc_rate, budgets, seed) -> _Runner:
+    """The runner of the ``sensors:NAME`` scenario (module docstring)."""
+    from .sensors import measurement
+
+    spec = get_controller(name)
+    engine_budget, loop_budget = budgets
+    if suite.camera is None:
+        r = rate if spec.engine else mpc_rate
+        sampling = Sampling(dt=DT, rate=r)
+        if spec.engine and not suite.noisy:
+            gains, law = engine_law(name, params, rate=r)
+            return _Runner(params, name, sampling, engine_budget, gains=gains, law=law)
+    else:
+        sampling = Sampling(dt=DT, rate=suite.rate, delay=suite.delay)
+    ball = LOOSE_BALL if suite.noisy else Convergence()
+
+    def make():
+        return (
+            loop_controller(name, params, suite, sampling, estimator="observer"),
+            measurement(params, suite, rate=sampling.rate, seed=seed),
+        )
+
+    return _Runner(params, name, sampling, loop_budget, ball, make_loop=make)
+
+
+def _on_engine(name: str, scenario: str, suite: Any) -> bool:
+    """Whether ``name`` runs on the engine in ``scenario``."""
+    if not get_controller(name).engine:
+        return False
+    if scenario.startswith(SUITE_SCENARIO):
+        return suite.camera is None and not suite.noisy
+    return scenario != "camera"
+
+
+def _with_suite(scenarios: Sequence[str], suite: Any) -> list[str]:
+    """``scenarios`` and, for a suite, its scenario ``sensors:NAME`` last.
+
+    Raises
+    ------
+    ParameterError
+        For a ``suite`` that is not a :class:`~equilibrist.sensors.SensorSuite`.
+    """
+    if suite is None:
+        return list(scenarios)
+    from .sensors import SensorSuite
+
+    if not isinstance(suite, SensorSuite):
+        raise ParameterError(
+            f"`suite` must be a SensorSuite or None, got {type(suite).__name__}", field="suite"
+        )
+    return [*scenarios, SUITE_SCENARIO + suite.name]
 
 
 def check_rate(name: str, rate: object, dt: float = DT) -> float:
@@ -419,9 +387,15 @@ def _names(kind: str, names: Sequence[str], allowed: Sequence[str]) -> list[str]
     return names
 
 
-def _check_fast_laws(controllers: Sequence[str], scenarios: Sequence[str]) -> None:
+def _check_fast_laws(
+    controllers: Sequence[str], scenarios: Sequence[str], suite: Any = None
+) -> None:
     """Refuse an engine law with memory (it needs fast control) in the 100 Hz scenarios."""
-    slow = [sc for sc in scenarios if sc != "ideal"]
+    slow = [
+        sc
+        for sc in scenarios
+        if sc != "ideal" and not (sc.startswith(SUITE_SCENARIO) and suite.camera is None)
+    ]
     for name in controllers:
         if slow and get_controller(name, option="controllers").law is not None:
             raise ParameterError(
@@ -433,16 +407,24 @@ def _check_fast_laws(controllers: Sequence[str], scenarios: Sequence[str]) -> No
             )
 
 
-def estimate(
+#: How :func:`compare` names the robust section's count in a refusal
+#: (:func:`equilibrist.robust.analysis.check_robots`).
+ROBUST_SPELLING = {"n": "robust_n", "sweep_n": "robust_n"}
+
+
+def estimate_parts(
     controllers: Sequence[str],
     scenarios: Sequence[str],
     *,
     rate: float = 1000.0,
     mpc_rate: float = 200.0,
-    engine_budget: Budget = ENGINE_BUDGET,
-    loop_budget: Budget = LOOP_BUDGET,
+    engine_budget: Effort = ENGINE_EFFORT,
+    loop_budget: Effort = LOOP_EFFORT,
+    suite: Any = None,
 ):
-    """What :func:`compare` will cost on this machine (:class:`equilibrist.budget.Estimate`).
+    """What :func:`compare` will cost on this machine, per budget: ``{"engine": ...,
+    "loop": ...}`` of :class:`equilibrist.budget.Estimate`, each the rows run under
+    ``engine_budget`` or ``loop_budget`` (so that a refusal names the budget's option).
 
     Per row: the scan (uniform and geometric points along two directions), the bisection
     steps (60 at most), the box samples and the push; on the engine in trajectory-steps,
@@ -450,24 +432,59 @@ def estimate(
     """
     from .budget import ENGINE_STEPS_PER_CORE, LOOP_SECONDS_PER_SAMPLE, Estimate, _cores
 
-    _check_fast_laws(controllers, scenarios)
-    seconds, memory = 0.0, 0
+    scenarios = _with_suite(scenarios, suite)
+    _check_fast_laws(controllers, scenarios, suite)
+    seconds = {"engine": 0.0, "loop": 0.0}
+    memory = {"engine": 0, "loop": 0}
     for scenario in scenarios:
         for name in controllers:
             linear = get_controller(name).linear
-            engine = get_controller(name).engine and scenario != "camera"
+            engine = _on_engine(name, scenario, suite)
+            side = "engine" if engine else "loop"
             b = engine_budget if engine else loop_budget
             scan = b.n_scan + (b.n_scan if b.n_scan_log is None else b.n_scan_log)
             runs = 2 * scan + 2 * (60 if b.bisect_steps is None else b.bisect_steps)
             runs += b.n_box + 1
             if engine:
-                seconds += runs * b.duration / DT / (ENGINE_STEPS_PER_CORE * _cores())
+                seconds[side] += runs * b.duration / DT / (ENGINE_STEPS_PER_CORE * _cores())
             else:
                 r = (rate if engine else mpc_rate) if scenario == "ideal" else 100.0
+                if scenario.startswith(SUITE_SCENARIO):
+                    r = suite.rate or (rate if get_controller(name).engine else mpc_rate)
                 kind = "linear" if linear else "mpc"
-                seconds += runs * b.duration * r * LOOP_SECONDS_PER_SAMPLE[kind]
-            memory = max(memory, 200 * b.n_box)
-    return Estimate(seconds=seconds, memory=memory)
+                seconds[side] += runs * b.duration * r * LOOP_SECONDS_PER_SAMPLE[kind]
+            memory[side] = max(memory[side], 200 * b.n_box)
+    return {k: Estimate(seconds=seconds[k], memory=memory[k]) for k in seconds}
+
+
+def estimate(
+    controllers: Sequence[str],
+    scenarios: Sequence[str],
+    *,
+    rate: float = 1000.0,
+    mpc_rate: float = 200.0,
+    engine_budget: Effort = ENGINE_EFFORT,
+    loop_budget: Effort = LOOP_EFFORT,
+    suite: Any = None,
+):
+    """What :func:`compare` will cost on this machine (:class:`equilibrist.budget.Estimate`):
+    the time of both budgets of :func:`estimate_parts` added, the memory of the larger
+    (the rows run one after the other)."""
+    from .budget import Estimate
+
+    parts = estimate_parts(
+        controllers,
+        scenarios,
+        rate=rate,
+        mpc_rate=mpc_rate,
+        engine_budget=engine_budget,
+        loop_budget=loop_budget,
+        suite=suite,
+    )
+    return Estimate(
+        seconds=sum(p.seconds for p in parts.values()),
+        memory=max(p.memory for p in parts.values()),
+    )
 
 
 # ---------------------------------------------------------------------------- result
@@ -493,6 +510,10 @@ class Comparison:
         Null-controllable limits ``{"alpha": ..., "beta": ...}`` of the linear plant.
     box, push_alpha, budgets, loose_ball, camera
         The inputs the rows depend on.
+    robustness
+        The robustness section (``tolerances``), or None.
+    sensors
+        The suite of the ``sensors:NAME`` scenario as a ``[sensors]`` table, or None.
     """
 
     rows: list[dict[str, Any]]
@@ -503,6 +524,7 @@ class Comparison:
     loose_ball: dict[str, float]
     camera: dict[str, Any]
     robustness: dict[str, Any] | None = None
+    sensors: dict[str, Any] | None = None
 
     def row(self, scenario: str, controller: str) -> dict[str, Any]:
         """The row of ``controller`` in ``scenario``."""
@@ -529,6 +551,8 @@ class Comparison:
             settle = (
                 _fmt(p["settling_time"], ".2f") if p["outcome"] == "converged" else p["outcome"]
             )
+            if p["outcome"] != "converged" and p.get("held"):
+                settle += f" (held, {p['voltage_rms']:.2g} V RMS)"
             lines.append(
                 f"| {r['scenario']} | {r['controller']} | {r['rate']:g}, {r['delay']} | "
                 f"{r['path']} | {r['alpha']:.4g} | {r['beta']:.4g} | {f['fraction']:.3f} "
@@ -552,9 +576,16 @@ class Comparison:
             f"{lb['n_scan']} scan points + {lb['bisect_steps']} bisection steps, "
             f"{lb['n_box']} box samples - coarser: alpha/beta resolved only to "
             f"1.25 limit / {lb['n_scan']} / 2^{lb['bisect_steps']}.",
-            f"bias/camera: recovered = inside the loose ball {self.loose_ball} (a bias leaves "
-            "a constant flywheel speed, E4).",
+            "bias/camera: recovered = inside the loose ball |angles|, |rates| <= "
+            f"{self.loose_ball['tol']:g}, |phi'| <= {self.loose_ball['tol_phi_dot']:g} rad/s "
+            f"for {self.loose_ball['hold_time']:g} s (a bias leaves a constant flywheel "
+            "speed, E4).",
         ]
+        if self.sensors is not None:
+            lines.append(
+                f"{SUITE_SCENARIO}{self.sensors['name']}: the suite's measurement in the "
+                "sampled loop; with noise, recovered = inside the loose ball too."
+            )
         if self.robustness is not None:
             lines += ["", *robustness_lines(self.robustness)]
         for r in self.rows:
@@ -605,14 +636,15 @@ def compare(
     scenarios: Sequence[str] = ("ideal", "camera"),
     rate: float = 1000.0,
     mpc_rate: float = 200.0,
-    engine_budget: Budget = ENGINE_BUDGET,
-    loop_budget: Budget = LOOP_BUDGET,
+    engine_budget: Effort = ENGINE_EFFORT,
+    loop_budget: Effort = LOOP_EFFORT,
     seed: int = 0,
     cache_dir: str | os.PathLike[str] | None = None,
     progress: bool = False,
     on_row: Callable[[dict[str, Any]], None] | None = None,
     tolerances: Any = None,
     robust_n: int = 500,
+    suite: Any = None,
 ) -> Comparison:
     """Measure every controller in every scenario (see the module docstring).
 
@@ -649,6 +681,9 @@ def compare(
         section.
     robust_n
         Robots per p of the robustness section.
+    suite
+        A :class:`~equilibrist.sensors.SensorSuite`: add its scenario ``sensors:NAME``
+        (module docstring); None: none.
 
     Returns
     -------
@@ -662,17 +697,17 @@ def compare(
         If ``cache_dir`` cannot be written.
     """
     from .analysis.null_controllable import largest_along
-    from .region.runner import ProgressBar
     from .rowcache import RowCache, fingerprint
+    from .runner import ProgressBar
 
     controllers = _names("controllers", controllers, controller_names())
-    scenarios = _names("scenarios", scenarios, SCENARIOS)
-    _check_fast_laws(controllers, scenarios)
+    scenarios = _with_suite(_names("scenarios", scenarios, SCENARIOS), suite)
+    _check_fast_laws(controllers, scenarios, suite)
     rate = check_rate("rate", rate)
     mpc_rate = check_rate("mpc_rate", mpc_rate)
     for name, b in (("engine_budget", engine_budget), ("loop_budget", loop_budget)):
-        if not isinstance(b, Budget):
-            raise ParameterError(f"`{name}` must be a Budget, got {type(b).__name__}", field=name)
+        if not isinstance(b, Effort):
+            raise ParameterError(f"`{name}` must be an Effort, got {type(b).__name__}", field=name)
     seed = check_seed(seed)
     if tolerances is not None:
         from .tolerance import Tolerances
@@ -685,6 +720,10 @@ def compare(
         tolerances.check(params)
         if not isinstance(robust_n, int) or robust_n < 1:
             raise ParameterError(f"`robust_n` must be >= 1: {robust_n!r}", field="robust_n")
+        from .robust.analysis import DEFAULT_SWEEP, check_robots
+
+        # the robots of the robust section must fit before the rows run (minutes)
+        check_robots(robust_n, len(DEFAULT_SWEEP), robust_n, spelling=ROBUST_SPELLING)
     cache = RowCache(cache_dir)
     limits = (largest_along(params, (1, 0, 0, 0, 0)), largest_along(params, (0, 1, 0, 0, 0)))
     inputs = {
@@ -699,6 +738,7 @@ def compare(
         "loose_ball": asdict(LOOSE_BALL),
         "box": [list(BOX_LOW), list(BOX_HIGH)],
         "push_alpha": PUSH_ALPHA,
+        "suite": None if suite is None else suite.to_toml(),
     }
     cells = [(sc, name) for sc in scenarios for name in controllers]
     rows: list[dict[str, Any]] = []
@@ -721,6 +761,7 @@ def compare(
                 engine_budget=engine_budget,
                 loop_budget=loop_budget,
                 seed=seed,
+                suite=suite,
             )
             bar.describe(f"{scenario}: {name} (region)")
             lo, hi, failure = _largest(rn, limits)
@@ -770,7 +811,7 @@ def compare(
             progress=progress,
         )
         robustness = res.to_json()
-    cam, errors, noise = default_camera(params)
+    camera = default_camera(params)
     return Comparison(
         rows=rows,
         limits={"alpha": limits[0], "beta": limits[1]},
@@ -778,6 +819,12 @@ def compare(
         push_alpha=PUSH_ALPHA,
         budgets={"engine": asdict(engine_budget), "loop": asdict(loop_budget)},
         loose_ball=asdict(LOOSE_BALL),
-        camera={"setup": asdict(cam), "errors": asdict(errors), **noise},
+        camera={
+            "setup": asdict(camera.camera),
+            "errors": asdict(camera.errors),
+            "noise_std": camera.noise_std,
+            "encoder_noise_std": camera.encoder_noise_std,
+        },
         robustness=robustness,
+        sensors=None if suite is None else suite.to_toml(),
     )

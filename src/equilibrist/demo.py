@@ -20,9 +20,10 @@ import numpy as np
 from .design.paper import PAPER_FAST_BASE_POLES, k4_zero_design, paper_slow_gains
 from .fileio import output_folder, write_files
 from .params import RobotParams
+from .progress import Stages
 from .reproduce import format_table, reproduce
 
-__all__ = ["DEMO_FILES", "DemoResult", "run_demo"]
+__all__ = ["DEMO_FILES", "DEMO_STAGES", "DemoResult", "run_demo"]
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,19 @@ class DemoResult:
 #: The files the demo may write, in this order (``compare.mp4``, ``transfer.mp4``,
 #: ``slow.mp4`` and ``fast.gif`` only with animations; the fast design and the duel only
 #: where they exist for the robot).
+#: The demo's stages in order, with their shares of the run in percent (measured on the
+#: 2-core machine with animations: 380 s under load, 44 % of it the regions); the
+#: progress bar's ETA follows them.
+DEMO_STAGES: dict[str, float] = {
+    "the section 7 table": 0.5,
+    "regions of attraction": 45.0,
+    "paper against ours": 0.5,
+    "the transfer (1.9)": 6.0,
+    "the move on the floor": 9.0,
+    "robots within +-20 %": 18.0,
+    "figures and animations": 24.0,
+    "writing the files": 0.5,
+}
 DEMO_FILES: tuple[str, ...] = (
     "report.html",
     "regions.png",
@@ -226,6 +240,7 @@ def run_demo(
     robot_name: str | None = None,
     exaggeration: float | None = None,
     robustness: bool = True,
+    progress: bool | Stages = False,
 ) -> DemoResult:
     """Compute the findings, run the robot, and write the report, plots and animations.
 
@@ -258,6 +273,9 @@ def run_demo(
     robustness
         Run the designs on robots within +-20 % of this one
         (:func:`~equilibrist.findings.robustness_finding`, a few seconds) and show it.
+    progress
+        Show a progress bar through the stages of :data:`DEMO_STAGES` on stderr (or a
+        :class:`~equilibrist.progress.Stages` of those stages to report to).
 
     Raises
     ------
@@ -265,28 +283,66 @@ def run_demo(
         If even the slow design cannot be realised for this robot.
     """
     from . import findings as fnd
-    from .design.paper import criterion_46, z_c_bar
-    from .reproduce import is_section7
-    from .viz import trajectory_png
-    from .viz.animate import Panel, animation_bytes, comparison_bytes
     from .viz.geometry import exaggerate
-    from .viz.region_plot import basins_png
-    from .viz.report import Finding, Scene, report_html
 
     params = params or RobotParams()
     if exaggeration is not None:
         exaggerate(np.zeros(6), exaggeration)  # refused before any work
+    stages = progress if isinstance(progress, Stages) else Stages(progress, "demo", DEMO_STAGES)
+    with stages:
+        return _demo(
+            stages,
+            fnd,
+            params,
+            out_dir=out_dir,
+            alpha0_slow=alpha0_slow,
+            alpha0_fast=alpha0_fast,
+            animations=animations,
+            robot_name=robot_name,
+            exaggeration=exaggeration,
+            robustness=robustness,
+        )
+
+
+def _demo(
+    stages: Stages,
+    fnd,
+    params: RobotParams,
+    *,
+    out_dir,
+    alpha0_slow,
+    alpha0_fast,
+    animations,
+    robot_name,
+    exaggeration,
+    robustness,
+) -> DemoResult:
+    """:func:`run_demo`'s work, stage by stage (:data:`DEMO_STAGES`)."""
+    from .design.paper import criterion_46, z_c_bar
+    from .reproduce import is_section7
+    from .viz import trajectory_png
+    from .viz.animate import Panel, animation_bytes, comparison_bytes
+    from .viz.region_plot import basins_png
+    from .viz.report import Finding, Scene, report_html
+
+    stages.start("the section 7 table")
     section7 = is_section7(params)
     rows = reproduce(params)
     slow_k = paper_slow_gains(params)
     fast = k4_zero_design(params, PAPER_FAST_BASE_POLES) if criterion_46(params) else None
 
     # ---- the findings
+    stages.start("regions of attraction")
     region = fnd.region_finding(params)
+    stages.start("paper against ours")
     duel = fnd.duel(params, region)
+    stages.start("the transfer (1.9)")
     transfer = fnd.transfer_finding(params, region)
+    stages.start("the move on the floor")
     move = fnd.move_finding(params)
+    stages.start("robots within +-20 %")
     robust = fnd.robustness_finding(params, region, duel) if robustness else None
+    stages.start("figures and animations")
 
     content: dict[str, bytes] = {}
     scenes: dict[str, Scene] = {}
@@ -338,8 +394,15 @@ def run_demo(
             caption=f"The harmonic transfer (1.9) at omega = {transfer.omega:g} rad/s, then "
             "the feedback alone brings the robot to rest.",
         )
+        ref = transfer.reference
         content["transfer.png"] = trajectory_png(
-            params, tr.t, tr.states, tr.u, title=f"{name}, omega = {transfer.omega:g} rad/s"
+            params,
+            tr.t,
+            tr.states,
+            tr.u,
+            title=f"{name}, omega = {transfer.omega:g} rad/s: closed loop against the reference",
+            reference=None if ref is None else (ref.t, ref.state, ref.u),
+            phases=None if ref is None else ref.phases,
         )
         findings.append(
             Finding(
@@ -357,17 +420,16 @@ def run_demo(
                 scene=name,
             )
         )
-        if animations:  # the motion and two seconds of the hand-over to the feedback
-            cut = tr.t <= 1.0 / transfer.omega * np.pi + 2.0
+        if animations:  # the whole run: the motion, then the feedback brings it to rest
             content["transfer.mp4"] = animation_bytes(
                 ".mp4",
                 params,
-                tr.t[cut],
-                tr.states[cut],
-                tr.u[cut],
+                tr.t,
+                tr.states,
+                tr.u,
                 fps=20,
-                speed=0.5,
-                title="transfer (1.9), half speed",
+                speed=1.0,
+                title=f"transfer (1.9), then the feedback alone: {tr.t[-1]:.1f} s",
                 exaggeration=k,
             )
     if move is not None:
@@ -485,6 +547,7 @@ def run_demo(
         robustness=None if robust is None else robust.push,
         description=intro,
     ).encode("utf-8")
+    stages.start("writing the files")
     order = [n for n in DEMO_FILES if n in content]
     out = Path(out_dir)
     with output_folder(out):

@@ -7,15 +7,18 @@ field, the offending value and what is allowed; the CLI prints them as one line.
 
 from __future__ import annotations
 
-import numpy as np
+from .fmt import fmt
 
 __all__ = [
+    "MAX_GAIN",
+    "MAX_STD",
     "CoarseStepWarning",
     "DesignError",
     "EquilibristError",
     "EquilibristWarning",
     "OutputError",
     "ParameterError",
+    "check_magnitude",
     "check_seed",
     "require",
 ]
@@ -75,7 +78,33 @@ def _rebuild(cls, message, field, value):
 def require(name: str, value: object, ok: bool, allowed: str) -> None:
     """Raise ``ParameterError("`name` must be ALLOWED: VALUE")`` unless ``ok``."""
     if not ok:
-        raise ParameterError(f"`{name}` must be {allowed}: {value!r}", field=name, value=value)
+        given = "not given" if value is None else fmt(value)
+        raise ParameterError(f"`{name}` must be {allowed}: {given}", field=name, value=value)
+
+
+#: Largest standard deviation a noise or disturbance may have (rad, rad/s, V,
+#: rad/s^2 alike): far beyond any sensor or drive of the robot, and small enough that
+#: its square and the filter's Riccati equation stay finite (1e300 overflows).
+MAX_STD = 1e3
+#: Largest magnitude a gain of (4.3) may have, V per SI unit: u0 / MAX_GAIN is a
+#: microradian of tilt for the section 7 robot; 1e308 overflows k . x to inf.
+MAX_GAIN = 1e6
+
+
+def check_magnitude(name: str, values: object, limit: float, what: str) -> None:
+    """Refuse numbers of magnitude above ``limit`` (or not finite), in one line naming
+    ``name``, the value and the bound; ``what`` says what the numbers are."""
+    import numpy as np  # here, not at the top: the command line checks options without it
+
+    arr = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
+    bad = ~np.isfinite(arr) | (np.abs(arr) > limit)
+    if np.any(bad):
+        v = float(arr[np.flatnonzero(bad)[0]])
+        raise ParameterError(
+            f"`{name}` must be {what} of magnitude at most {limit:g}: {v!r}",
+            field=name,
+            value=v,
+        )
 
 
 def check_seed(seed: object, name: str = "seed", *, allow_none: bool = False) -> int | None:
@@ -85,6 +114,8 @@ def check_seed(seed: object, name: str = "seed", *, allow_none: bool = False) ->
     """
     if seed is None and allow_none:
         return None
+    import numpy as np  # here, not at the top: the command line checks options without it
+
     # bool is an int subclass, but True is no seed anyone meant
     is_int = isinstance(seed, int) and not isinstance(seed, bool)
     if not (is_int or isinstance(seed, np.integer)) or seed < 0:

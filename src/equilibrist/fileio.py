@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import math
 import os
 import secrets
@@ -20,13 +21,12 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
-
 from .errors import OutputError
 
 __all__ = [
     "Content",
     "atomic_write_bytes",
+    "json_bytes",
     "json_ready",
     "make_folder",
     "render",
@@ -53,9 +53,32 @@ def json_ready(value: Any) -> Any:
         return {k: json_ready(x) for k, x in value.items()}
     if isinstance(value, list | tuple):
         return [json_ready(x) for x in value]
+    import numpy as np  # here, not at the top: the command line imports fileio before numpy
+
     if isinstance(value, np.ndarray):
         return json_ready(value.tolist())
+    if isinstance(value, np.generic):
+        return json_ready(value.item())
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
     return value
+
+
+def json_bytes(value: Any, *, indent: int | None = 2) -> bytes:
+    """``value`` as strict JSON (RFC 8259) bytes with a final newline: the one way the
+    package writes JSON.
+
+    Non-finite floats become ``null`` (:func:`json_ready`), so no file ever holds the
+    ``NaN`` or ``Infinity`` that strict parsers (JavaScript, ``jq``, Go) refuse; numpy
+    scalars and arrays become numbers and lists.
+
+    Examples
+    --------
+    >>> json_bytes({"x": float("nan"), "n": 3}, indent=None).decode().strip()
+    '{"x": null, "n": 3}'
+    """
+
+    return (json.dumps(json_ready(value), indent=indent, allow_nan=False) + "\n").encode()
 
 
 def render(write: Callable[[IO[bytes]], object]) -> bytes:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -168,19 +169,16 @@ def region_finding(params: RobotParams, *, points: int = SLICE_POINTS) -> Region
     when it converges.  Designs that do not exist for the robot (paper-fast when (4.6)
     fails) are listed in ``missing``.
     """
-    from .region.runner import RunConfig
     from .region.tasks import largest_recoverable, region_slice
-    from .region.theory import default_horizon, limit_along
+    from .region.theory import axis_limits, default_horizon
+    from .runner import RunConfig
     from .sim.options import Convergence, Sampling
 
     if isinstance(points, bool) or not isinstance(points, int) or points < 5:
         raise ParameterError(f"`points` must be an integer >= 5: {points!r}", field="points")
     conv = Convergence()
     axes = np.eye(6)[:2]
-    limits = {
-        kind: (float(limit_along(params, kind, axes[0])), float(limit_along(params, kind, axes[1])))
-        for kind in ("paper", "paper_exact", "null_controllable")
-    }
+    limits = axis_limits(params)
     a_nc, b_nc = limits["null_controllable"]
     configs, horizons, missing = {}, {}, {}
     for name in BASIN_CONTROLLERS:
@@ -303,6 +301,9 @@ class TransferFinding:
         :func:`~equilibrist.manoeuvre.feasibility`, rad/s.
     run
         The recording.
+    reference
+        The transfer's reference (:class:`~equilibrist.manoeuvre.Manoeuvre`: its
+        trajectory, feed-forward voltage and phases), drawn in ``transfer.png``.
     """
 
     alpha0: float
@@ -316,6 +317,7 @@ class TransferFinding:
     peak_u_motion: float
     omega_range: tuple[float, float]
     run: Run
+    reference: Any = None
 
     @property
     def error(self) -> float:
@@ -367,6 +369,7 @@ def transfer_finding(params: RobotParams, region: RegionFinding) -> TransferFind
         peak_u_motion=float(res.figures["peak_u_motion"]),
         omega_range=(float(span[0]), float(span[1])),
         run=_recording(f"transfer {a0:g} -> {-a0:g} rad", res.batch),
+        reference=ref,
     )
 
 

@@ -4,7 +4,7 @@ Section 1 of the paper moves the robot by choosing the flywheel acceleration: ca
 (alpha = const: beta'' = -g c sin(alpha) / (R a'_bb), the contact point accelerates
 along the board), case 2 (alpha = 0: beta'' = 0, the board slides at constant speed
 while phi'' = -g c beta / (R a_alphaphi)), and the harmonic transfer (1.9)-(1.11) that
-flips the board from alpha0 to -alpha0.  Here each is a :class:`Reference`: a profile
+flips the board from alpha0 to -alpha0.  Here each is a :class:`Manoeuvre`: a profile
 alpha(t) (smooth ramps and pulses, or (1.9) itself), completed to a trajectory of the
 full nonlinear model (1.6) + (4.1) by computed torque
 (:func:`~equilibrist.analysis.stationary.computed_torque`: beta'' from the second
@@ -40,15 +40,17 @@ from numpy.typing import NDArray
 from .analysis.null_controllable import largest_along
 from .analysis.stationary import beta_gain, computed_torque
 from .errors import ParameterError
+from .names import TILT_LIMIT
 from .params import RobotParams
 
 __all__ = [
     "KINDS",
     "Feasibility",
-    "Reference",
+    "Manoeuvre",
     "feasibility",
     "hold_time",
     "largest_move",
+    "linear_move_reference",
     "longest",
     "move_reference",
     "no_load_speed",
@@ -97,9 +99,6 @@ class _Profile:
 
 #: Integral of a unit :func:`_bump` over its duration T, in units of T.
 BUMP_AREA = 3.0 / 8.0
-#: Largest |alpha| of a reference, rad: the tilts the manoeuvres of section 1 are made
-#: of (beyond it the board's small-tilt pulses of (1.8) no longer describe the motion).
-TILT_LIMIT = 0.5
 #: Relative miss of the asked speed or position that a corrected reference may keep.
 REACH_TOLERANCE = 0.01
 
@@ -143,7 +142,7 @@ def _ramp(t0: float, T: float, A: float) -> Callable[[float], tuple[float, float
 
 # ----------------------------------------------------------------- references
 @dataclass(frozen=True, eq=False)
-class Reference:
+class Manoeuvre:
     """A trajectory of the full model (1.6) + (4.1) and its feed-forward voltage.
 
     Attributes
@@ -246,9 +245,9 @@ def _track(
     return t, x, u
 
 
-def _make(params, kind, profile, x0, phases, summary) -> Reference:
+def _make(params, kind, profile, x0, phases, summary) -> Manoeuvre:
     t, x, u = _track(params, profile, np.asarray(x0, dtype=float))
-    return Reference(kind=kind, params=params, t=t, state=x, u=u, phases=phases, summary=summary)
+    return Manoeuvre(kind=kind, params=params, t=t, state=x, u=u, phases=phases, summary=summary)
 
 
 def _positive(name: str, value: float) -> float:
@@ -258,7 +257,16 @@ def _positive(name: str, value: float) -> float:
         )
     if value <= 0:
         raise ParameterError(f"`{name}` must be > 0: {value!r}", field=name, value=value)
+    _bounded(name, value)
     return float(value)
+
+
+def _bounded(name: str, value: float) -> None:
+    """Refuse a duration beyond :data:`equilibrist.budget.MAX_DURATION_OPTION` (the
+    reference is tabulated every REFERENCE_DT: an hour is 3.6e5 rows already)."""
+    from .budget import MAX_DURATION_OPTION, check_duration
+
+    check_duration(name, value, limit=MAX_DURATION_OPTION)
 
 
 def _tilt(name: str, value: float) -> float:
@@ -281,7 +289,7 @@ def transfer_reference(
     beta0: float = 0.0,
     beta_dot0: float = 0.0,
     phi_dot0: float = 0.0,
-) -> Reference:
+) -> Manoeuvre:
     """The harmonic transfer (1.9) from alpha0 to -alpha0 in pi/omega seconds.
 
     The run starts tilted at alpha0 at rest in alpha (alpha' = 0), with beta0, beta'0
@@ -322,7 +330,7 @@ def transfer_reference(
 
 def tilt_reference(
     params: RobotParams, *, alpha: float, hold: float, ramp: float = 0.5
-) -> Reference:
+) -> Manoeuvre:
     """Case 1 of section 1: tilt to ``alpha``, hold it for ``hold`` s, tilt back.
 
     During the hold beta'' = -g c sin(alpha) / (R a'_bb(alpha)) exactly (the contact
@@ -371,14 +379,14 @@ MAX_CORRECTIONS = 4
 
 
 def _corrected(
-    build: Callable[[float], Reference],
+    build: Callable[[float], Manoeuvre],
     A: float,
-    reached: Callable[[Reference], float],
+    reached: Callable[[Manoeuvre], float],
     name: str,
     value: float,
     unit: str,
     pulse: float,
-) -> Reference:
+) -> Manoeuvre:
     """The reference of pulse amplitude ``A`` scaled on the full model until it reaches
     ``value`` (one scaling, more only while it misses by over :data:`REACH_TOLERANCE`);
     refused when a pulse leaves the tilts of section 1 or the target is never reached."""
@@ -402,7 +410,7 @@ def _corrected(
 
 def slide_reference(
     params: RobotParams, *, beta_dot: float, slide: float, pulse: float = 0.4
-) -> Reference:
+) -> Manoeuvre:
     """Case 2 of section 1: a tilt pulse sets the board sliding at ``beta_dot``, alpha = 0
     for ``slide`` s (beta'' = 0 exactly), a second pulse stops it.
 
@@ -415,7 +423,7 @@ def slide_reference(
         )
     slide, pulse = _positive("slide", slide), _positive("pulse", pulse)
 
-    def build(A: float) -> Reference:
+    def build(A: float) -> Manoeuvre:
         pieces = (_bump(0.0, pulse, A), _bump(pulse + slide, pulse, -A))
         return _make(
             params,
@@ -457,9 +465,38 @@ def hold_time(params: RobotParams, beta: float, *, share: float = VOLTAGE_SHARE)
     return math.inf if slope == 0 else room / slope
 
 
+#: The ball |beta| <= tol of the run's convergence check (:class:`Convergence` default).
+MOVE_BALL_TOL = 1e-3
+
+
+def move_resolution(params: RobotParams) -> float:
+    """The smallest move :func:`move_reference` performs, m: 2 R ``MOVE_BALL_TOL``.
+
+    At alpha = 0 the floor position is x_o = 2 R beta (1.1); a target inside the
+    convergence ball cannot be told from standing still by the closed-loop run (it
+    would be reported converged at t = 0, before the motion, with no hold recorded).
+    """
+    return 2 * params.R * MOVE_BALL_TOL
+
+
+def _move_profile(A: float, pulse: float, hold: float) -> tuple[_Profile, dict]:
+    """alpha of a move (:func:`move_reference`): a pulse, a coast as long as a pulse, the
+    opposite pulse, the hold at alpha = 0, and the same back; and its phases."""
+    coast = pulse
+    t1 = 2 * pulse + coast
+    t2 = t1 + hold
+    pieces = (
+        _bump(0.0, pulse, A),
+        _bump(pulse + coast, pulse, -A),
+        _bump(t2, pulse, -A),
+        _bump(t2 + pulse + coast, pulse, A),
+    )
+    return _Profile(pieces, t2 + t1), {"go": (0.0, t1), "hold": (t1, t2), "return": (t2, t2 + t1)}
+
+
 def move_reference(
     params: RobotParams, *, to: float, hold: float | None = None, pulse: float = 0.6
-) -> Reference:
+) -> Manoeuvre:
     """Bring O' to the floor position ``to`` (m), hold it, and bring it back to 0.
 
     At alpha = 0 the floor position is x_o = 2 R beta (1.1); a pulse of alpha accelerates
@@ -470,36 +507,40 @@ def move_reference(
     """
     if not (isinstance(to, int | float) and math.isfinite(to) and to != 0):
         raise ParameterError(f"`to` must be a nonzero position, m: {to!r}", field="to")
+    smallest = move_resolution(params)
+    if abs(to) < smallest:
+        raise ParameterError(
+            f"`to` = {to!r} m is below the resolution of a move, {smallest * 1e3:.3g} mm "
+            f"(2 R tol: the floor position of the convergence ball |beta| <= "
+            f"{MOVE_BALL_TOL:g} rad, inside which the run cannot tell a move from standing "
+            "still); ask for at least that",
+            field="to",
+            value=to,
+        )
     pulse = _positive("pulse", pulse)
     beta_star = to / (2 * params.R)
     longest = hold_time(params, beta_star)
     if hold is None:
-        hold = 0.5 * longest if math.isfinite(longest) else 1.0
+        hold = min(0.5 * longest, 3600.0) if math.isfinite(longest) else 1.0
     elif not (isinstance(hold, int | float) and math.isfinite(hold) and hold >= 0):
         raise ParameterError(
             f"`hold` must be >= 0 s (0: straight back): {hold!r}", field="hold", value=hold
         )
+    _bounded("hold", hold)
     hold = float(hold)
     coast = pulse  # coasting as long as a pulse: beta covers a third of the way in each part
     # linear: each pulse of amplitude A changes beta' by v = k A pulse BUMP_AREA; the
     # travel is about v (pulse + coast)
     k = _pulse_area(params)
 
-    def build(A: float) -> Reference:
-        t1 = 2 * pulse + coast
-        t2 = t1 + hold
-        pieces = (
-            _bump(0.0, pulse, A),
-            _bump(pulse + coast, pulse, -A),
-            _bump(t2, pulse, -A),
-            _bump(t2 + pulse + coast, pulse, A),
-        )
+    def build(A: float) -> Manoeuvre:
+        profile, phases = _move_profile(A, pulse, hold)
         return _make(
             params,
             "move",
-            _Profile(pieces, t2 + t1),
+            profile,
             np.zeros(6),
-            {"go": (0.0, t1), "hold": (t1, t2), "return": (t2, t2 + t1)},
+            phases,
             {"to": to, "hold": hold, "longest_hold": longest},
         )
 
@@ -507,6 +548,65 @@ def move_reference(
     A = v / (k * pulse * BUMP_AREA)
     i = round((2 * pulse + coast) / REFERENCE_DT)  # corrected as in slide_reference
     return _corrected(build, A, lambda r: 2 * params.R * float(r.state[i, 1]), "to", to, "m", pulse)
+
+
+def linear_move_reference(
+    params: RobotParams, *, to: float, hold: float, pulse: float = 0.6
+) -> Manoeuvre:
+    """The reference of :func:`move_reference` on the linear model (3.1) + (4.2): a quick
+    estimate of its loads, without the full model.
+
+    alpha follows the same pulses exactly; the voltage that makes it do so and the
+    motion of beta and phi' follow from the voltage form of the linear plant
+    (:func:`~equilibrist.model.linear.voltage_state_space`), integrated by RK4 at
+    :data:`REFERENCE_DT`; the amplitude is scaled so that beta* = to / (2R) is reached at
+    the end of the go phase.  Every state and the voltage are then proportional to
+    ``to``, and so are the loads of :func:`feasibility` (peak voltage, flywheel speed,
+    null-controllable value).  For the section 7 robot they agree with the full model's
+    to 0.1 % for moves up to 20 mm (tested): the tilts of a move are small.
+    """
+    from .model.linear import voltage_state_space
+
+    if not (isinstance(to, int | float) and math.isfinite(to) and to != 0):
+        raise ParameterError(f"`to` must be a nonzero position, m: {to!r}", field="to")
+    pulse = _positive("pulse", pulse)
+    profile, phases = _move_profile(1.0, pulse, float(hold))
+    A_u, B_u = voltage_state_space(params)
+    b = B_u[:, 0]
+    # alpha'' = A_u[2] x + b[2] u imposed: u = (alpha'' - A_u[2] x) / b[2]
+    M = A_u - np.outer(b, A_u[2]) / b[2]
+    N = b / b[2]
+    h = REFERENCE_DT
+    n = max(2, round(profile.end / h) + 1)
+    t = np.arange(n) * h
+
+    def step(x: NDArray, w0: float, wh: float, w1: float) -> NDArray:
+        """One RK4 step of x' = M x + N alpha''(t), alpha'' at the start, middle, end."""
+        k1 = M @ x + N * w0
+        k2 = M @ (x + h / 2 * k1) + N * wh
+        k3 = M @ (x + h / 2 * k2) + N * wh
+        k4 = M @ (x + h * k3) + N * w1
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    # the step is linear in (x, the three alpha''): its matrices, then one product a step
+    eye = np.eye(5)
+    P = np.column_stack([step(eye[k], 0.0, 0.0, 0.0) for k in range(5)])
+    q0, qh, q1 = (step(np.zeros(5), *w) for w in np.eye(3))
+    dda = np.array([profile(tk)[2] for tk in t])
+    mid = np.array([profile(tk + h / 2)[2] for tk in t[:-1]])
+    drive = np.outer(dda[:-1], q0) + np.outer(mid, qh) + np.outer(dda[1:], q1)
+    x = np.zeros((n, 5))  # the reduced state alpha, beta, alpha', beta', phi'
+    for j in range(n - 1):
+        x[j + 1] = P @ x[j] + drive[j]
+    u = (dda - x @ A_u[2]) / b[2]
+    i = round((2 * pulse + pulse) / h)  # the end of the go phase (coast = pulse)
+    scale = to / (2 * params.R) / x[i, 1]
+    phi = np.concatenate([[0.0], np.cumsum(0.5 * h * (x[1:, 4] + x[:-1, 4]))])
+    state = scale * np.column_stack([x[:, 0], x[:, 1], phi, x[:, 2], x[:, 3], x[:, 4]])
+    summary = {"to": to, "hold": float(hold), "amplitude": scale}
+    return Manoeuvre(
+        kind="move", params=params, t=t, state=state, u=scale * u, phases=phases, summary=summary
+    )
 
 
 # ----------------------------------------------------------------- feasibility
@@ -562,7 +662,7 @@ class Feasibility:
 
 
 def feasibility(
-    params: RobotParams, ref: Reference, *, board_half_length: float = 0.5
+    params: RobotParams, ref: Manoeuvre, *, board_half_length: float = 0.5
 ) -> Feasibility:
     """Check a reference against u0, the no-load speed, the floor, the board's ends and
     the null-controllable region (so that the feedback can always bring it back)."""
@@ -690,7 +790,7 @@ def largest_move(params: RobotParams) -> float:
 
 
 def longest(
-    build: Callable[[float], Reference],
+    build: Callable[[float], Manoeuvre],
     lo: float,
     hi: float,
     *,
@@ -739,13 +839,13 @@ class ManoeuvreRun:
         the hold).
     """
 
-    reference: Reference
+    reference: Manoeuvre
     batch: object
     figures: dict[str, float | str]
 
 
 def run(
-    reference: Reference,
+    reference: Manoeuvre,
     controller: object,
     *,
     sampling,
@@ -767,6 +867,7 @@ def run(
 
     p = reference.params
     dt = sampling.dt
+    _bounded("settle", settle)
     duration = round((reference.duration + settle) / dt) * dt
     every = max(1, round(0.005 / dt))
     plan_run(duration, sampling, save_every=every)
@@ -778,7 +879,7 @@ def run(
         duration=duration,
         sampling=sampling,
         limits=limits,
-        convergence=Convergence(hold_time=1.0),
+        convergence=Convergence(tol=MOVE_BALL_TOL, hold_time=1.0),
         save_every=every,
     )
     tr = batch.trajectory(0)
@@ -787,7 +888,7 @@ def run(
     alpha_ref = np.interp(t[motion], reference.t, reference.state[:, 0])
     x_o = points(p, tr["alpha"], tr["beta"])["O_prime"][:, 0]
     figures: dict[str, float | str] = {
-        "outcome": Outcome(int(batch.outcome[0])).name.lower(),
+        "outcome": Outcome(int(batch.outcome[0])).label,
         "t_event": float(batch.t_event[0]),
         "peak_u_motion": float(np.max(np.abs(tr["u"][motion]))),
         "peak_u": float(np.max(np.abs(tr["u"]))),
@@ -810,5 +911,11 @@ def run(
         figures["beta_dot_slide"] = float(np.mean(tr["beta_dot"][sel]))
     elif reference.kind == "move":
         sel = mid("hold")
+        if not np.any(sel):  # the run ended before the hold: no figure, not NaN
+            raise ParameterError(
+                f"the move's run ended at t = {t[-1]:.3g} s ({figures['outcome']}), before "
+                f"its hold ({reference.phases['hold'][0]:.3g} s): nothing was held",
+                field="to",
+            )
         figures["held_position"] = float(np.mean(x_o[sel]))
     return ManoeuvreRun(reference=reference, batch=batch, figures=figures)

@@ -321,8 +321,8 @@ class RobotParams:
 
 PARAM_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(RobotParams))
 #: Tables a robot file may hold beside the parameters (read by their own modules:
-#: ``tolerance`` by :mod:`equilibrist.tolerance`).
-TABLES: tuple[str, ...] = ("tolerance",)
+#: ``tolerance`` by :mod:`equilibrist.tolerance`, ``sensors`` by :mod:`equilibrist.sensors`).
+TABLES: tuple[str, ...] = ("tolerance", "sensors")
 REQUIRED_KEYS: tuple[str, ...] = tuple(k for k in PARAM_FIELDS if k != "g")
 
 

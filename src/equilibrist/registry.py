@@ -18,7 +18,7 @@ Examples
 >>> from equilibrist import RobotParams
 >>> controller_names()  # doctest: +NORMALIZE_WHITESPACE
 ('paper-slow', 'paper-fast', 'lqr', 'dlqr', 'saturation-aware', 'robust',
- 'robust-integral', 'mpc', 'self-tuning')
+ 'robust-integral', 'robust-output', 'mpc', 'self-tuning')
 >>> k = design_gains("paper-slow", RobotParams())
 >>> round(float(k[0]), 3)
 -64.058
@@ -28,17 +28,19 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
-
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from typing import TYPE_CHECKING, Any
 
 from .errors import DesignError, ParameterError
-from .model.linear import REDUCED_STATE_NAMES
+from .names import REDUCED_STATE_NAMES
 from .params import RobotParams
+
+if TYPE_CHECKING:  # numpy is imported where gains are made: the names need none of it
+    import numpy as np
+    from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "CONTROLLERS",
+    "ESTIMATORS",
     "ControllerSpec",
     "controller_names",
     "describe_controllers",
@@ -136,13 +138,43 @@ def _robust_integral(params: RobotParams, **options: object) -> object:
     from .design.robust import robust_gains
     from .sim.integral import IntegralFeedback
 
-    k = robust_gains(params, float(options["rate"]))  # type: ignore[arg-type]
+    rate = float(options["rate"])  # type: ignore[arg-type]
+    k = robust_gains(params, rate)
+    outputs = tuple(options.get("outputs", REDUCED_STATE_NAMES))  # type: ignore[arg-type]
+    observer = None
+    if outputs != REDUCED_STATE_NAMES:
+        # a partial measurement: the robust filter estimates the state (not differences)
+        observer = _robust_observer(params, k, options)
     return IntegralFeedback(
         k,
         flywheel_integral_gain(params, k),
-        rate=float(options["rate"]),  # type: ignore[arg-type]
+        rate=rate,
         u0=params.u0,
-        outputs=options.get("outputs", REDUCED_STATE_NAMES),  # type: ignore[arg-type]
+        outputs=outputs,
+        observer=observer,
+    )
+
+
+def _robust_observer(
+    params: RobotParams, k: NDArray, options: dict, *, reference: Any = None
+) -> object:
+    """The robust-tuned Kalman filter of the law k (``make_controller``'s default)."""
+    import numpy as np
+
+    from .design.output_feedback import CAMERA_DESIGN
+    from .sim.controllers import ObserverFeedback
+
+    return ObserverFeedback(
+        params,
+        k,
+        rate=float(options["rate"]),
+        delay=int(options.get("delay", 0)),
+        quantization=float(options.get("quantization", 0.0)),
+        outputs=tuple(options["outputs"]),
+        measurement_std=options.get("measurement_std"),
+        process_std=CAMERA_DESIGN.process_std,
+        acceleration_std=np.asarray(CAMERA_DESIGN.acceleration_std),
+        reference=reference,
     )
 
 
@@ -150,6 +182,37 @@ def _self_tuning(params: RobotParams, rate: float | None) -> object:
     from .design.selftuning import cached_law
 
     return cached_law(params, rate)
+
+
+def _robust_output(params: RobotParams, **options: object) -> object:
+    import numpy as np
+
+    from .design.output_feedback import shipped_design
+    from .sim.controllers import ObserverFeedback
+
+    rate, delay = float(options["rate"]), int(options["delay"])  # type: ignore[arg-type]
+    d = shipped_design(params, rate, delay)
+    outputs = tuple(options.get("outputs") or d.outputs)  # type: ignore[arg-type]
+    std = options.get("measurement_std")
+    if std is None:
+        if outputs != d.outputs:
+            raise ParameterError(
+                f"`measurement_std` is needed for outputs {outputs!r} (the design was told "
+                f"the noise of {d.outputs!r})",
+                field="measurement_std",
+            )
+        std = d.measurement_std
+    return ObserverFeedback(
+        params,
+        np.asarray(d.gains),
+        rate=rate,
+        delay=delay,
+        quantization=float(options.get("quantization", 0.0)),  # type: ignore[arg-type]
+        outputs=outputs,
+        measurement_std=std,  # type: ignore[arg-type]
+        process_std=d.process_std,
+        acceleration_std=np.asarray(d.acceleration_std),
+    )
 
 
 def _mpc(params: RobotParams, **options: object) -> object:
@@ -191,6 +254,13 @@ CONTROLLERS: dict[str, ControllerSpec] = {
             "robust-integral",
             "robust gains + integral action on the flywheel speed (bias compensation)",
             runtime=_robust_integral,
+            needs_rate=True,
+        ),
+        ControllerSpec(
+            "robust-output",
+            "gains and Kalman filter designed together on robots within +-0.2 (relative) for "
+            "the camera (100 Hz, one frame; docs/sensors.md)",
+            runtime=_robust_output,
             needs_rate=True,
         ),
         ControllerSpec(
@@ -292,6 +362,8 @@ def design_gains(
             field=option,
             value=name,
         )
+    import numpy as np
+
     return np.asarray(spec.gains(params, rate), dtype=float)
 
 
@@ -333,10 +405,13 @@ def engine_law(
     >>> k, law = engine_law("lqr", RobotParams())
     >>> law is None
     True
+    >>> import numpy as np
     >>> k, law = engine_law("self-tuning", RobotParams(), rate=1000.0)
     >>> bool(np.array_equal(k, law.initial_gains))
     True
     """
+    import numpy as np
+
     spec = get_controller(name, option=option)
     if spec.law is not None:
         law = spec.law(params, rate)
@@ -360,40 +435,74 @@ def make_controller(
     quantization: float = 0.0,
     outputs: Sequence[str] = REDUCED_STATE_NAMES,
     measurement_std: ArrayLike | None = None,
-    estimator: str = "observer",
+    estimator: str = "robust",
+    gains: ArrayLike | None = None,
+    reference: Any = None,
     option: str = "controller",
 ) -> object:
     """A controller object for :func:`~equilibrist.sim.simulate_loop`.
 
     A linear law becomes :class:`~equilibrist.sim.controllers.StateFeedback` when
     ``outputs`` is the whole reduced state, otherwise (4.3) on the estimate of
-    ``estimator``: ``"observer"``
-    (:class:`~equilibrist.sim.controllers.ObserverFeedback`, a steady-state Kalman
-    filter) or ``"fd"`` (:class:`~equilibrist.sim.controllers.FiniteDifferenceFeedback`).
+    ``estimator``: ``"robust"`` (the default: the steady-state Kalman filter
+    :class:`~equilibrist.sim.controllers.ObserverFeedback` with the model-error tuning
+    designed over the tolerance, :data:`~equilibrist.design.output_feedback.
+    CAMERA_DESIGN` - its voltage disturbance and unmodelled accelerations), ``"observer"``
+    (the same filter tuned for the nominal robot only: 0.3 V, no accelerations) or
+    ``"fd"`` (:class:`~equilibrist.sim.controllers.FiniteDifferenceFeedback`, backward
+    differences; never a default: under noise it multiplies the noise by sqrt(2)/T).
     A runtime controller is built with these options.
+
+    ``gains`` (k1..k5 of (4.3)) replace the design of ``name`` by fixed gains.  A linear
+    law tracks ``reference`` (a :class:`~equilibrist.sim.controllers.Reference`, e.g. a
+    :class:`~equilibrist.manoeuvre.Manoeuvre`) with its feed-forward taken ahead by the
+    loop's delay, ``delay / rate`` s; the other controllers regulate to the upright
+    robot and refuse a reference.
     """
+    import numpy as np
+
     from .sim.controllers import FiniteDifferenceFeedback, ObserverFeedback, StateFeedback
 
-    spec = get_controller(name, option=option)
     outputs = tuple(outputs)
     sampled = {"rate": rate, "delay": delay, "quantization": quantization}
     measured = {"outputs": outputs, "measurement_std": measurement_std}
-    if spec.runtime is not None:
-        return spec.runtime(params, **sampled, **measured)
-    if spec.law is not None:
-        from .sim.selftuning import SelfTuningFeedback
+    if gains is None:
+        spec = get_controller(name, option=option)
+        if reference is not None and not spec.linear:
+            raise ParameterError(
+                f"`{option}` {name!r} cannot track a reference: a reference is tracked by a "
+                f"linear law plus its feed-forward; linear laws: "
+                f"{', '.join(controller_names(linear_only=True))}",
+                field=option,
+                value=name,
+            )
+        if spec.runtime is not None:
+            return spec.runtime(params, **sampled, **measured)
+        if spec.law is not None:
+            from .sim.selftuning import SelfTuningFeedback
 
-        law = spec.law(params, rate)
-        if measurement_std is not None and outputs == REDUCED_STATE_NAMES:
-            law = law.with_sensor_noise(np.asarray(measurement_std, dtype=float)[2:5])
-        return SelfTuningFeedback(law, delay=delay, quantization=quantization, outputs=outputs)
-    k = design_gains(name, params, rate=rate, option=option)
+            law = spec.law(params, rate)
+            if measurement_std is not None and outputs == REDUCED_STATE_NAMES:
+                law = law.with_sensor_noise(np.asarray(measurement_std, dtype=float)[2:5])
+            return SelfTuningFeedback(law, delay=delay, quantization=quantization, outputs=outputs)
+        k = design_gains(name, params, rate=rate, option=option)
+    else:
+        k = np.asarray(gains, dtype=float)
+    tracking = {"reference": reference, "lead": delay / rate}
     if outputs == REDUCED_STATE_NAMES:
-        return StateFeedback(k)
+        return StateFeedback(k, **tracking)
     if estimator == "fd":
-        return FiniteDifferenceFeedback(k, rate=rate, outputs=outputs)
-    if estimator != "observer":
+        return FiniteDifferenceFeedback(k, rate=rate, outputs=outputs, **tracking)
+    if estimator not in ESTIMATORS:
         raise ParameterError(
-            f"`estimator` must be observer or fd: {estimator!r}", field="estimator", value=estimator
+            f"`estimator` must be one of {', '.join(ESTIMATORS)}: {estimator!r}",
+            field="estimator",
+            value=estimator,
         )
-    return ObserverFeedback(params, k, **sampled, **measured)
+    if estimator == "robust":
+        return _robust_observer(params, k, {**sampled, **measured}, reference=reference)
+    return ObserverFeedback(params, k, **sampled, **measured, reference=reference)
+
+
+#: Estimators of :func:`make_controller` for a partial measurement (the first is the default).
+ESTIMATORS: tuple[str, ...] = ("robust", "observer", "fd")

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .fileio import atomic_write_bytes, make_folder
+from .fileio import atomic_write_bytes, json_bytes, make_folder
 
 __all__ = ["RowCache", "fingerprint", "json_default"]
 
@@ -76,5 +76,4 @@ class RowCache:
         if self.folder is None:
             return
         make_folder(self.folder)
-        text = json.dumps({"fingerprint": fp, "row": row}, indent=2, default=json_default)
-        atomic_write_bytes(self._path(name, fp), (text + "\n").encode())
+        atomic_write_bytes(self._path(name, fp), json_bytes({"fingerprint": fp, "row": row}))

@@ -42,6 +42,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -52,7 +53,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ParameterError
-from .fileio import atomic_write_bytes, render
+from .fileio import atomic_write_bytes, json_bytes, render
 
 __all__ = [
     "ANGLE_COLUMNS",
@@ -118,7 +119,13 @@ class RunLog:
 
     def __post_init__(self) -> None:
         src = self.source
-        cols = {str(k): np.asarray(v, dtype=float) for k, v in self.columns.items()}
+        if not isinstance(self.meta, Mapping):
+            raise ParameterError(
+                f"{src}: the metadata must be a table of key = value, got "
+                f"{type(self.meta).__name__}",
+                field="meta",
+            )
+        cols = {str(k): _real_column(src, str(k), v) for k, v in self.columns.items()}
         unknown = sorted(k for k in cols if not _allowed(k))
         if unknown:
             raise ParameterError(
@@ -133,6 +140,12 @@ class RunLog:
         if missing or not (has_angles or has_images):
             want = missing or ["alpha, beta (or x1, z1, x2, z2)"]
             raise ParameterError(f"{src}: missing column(s) {', '.join(want)}", field=want[0])
+        for name, arr in cols.items():
+            if arr.ndim != 1:
+                raise ParameterError(
+                    f"{src}: column {name!r} must be one value per sample, got shape {arr.shape}",
+                    field=name,
+                )
         n = cols["t"].shape[0]
         for name, arr in cols.items():
             if arr.shape != (n,):
@@ -170,6 +183,9 @@ class RunLog:
                 field="t",
             )
         meta = dict(self.meta)
+        for key, (positive, unit) in NUMERIC_META.items():
+            if key in meta:
+                _check_meta_number(src, key, meta[key], positive=positive, unit=unit)
         rate = meta.get("rate")
         if rate is not None and abs(float(rate) * period - 1.0) > self.max_jitter:
             raise ParameterError(
@@ -221,7 +237,9 @@ class RunLog:
     def npz_bytes(self) -> bytes:
         """The log as NPZ (one array per column, ``meta_json``)."""
         arrays = {k: v for k, v in self.columns.items()}
-        arrays["meta_json"] = np.array(json.dumps({"format": FORMAT, **self.meta}))
+        arrays["meta_json"] = np.array(
+            json_bytes({"format": FORMAT, **self.meta}, indent=None).decode()
+        )
         return render(lambda fh: np.savez_compressed(fh, **arrays))
 
     @classmethod
@@ -237,7 +255,58 @@ class RunLog:
         m = dict(meta)
         if rate is not None:
             m["rate"] = rate
-        return cls({k: np.asarray(v, dtype=float) for k, v in columns.items()}, m, source=source)
+        return cls(dict(columns), m, source=source)
+
+
+#: Metadata that must be finite real numbers: key -> (must be > 0, unit).
+NUMERIC_META: dict[str, tuple[bool, str]] = {
+    "rate": (True, "Hz"),
+    "dt": (True, "s"),
+    "delay": (False, "samples"),
+    "z1": (False, "m"),
+    "z2": (False, "m"),
+    "h": (True, "m"),
+    "k": (True, ""),
+}
+
+
+def _check_meta_number(src: str, key: str, value: Any, *, positive: bool, unit: str) -> None:
+    ok = (
+        not isinstance(value, bool)
+        and isinstance(value, int | float)
+        and math.isfinite(value)
+        and (value > 0 if positive else value >= 0 or key in ("z1", "z2"))
+    )
+    if not ok:
+        allowed = "a finite number" + (
+            " > 0" if positive else "" if key in ("z1", "z2") else " >= 0"
+        )
+        raise ParameterError(
+            f"{src}: `{key}` in the metadata must be {allowed}"
+            + (f" ({unit})" if unit else "")
+            + f": {value!r}",
+            field=key,
+            value=value,
+        )
+
+
+def _real_column(src: str, name: str, values: Any) -> NDArray[np.float64]:
+    """A column as float64, refusing complex, text and object data (which a float
+    conversion would silently truncate or fail on with a traceback)."""
+    arr = np.asarray(values)
+    if np.iscomplexobj(arr):
+        raise ParameterError(
+            f"{src}: column {name!r} holds complex numbers; a log holds real samples",
+            field=name,
+        )
+    if arr.dtype.kind not in "biuf":
+        try:
+            arr = arr.astype(float)
+        except (TypeError, ValueError):
+            raise ParameterError(
+                f"{src}: column {name!r} holds {arr.dtype} values, not numbers", field=name
+            ) from None
+    return np.asarray(arr, dtype=float)
 
 
 def _scalar(text: str) -> Any:
@@ -315,10 +384,15 @@ def load_log(path: str | os.PathLike[str], *, max_jitter: float = MAX_JITTER) ->
     elif suffix == ".npz":
         try:
             with np.load(p, allow_pickle=False) as z:
-                cols = {k: np.asarray(z[k], dtype=float) for k in z.files if k != "meta_json"}
+                cols = {k: z[k] for k in z.files if k != "meta_json"}
                 meta = json.loads(str(z["meta_json"])) if "meta_json" in z.files else {}
-        except (OSError, ValueError, KeyError) as err:
+        except (OSError, ValueError, KeyError, EOFError) as err:
             raise ParameterError(f"cannot read log {str(p)!r}: {err}") from None
+        if not isinstance(meta, dict):
+            raise ParameterError(
+                f"{p}: `meta_json` must be a JSON object of key: value, got {type(meta).__name__}",
+                field="meta_json",
+            )
     else:
         raise ParameterError(f"log {str(p)!r} must end in .csv or .npz")
     fmt = meta.pop("format", FORMAT)

@@ -286,7 +286,8 @@ def deviations(robots: list[RobotParams], nominal: RobotParams) -> NDArray[np.fl
 
 def load_robot(path: str | os.PathLike[str]) -> tuple[RobotParams, Tolerances]:
     """The robot of a TOML file and its ``[tolerance]`` table (empty if there is none),
-    both validated.
+    both validated.  For a file that may also be a build sheet, see
+    :func:`equilibrist.buildsheet.load_robot_file`.
 
     Raises
     ------

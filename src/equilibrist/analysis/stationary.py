@@ -45,7 +45,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import solve_ivp
 
 from ..model import dynamics
 from ..params import RobotParams
@@ -105,6 +104,8 @@ def _integrate(
     Returns ``(t, x, u)`` with ``x`` of shape ``(n, 6)``.  DOP853 is used because the
     checks here need ~1e-10 accuracy on smooth solutions.
     """
+
+    from scipy.integrate import solve_ivp  # here: the computed torque needs no scipy
 
     def f(t: float, x: NDArray) -> NDArray:
         return dynamics.rhs(params, x, voltage(t, x))

@@ -28,6 +28,8 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 warnings.showwarning = _one_line_warning
 
 from . import (  # noqa: E402
+    check,
+    commission,
     compare,
     demo,
     design,
@@ -35,6 +37,7 @@ from . import (  # noqa: E402
     export_c,
     export_mjcf,
     hil,
+    hil_client,
     identify,
     manoeuvre,
     params,
@@ -60,9 +63,12 @@ COMMANDS = (
     robust,
     experiment,
     identify,
+    check,
+    commission,
     export_c,
     export_mjcf,
     hil,
+    hil_client,
 )
 
 
@@ -123,7 +129,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = None
     try:
         args = parser.parse_args(argv)
-        return args.func(args)
+        from ..budget import check_options
+
+        check_options(args)  # the limits every command shares, before any work
+        # a NumPy scalar that reaches a message through repr() reads 0.5, not
+        # np.float64(0.5) (values in messages go through equilibrist.fmt; this is the net)
+        with _plain_scalars():
+            return args.func(args)
     except UsageError as err:
         print(f"{err}", file=sys.stderr)
         return 2
@@ -135,6 +147,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"equilibrist: interrupted; {_kept(args)}", file=sys.stderr)
         return 130
+
+
+def _plain_scalars():
+    """NumPy's scalar repr of before 2.0 (``0.5``) while a command runs."""
+    import numpy as np
+
+    return np.printoptions(legacy="1.25")
 
 
 def _kept(args: argparse.Namespace | None) -> str:

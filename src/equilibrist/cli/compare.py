@@ -4,12 +4,21 @@ as a command: it prints the markdown table and writes it with the JSON into ``--
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from dataclasses import replace
 
+from ..fileio import json_bytes
 from ..registry import controller_names
-from ._common import Outputs, add_out_option, announce_compile, count, name_list, robot
+from ._common import (
+    Outputs,
+    add_out_option,
+    add_suite_option,
+    announce_compile,
+    count,
+    name_list,
+    robot,
+    suite_of,
+)
 
 __all__ = ["register"]
 
@@ -18,7 +27,9 @@ DEFAULT_OUT = "compare-out"
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
-    from ..compare import CONTROLLERS, ENGINE_BUDGET, LOOP_BUDGET, SCENARIOS
+    from ..effort import ENGINE_EFFORT, LOOP_EFFORT
+    from ..names import COMPARE_CONTROLLERS as CONTROLLERS
+    from ..names import COMPARE_SCENARIOS as SCENARIOS
 
     p = sub.add_parser(
         "compare",
@@ -43,6 +54,11 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         metavar="NAME,...",
         help=f"comma-separated, from {', '.join(SCENARIOS)} (default ideal,camera)",
     )
+    add_suite_option(
+        p,
+        what="adds the scenario sensors:NAME, the suite's measurement in the sampled loop "
+        "at its camera's rate and delay",
+    )
     p.add_argument(
         "--rate",
         type=float,
@@ -55,26 +71,26 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument(
         "--n-box",
         type=count,
-        default=ENGINE_BUDGET.n_box,
-        help=f"box samples on the engine (default {ENGINE_BUDGET.n_box})",
+        default=ENGINE_EFFORT.n_box,
+        help=f"box samples on the engine (default {ENGINE_EFFORT.n_box})",
     )
     p.add_argument(
         "--n-box-loop",
         type=count,
-        default=LOOP_BUDGET.n_box,
-        help=f"box samples in the Python loop (default {LOOP_BUDGET.n_box})",
+        default=LOOP_EFFORT.n_box,
+        help=f"box samples in the Python loop (default {LOOP_EFFORT.n_box})",
     )
     p.add_argument(
         "--duration",
         type=float,
-        default=ENGINE_BUDGET.duration,
-        help=f"horizon on the engine, s (default {ENGINE_BUDGET.duration:g})",
+        default=ENGINE_EFFORT.duration,
+        help=f"horizon on the engine, s (default {ENGINE_EFFORT.duration:g})",
     )
     p.add_argument(
         "--loop-duration",
         type=float,
-        default=LOOP_BUDGET.duration,
-        help=f"horizon in the Python loop, s (default {LOOP_BUDGET.duration:g})",
+        default=LOOP_EFFORT.duration,
+        help=f"horizon in the Python loop, s (default {LOOP_EFFORT.duration:g})",
     )
     p.add_argument(
         "--seed",
@@ -125,23 +141,24 @@ def run(args: argparse.Namespace) -> int:
 
     Every option and the output folder are checked before anything is simulated.
     """
+    from ..budget import Estimate
     from ..budget import check as budget_check
-    from ..compare import ENGINE_BUDGET, LOOP_BUDGET, check_rate, compare, estimate
+    from ..compare import ENGINE_EFFORT, LOOP_EFFORT, check_rate, compare, estimate_parts
     from ..errors import ParameterError, check_seed
-    from ..rowcache import json_default
 
     params = robot(args)
+    suite = suite_of(args)
     check_rate("--rate", args.rate)
     check_rate("--mpc-rate", args.mpc_rate)
     check_seed(args.seed, "--seed")
     engine = _budget(
-        ENGINE_BUDGET,
+        ENGINE_EFFORT,
         {"n_box": "--n-box", "duration": "--duration"},
         n_box=args.n_box,
         duration=args.duration,
     )
     loop = _budget(
-        LOOP_BUDGET,
+        LOOP_EFFORT,
         {"n_box": "--n-box-loop", "duration": "--loop-duration"},
         n_box=args.n_box_loop,
         duration=args.loop_duration,
@@ -152,15 +169,29 @@ def run(args: argparse.Namespace) -> int:
             field="--max-hours",
             value=args.max_hours,
         )
-    cost = estimate(
+    parts = estimate_parts(
         args.controllers,
         args.scenarios,
         rate=args.rate,
         mpc_rate=args.mpc_rate,
         engine_budget=engine,
         loop_budget=loop,
+        suite=suite,
     )
-    budget_check(cost, option="--n-box-loop", value=args.n_box_loop, max_hours=args.max_hours)
+    # each budget's memory names its own count; the time of both, the larger's options
+    sides = {
+        "engine": ("--n-box", engine.n_box, "--duration", engine.duration),
+        "loop": ("--n-box-loop", loop.n_box, "--loop-duration", loop.duration),
+    }
+    for side, (option, value, _, _) in sides.items():
+        budget_check(Estimate(0.0, parts[side].memory), option=option, value=value, max_hours=None)
+    n_opt, n_value, d_opt, d_value = sides[max(parts, key=lambda k: parts[k].seconds)]
+    budget_check(
+        Estimate(sum(p.seconds for p in parts.values()), max(p.memory for p in parts.values())),
+        option=f"{n_opt}` x `{d_opt}",
+        value=f"{n_value} x {d_value:g} s",
+        max_hours=args.max_hours,
+    )
     tolerances = None
     if args.tolerance is not None:
         from ..design.robust import ROBUST_PARAMETERS
@@ -173,6 +204,14 @@ def run(args: argparse.Namespace) -> int:
         if args.robust_n < 1:
             raise ParameterError(f"`--robust-n` must be >= 1: {args.robust_n}", field="--robust-n")
         tolerances = uniform_tolerances(args.tolerance, ROBUST_PARAMETERS).check(params)
+        from ..robust.analysis import DEFAULT_SWEEP, check_robots
+
+        check_robots(
+            args.robust_n,
+            len(DEFAULT_SWEEP),
+            args.robust_n,
+            spelling={"n": "--robust-n", "sweep_n": "--robust-n"},
+        )
     out = Outputs(args.out, ("compare.md", "compare.json", "robustness.png"))
     announce_compile(n_trajectories=1000)
     rows = out.create() / "rows"
@@ -189,12 +228,13 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         tolerances=tolerances,
         robust_n=args.robust_n,
+        suite=suite,
     )
     text = res.to_markdown()
     print(text)
     files = {
         "compare.md": (text + "\n").encode(),
-        "compare.json": (json.dumps(res.to_json(), indent=2, default=json_default) + "\n").encode(),
+        "compare.json": json_bytes(res.to_json()),
     }
     if res.robustness is not None:
         from ..viz.robust_plot import sweep_png

@@ -39,6 +39,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     )
     add_out_option(p, DEFAULT_OUT)
     p.add_argument("--no-animation", action="store_true", help="skip the MP4/GIF (faster)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar through the stages")
     p.add_argument(
         "--exaggerate",
         type=_factor,
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     params = robot(args)
     Outputs(args.out, DEMO_FILES)  # checked before any work
-    announce_compile()
+    announce_compile(n_trajectories=1000)  # the regions run large batches: both workers
     from ..reproduce import is_section7
 
     res = run_demo(
@@ -65,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
         animations=not args.no_animation,
         robot_name=args.params,
         exaggeration=args.exaggerate,
+        progress=not args.no_progress,
     )
     if is_section7(params):
         print("Golubev (2002), section 7: printed values against equilibrist")

@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 
-import numpy as np
-
+from ..fileio import json_bytes
 from ._common import float_list, robot
 
 __all__ = ["register"]
@@ -33,6 +31,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from ..design.paper import PAPER_FAST_BASE_POLES, PAPER_SLOW_POLES, k4_zero_design, paper_gains
     from ..model.linear import closed_loop_matrix
 
@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         "chi": chi,
     }
     if args.json:
-        print(json.dumps(out, indent=2))
+        print(json_bytes(out).decode(), end="")
         return 0
     if chi is not None:
         print(f"chi = {chi:.6g}")

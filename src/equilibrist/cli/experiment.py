@@ -11,7 +11,16 @@ from __future__ import annotations
 import argparse
 
 from ..errors import ParameterError
-from ._common import Outputs, add_out_option, float_list, positive, robot_and_tolerances
+from ._common import (
+    Outputs,
+    add_out_option,
+    add_suite_option,
+    float_list,
+    positive,
+    robot_and_tolerances,
+    suite_of,
+    suite_sampling,
+)
 
 __all__ = ["DEFAULT_OUT", "register", "run"]
 
@@ -22,7 +31,7 @@ _OUTPUT_NAMES = ("schedule.json", "experiment.png")
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     """Add the ``experiment`` sub-command."""
-    from ..ident.experiment import DESIGN_KINDS
+    from ..names import DESIGN_KINDS
     from ..registry import controller_names
 
     p = sub.add_parser(
@@ -47,7 +56,10 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help=f"stabilizing linear law (default lqr): {', '.join(linear)}",
     )
     p.add_argument(
-        "--rate", type=positive(float), default=200.0, help="control rate, Hz (default 200)"
+        "--rate",
+        type=positive(float),
+        default=None,
+        help="control rate, Hz (default 200, or a camera suite's frame rate)",
     )
     p.add_argument(
         "--duration",
@@ -89,24 +101,29 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="fade-in of the excitation, s (default 5, or a quarter of a shorter run)",
     )
     g = p.add_argument_group("sensors (the observer's noise model and the expected errors)")
+    add_suite_option(
+        g,
+        what="its noise on alpha, beta and phi' at the rate is the observer's noise model "
+        "(instead of --noise, --encoder-noise, --camera-geometry); a camera suite sets --rate",
+    )
     g.add_argument(
         "--noise",
         type=positive(float, allow_zero=True),
-        default=1e-4,
+        default=None,
         metavar="STD",
         help="camera noise on each image coordinate, image units (default 1e-4)",
     )
     g.add_argument(
         "--encoder-noise",
         type=positive(float, allow_zero=True),
-        default=1e-3,
+        default=None,
         metavar="STD",
         help="encoder noise on phi', rad/s (default 1e-3)",
     )
     g.add_argument(
         "--camera-geometry",
         type=float_list(4, "numbers z1,z2,h,k"),
-        default=[0.25, 0.75, 2.0, 1.0],
+        default=None,
         metavar="Z1,Z2,H,K",
         help="marker heights z'1 < z'2 (m), camera distance h (m), image scale k "
         "(default 0.25,0.75,2,1 as simulate)",
@@ -148,6 +165,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="largest board tilt |alpha| along the run, rad (default 0.05)",
     )
     p.add_argument("--no-plot", action="store_true", help="do not write experiment.png")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar through the design")
     add_out_option(p, DEFAULT_OUT)
     p.set_defaults(func=run)
 
@@ -156,19 +174,43 @@ def run(args: argparse.Namespace) -> int:
     """Run ``experiment``: check the options, design, print the checks, write the files."""
     import numpy as np
 
-    from ..analysis.camera import CameraSetup
     from ..ident.experiment import design_experiment
-    from ..sim.measurement import CameraMeasurement
+    from ..scenarios import camera_sensors
 
     prior, tolerances = robot_and_tolerances(args)
-    z1, z2, h, k = args.camera_geometry
-    try:
-        camera = CameraSetup(z1=z1, z2=z2, h=h, k=k)
-    except ParameterError as err:
-        raise ParameterError(
-            f"`--camera-geometry` must describe a valid camera: {err}", field="--camera-geometry"
-        ) from None
-    sa, sb = CameraMeasurement(prior, camera, noise_std=args.noise).angle_noise_std()
+    suite = suite_of(args)
+    rate, _ = suite_sampling(suite, args.rate, None)
+    rate = 200.0 if rate is None else rate
+    if suite is not None:
+        for option, value in (
+            ("--noise", args.noise),
+            ("--encoder-noise", args.encoder_noise),
+            ("--camera-geometry", args.camera_geometry),
+        ):
+            if value is not None:
+                raise ParameterError(
+                    f"`{option}` must be left out with --sensors (the suite's noise is the "
+                    f"observer's): {value!r}",
+                    field=option,
+                    value=value,
+                )
+        std = dict(zip(suite.outputs, suite.noise_std(prior, rate), strict=True))
+        sensor_std = (std["alpha"], std["beta"], std["phi_dot"])
+    else:
+        geometry = [0.25, 0.75, 2.0, 1.0] if args.camera_geometry is None else args.camera_geometry
+        try:
+            sensors = camera_sensors(
+                geometry=geometry, noise_std=1e-4 if args.noise is None else args.noise
+            )
+        except ParameterError as err:
+            if err.field != "geometry":
+                raise
+            raise ParameterError(
+                f"`--camera-geometry` must describe a valid camera: {err}",
+                field="--camera-geometry",
+            ) from None
+        sa, sb, _ = sensors.output_std(prior)
+        sensor_std = (sa, sb, 1e-3 if args.encoder_noise is None else args.encoder_noise)
     names = _OUTPUT_NAMES if not args.no_plot else _OUTPUT_NAMES[:1]
     out = Outputs(args.out, names)
     if not tolerances:
@@ -177,7 +219,7 @@ def run(args: argparse.Namespace) -> int:
         prior,
         tolerances,
         controller=args.controller,
-        rate=args.rate,
+        rate=rate,
         duration=args.duration,
         dt=args.dt,
         kind=args.excitation,
@@ -185,13 +227,14 @@ def run(args: argparse.Namespace) -> int:
         period=args.period,
         rms=args.rms,
         ramp=args.ramp,
-        sensor_std=(sa, sb, args.encoder_noise),
+        sensor_std=tuple(float(v) for v in sensor_std),
         robots=args.robots,
         linear_robots=args.linear_robots,
         seed=args.seed,
         nc_limit=args.nc_limit,
         u_limit=args.u_limit,
         alpha_limit=args.alpha_limit,
+        progress=not args.no_progress,
     )
     c = schedule.check
     print(
@@ -235,8 +278,8 @@ def run(args: argparse.Namespace) -> int:
         )
     files = {"schedule.json": schedule.json_bytes()}
     if not args.no_plot:
+        from ..scenarios import EXACT_CAMERA_OUTPUTS
         from ..sim.loop import simulate_loop
-        from ..sim.measurement import CAMERA_OUTPUTS, IdealMeasurement
         from ..sim.options import Convergence
         from ..viz.batch_plot import require_matplotlib
 
@@ -251,7 +294,7 @@ def run(args: argparse.Namespace) -> int:
                 prior,
                 np.zeros(6),
                 schedule.make_controller(),
-                measurement=IdealMeasurement(outputs=CAMERA_OUTPUTS),
+                measurement=EXACT_CAMERA_OUTPUTS.measurement(prior),
                 duration=schedule.duration,
                 sampling=schedule.sampling(),
                 convergence=Convergence(tol=0.0),

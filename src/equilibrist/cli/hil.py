@@ -12,12 +12,29 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
-import json
 import math
 import socket
 
-from ..errors import ParameterError, require
-from ._common import Outputs, add_out_option, float_list, note, robot
+from ..errors import MAX_STD, ParameterError, check_magnitude, require
+from ..fileio import json_bytes
+from ..names import ALIGNED_CAMERA
+from ._common import (
+    SPELLING,
+    Outputs,
+    add_out_option,
+    add_run_options,
+    add_suite_option,
+    check_initial_state,
+    check_step_once,
+    float_list,
+    limits_of,
+    note,
+    parse_address,
+    robot,
+    sampling_of,
+    suite_of,
+    suite_sampling,
+)
 
 __all__ = ["DEFAULT_OUT", "parse_listen", "register", "run"]
 
@@ -25,42 +42,26 @@ __all__ = ["DEFAULT_OUT", "parse_listen", "register", "run"]
 DEFAULT_OUT = "hil-out"
 #: ``--listen`` when not given.
 DEFAULT_LISTEN = "127.0.0.1:9000"
+#: ``--rate`` when neither it nor a ``--suite`` is given, Hz.
+DEFAULT_RATE = 200.0
 #: Longest real-time run, s.
 MAX_DURATION = 3600.0
 _NAMES = ("log.csv", "summary.json")
-_CAMERA_GEOMETRY = (0.25, 0.75, 2.0, 1.0)
+#: Outcomes with the robot up at the end (exit code 0); any other outcome (fallen,
+#: floor, rolled_off, lift, slip, diverged) exits with ``EXIT_FAILED``.
+UPRIGHT = ("converged", "timeout")
+#: Exit code of a run whose robot did not stay up (2: a usage error, 130: interrupted).
+EXIT_FAILED = 1
 
 
 def parse_listen(text: str) -> tuple[str, int]:
-    """(host, port) of ``HOST:PORT`` or ``[IPV6]:PORT`` (port 0: any free port).
-
-    Raises
-    ------
-    ParameterError
-        Naming ``--listen``, the value and the form allowed.
-    """
-    host, sep, port = str(text).rpartition(":")
-    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
-    ok = bool(sep and host and port.isdigit() and int(port) <= 65535)
-    if ok:
-        try:
-            ipaddress.ip_address(host)
-        except ValueError:
-            ok = host == "localhost"
-    if not ok:
-        raise ParameterError(
-            "`--listen` must be HOST:PORT with an IP address (or localhost) and a port in "
-            f"0..65535, e.g. 127.0.0.1:9000: {text!r}",
-            field="--listen",
-            value=text,
-        )
-    return ("127.0.0.1" if host == "localhost" else host), int(port)
+    """(host, port) of ``--listen`` (:func:`._common.parse_address`)."""
+    return parse_address(text, option="--listen")
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     """Add the ``hil`` sub-command."""
-    from ..hil.server import SENSORS
-    from .simulate import add_run_options
+    from ..names import HIL_SENSORS as SENSORS
 
     p = sub.add_parser(
         "hil",
@@ -69,7 +70,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         description=(
             "Run the robot in real time: sensor packets out at --rate, voltage packets "
             "in, the last voltage held when one is late or lost (protocol: docs/hil.md). "
-            "Writes log.csv and summary.json."
+            "Writes log.csv and summary.json. Exit code 0: the robot stayed up "
+            "(converged, timeout); 1: it fell or left the model (fallen, floor, rolled_off, "
+            "lift, slip, diverged); 2: a usage error; 130: interrupted."
         ),
     )
     p.add_argument(
@@ -78,8 +81,16 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         metavar="HOST:PORT",
         help=f"UDP address to bind (default {DEFAULT_LISTEN}; port 0: any free port)",
     )
-    add_run_options(p, duration=10.0, rate=200.0)
-    p.set_defaults(delay=1)
+    add_run_options(
+        p,
+        duration=10.0,
+        rate=DEFAULT_RATE,
+        delay=1,
+        delay_rule=", >= 1 (a voltage computed from sample j reaches the drive at tick "
+        "j + 1 at the earliest)",
+    )
+    # None: not given (a --suite camera sets them); DEFAULT_RATE and 1 sample otherwise
+    p.set_defaults(rate=None, delay=None)
     for name, default in (
         ("--alpha0", 0.002),
         ("--beta0", 0.0),
@@ -94,20 +105,28 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     g.add_argument(
         "--sensors",
         default="angles",
-        help=f"{' or '.join(SENSORS)}: the camera's angle estimates alpha, beta or its "
-        "image points x1, z1, x2, z2 (6.2), with phi' from the encoder (default angles)",
+        help=f"what the packets carry, {' or '.join(SENSORS)}: the camera's angle estimates "
+        "alpha, beta or its image points x1, z1, x2, z2 (6.2), with phi' from the encoder "
+        "(default angles; the sensor suite is --suite)",
+    )
+    add_suite_option(
+        g,
+        "--suite",
+        what="the angles packets carry its camera's and encoder's measurements (frame "
+        "rate, latency, noise, misalignment, counts); it sets --rate and --delay; camera "
+        "suites without a gyro (the packets have no alpha')",
     )
     g.add_argument(
-        "--noise", type=float, default=0.0, help="noise on each image coordinate (default 0)"
+        "--noise", type=float, default=None, help="noise on each image coordinate (default 0)"
     )
-    g.add_argument("--encoder-noise", type=float, default=0.0, help="noise on phi', rad/s")
+    g.add_argument("--encoder-noise", type=float, default=None, help="noise on phi', rad/s")
     g.add_argument(
         "--camera-geometry",
         type=float_list(4, "z1,z2,h,k"),
-        default=list(_CAMERA_GEOMETRY),
+        default=None,
         metavar="Z1,Z2,H,K",
         help=f"marker heights, camera distance, image scale (default "
-        f"{','.join(map(str, _CAMERA_GEOMETRY))})",
+        f"{','.join(map(str, ALIGNED_CAMERA))})",
     )
     g.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
     p.add_argument(
@@ -118,8 +137,34 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument(
         "--wait", type=float, default=30.0, help="seconds to wait for the controller (default 30)"
     )
+    p.add_argument(
+        "--token",
+        type=int,
+        default=None,
+        metavar="N",
+        help="session token, an integer in [1, 2^64): only a hello carrying it in its seq "
+        "field starts the run (default: the first hello does; docs/hil.md)",
+    )
     add_out_option(p, DEFAULT_OUT)
     p.set_defaults(func=run)
+
+
+def _check_suite(args: argparse.Namespace, suite) -> None:
+    """Refuse what ``--suite`` does not go with (its camera sets the sensors and the
+    loop's rate and delay)."""
+    require(
+        "--suite",
+        suite.name,
+        suite.camera is not None and suite.gyro is None,
+        "a camera suite without a gyro (the angles packets carry alpha, beta, phi')",
+    )
+    require("--sensors", args.sensors, args.sensors == "angles", "angles with --suite")
+    for opt, v in (
+        ("--noise", args.noise),
+        ("--encoder-noise", args.encoder_noise),
+        ("--camera-geometry", args.camera_geometry),
+    ):
+        require(opt, v, v is None, "left out with --suite (the suite's camera is the sensors)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -133,11 +178,9 @@ def run(args: argparse.Namespace) -> int:
     OutputError
         If ``--out`` cannot hold the files.
     """
-    from ..analysis.camera import CameraSetup
     from ..hil.server import SENSORS, serve
-    from ..sim.measurement import CameraMeasurement
+    from ..scenarios import camera_sensors
     from ..sim.options import Convergence
-    from .simulate import _check_initial_state, limits_of, sampling_of
 
     params = robot(args)
     host, port = parse_listen(args.listen)
@@ -145,32 +188,65 @@ def run(args: argparse.Namespace) -> int:
     require(
         "--duration", d, math.isfinite(d) and 0 < d <= MAX_DURATION, f"in (0, {MAX_DURATION:g}] s"
     )
-    require("--rate", args.rate, args.rate is not None and args.rate > 0, "> 0 Hz")
+    require("--sensors", args.sensors, args.sensors in SENSORS, f"one of {', '.join(SENSORS)}")
+    suite = suite_of(args, "--suite")
+    if suite is not None:
+        _check_suite(args, suite)
+    rate, delay = suite_sampling(suite, args.rate, args.delay, "--suite")
+    args.rate = DEFAULT_RATE if rate is None else rate
+    args.delay = 1 if delay is None else delay
+    require("--rate", args.rate, args.rate > 0, "> 0 Hz")
     require("--delay", args.delay, args.delay >= 1, "an integer >= 1 (samples) in real time")
     sampling = sampling_of(args, params)
+    step_warnings = check_step_once(params, None, sampling, force=args.force_step)
     limits = limits_of(args)
-    _check_initial_state(args, params, limits)
-    require("--sensors", args.sensors, args.sensors in SENSORS, f"one of {', '.join(SENSORS)}")
-    for opt, v in (("--noise", args.noise), ("--encoder-noise", args.encoder_noise)):
+    check_initial_state(args, params, limits)
+    noise = 0.0 if args.noise is None else args.noise
+    encoder_noise = 0.0 if args.encoder_noise is None else args.encoder_noise
+    for opt, v in (("--noise", noise), ("--encoder-noise", encoder_noise)):
         require(opt, v, math.isfinite(v) and v >= 0, "a finite number >= 0")
+        check_magnitude(opt, v, MAX_STD, "a standard deviation")
     require("--seed", args.seed, args.seed >= 0, "an integer >= 0")
     require("--wait", args.wait, math.isfinite(args.wait) and args.wait > 0, "> 0 (s)")
-    z1, z2, h, k = args.camera_geometry
+    geometry = list(ALIGNED_CAMERA) if args.camera_geometry is None else args.camera_geometry
     try:
-        camera = CameraSetup(z1=z1, z2=z2, h=h, k=k)
+        sensors = camera_sensors(
+            geometry=geometry,
+            noise_std=noise,
+            encoder_noise_std=encoder_noise,
+        )
     except ParameterError as err:
+        if err.field != "geometry":
+            raise
         raise ParameterError(
             f"`--camera-geometry` must describe a valid camera: {args.camera_geometry!r} ({err})",
             field="--camera-geometry",
         ) from None
     from ..sim.options import plan_run
-    from .simulate import SPELLING
 
-    plan_run(d, sampling, require_rate=True, spelling=SPELLING)
+    plan = plan_run(d, sampling, require_rate=True, spelling=SPELLING)
+    if args.token is not None:
+        require("--token", args.token, 0 < args.token < 2**64, "an integer in [1, 2^64)")
     out = Outputs(args.out, _NAMES)
-    measurement = CameraMeasurement(
-        params, camera, noise_std=args.noise, encoder_noise_std=args.encoder_noise, seed=args.seed
+    # the run's files must fit before the robot starts: the log is one row per tick
+    from ..budget import Estimate
+    from ..budget import check as budget_check
+
+    ticks = plan.n_steps // max(plan.ctrl_every, 1) + 1
+    row = 26 * (3 + 6 + (5 if args.sensors == "images" else 3))  # repr() of each double
+    budget_check(
+        Estimate(seconds=0.0, memory=ticks * 8 * 40, disk=ticks * row + 4096),
+        option="--duration",
+        value=d,
+        max_hours=None,
+        out=args.out,
     )
+    if suite is None:
+        measurement = sensors.measurement(params, seed=args.seed)
+    else:
+        from ..sensors import measurement as suite_measurement
+
+        measurement = suite_measurement(params, suite, rate=sampling.rate, seed=args.seed)
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_DGRAM)
     try:
@@ -200,6 +276,7 @@ def run(args: argparse.Namespace) -> int:
             until_end=args.until_end,
             wait=args.wait,
             on_start=lambda addr: print(f"controller at {addr[0]}:{addr[1]}", flush=True),
+            token=args.token,
         )
     finally:
         sock.close()
@@ -219,10 +296,22 @@ def run(args: argparse.Namespace) -> int:
             f"max {lat['max_ms']:.3f} ms; send jitter: median {jit['median_ms']:.3f} ms, "
             f"p99 {jit['p99_ms']:.3f} ms, max {jit['max_ms']:.3f} ms"
         )
-    files = {"summary.json": (json.dumps(s, indent=2) + "\n").encode()}
+    files = {"summary.json": json_bytes({**s, "warnings": step_warnings})}
     try:
         files["log.csv"] = result.log().csv_bytes()
     except ParameterError as err:
         note(f"no log.csv written: {err}")
     out.write({name: files[name] for name in _NAMES if name in files})
+    if result.interrupted:
+        import sys
+
+        print(
+            f"equilibrist: interrupted at t = {float(result.t[-1]):.3f} s; the run up to "
+            f"there ({s['samples']} samples) is written to {args.out}, marked interrupted",
+            file=sys.stderr,
+        )
+        return 130
+    if s["outcome"] not in UPRIGHT:
+        note(f"the robot did not stay up: {s['outcome']} (exit code {EXIT_FAILED})")
+        return EXIT_FAILED
     return 0

@@ -8,9 +8,9 @@ names the parameters to estimate, the others are known), the files of the fit.
 from __future__ import annotations
 
 import argparse
-import json
 
 from ..errors import ParameterError
+from ..fileio import json_bytes
 from ._common import Outputs, add_out_option, name_list, positive, robot_and_tolerances
 
 __all__ = ["DEFAULT_OUT", "register", "run"]
@@ -23,7 +23,8 @@ _OUTPUT_NAMES = ("identified.toml", "identification.json", "report.md", "residua
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     """Add the ``identify`` sub-command."""
-    from ..ident.identify import DEFAULT_SEGMENT, DEFAULT_UNKNOWN
+    from ..names import IDENTIFY_SEGMENT as DEFAULT_SEGMENT
+    from ..names import IDENTIFY_UNKNOWN as DEFAULT_UNKNOWN
     from ..params import PARAM_FIELDS
 
     p = sub.add_parser(
@@ -68,6 +69,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="do not estimate constant offsets of the three sensors",
     )
     p.add_argument("--no-plot", action="store_true", help="do not write fit.png")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar through the fit")
     add_out_option(p, DEFAULT_OUT)
     p.set_defaults(func=run)
 
@@ -107,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
         segment=args.segment,
         cutoff=2.0 * math.pi * args.cutoff,
         offsets=not args.no_offsets,
+        progress=not args.no_progress,
+        prior_tolerances=tolerances or None,
     )
     ci = result.interval(0.95)
     head = ("parameter", "prior", "eq. error", "estimate", "s.e.")
@@ -124,8 +128,9 @@ def run(args: argparse.Namespace) -> int:
     for w in result.warnings:
         print(f"warning: {w}")
     files = {
-        "identified.toml": robot_toml(result.params, result.tolerances()),
-        "identification.json": (json.dumps(result.to_json(), indent=2) + "\n").encode(),
+        "identified.toml": _doubt_comment(result.doubt_note())
+        + robot_toml(result.params, result.tolerances()),
+        "identification.json": json_bytes(result.to_json()),
         "report.md": result.to_markdown().encode(),
         "residuals.csv": result.residuals_csv(),
     }
@@ -142,3 +147,13 @@ def run(args: argparse.Namespace) -> int:
             files["fit.png"] = fit_png(result)
     out.write(files)
     return 0
+
+
+def _doubt_comment(note: str) -> bytes:
+    """``note`` as TOML comment lines heading identified.toml ('' for none)."""
+    if not note:
+        return b""
+    import textwrap
+
+    lines = textwrap.wrap(f"identify: {note}", 86)
+    return ("".join(f"# {line}\n" for line in lines) + "\n").encode()

@@ -11,33 +11,40 @@ it with the controller, sampling and sensors of ``simulate``.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 
-import numpy as np
-
 from ..errors import ParameterError
+from ..fileio import json_bytes
+from ..fmt import fmt
+from ..progress import Stages
 from ._common import (
     Outputs,
     add_controller_option,
-    add_out_option,
-    announce_compile,
-    positive,
-    robot,
-)
-from .simulate import (
-    _outputs,
     add_measurement_options,
+    add_out_option,
     add_run_options,
+    announce_compile,
+    check_step_once,
     limits_of,
     loop_setup,
+    positive,
+    robot,
     sampling_of,
+    trajectory_files,
 )
 
 __all__ = ["register"]
 
 #: ``--out`` when not given.
 DEFAULT_OUT = "manoeuvre-out"
+#: The stages of a manoeuvre with their shares of the run in percent (measured on the
+#: 2-core machine: the corrections of the pulses on the full model and the run itself
+#: take most of it); the progress bar's ETA follows them.
+MANOEUVRE_STAGES: dict[str, float] = {
+    "reference": 40.0,
+    "closed loop": 40.0,
+    "figures and files": 20.0,
+}
 _NAMES = (
     "trajectory.csv",
     "trajectory.npz",
@@ -66,7 +73,7 @@ def _nonzero(text: str) -> float:
 
 
 def _tilt(text: str) -> float:
-    from ..manoeuvre import TILT_LIMIT
+    from ..names import TILT_LIMIT
 
     value = _number(text)
     if not 0 < abs(value) < TILT_LIMIT:
@@ -88,6 +95,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         help="seconds the run continues after the motion (default 15)",
     )
     run_opts.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+    run_opts.add_argument(
+        "--no-progress", action="store_true", help="no progress bar through the stages"
+    )
     add_out_option(run_opts, DEFAULT_OUT)
     m = sub.add_parser(
         "manoeuvre",
@@ -188,22 +198,62 @@ def _proposal(args: argparse.Namespace, params, board: float) -> str:
             f"{_inward(T, up=False):g} s"
         )
     far = mv.largest_move(params)
-    sign = math.copysign(1.0, args.to)
-    d = mv.longest(
-        lambda v: mv.move_reference(params, to=sign * v, hold=0.1, pulse=args.pulse),
-        1e-4, far, board_half_length=board,
-    )  # fmt: skip
-    reach = "none" if d is None else f"{_inward(d * 1e3, up=False):g} mm"
+    # on the linear model the loads are proportional to the move, so one reference gives
+    # the farthest that fits; the full model's loads are higher by 0.1 % at 20 mm (tested),
+    # so 1 % inside it fits there too
+    unit = 1e-3
+    load = mv.feasibility(
+        params,
+        mv.linear_move_reference(
+            params, to=math.copysign(unit, args.to), hold=args.hold, pulse=args.pulse
+        ),
+        board_half_length=board,
+    ).load
+    d = min(far, (1.0 - _LINEAR_MARGIN) * unit / load)
+    reach = "none" if d < 1e-4 else f"{_inward(d * 1e3, up=False):g} mm"
     return (
-        f"the farthest move that fits with {args.pulse:g} s pulses is {reach} (the robot can be "
+        f"the farthest move that fits with {args.pulse:g} s pulses and a {args.hold:g} s hold "
+        f"is {reach} (the robot can be "
         f"brought back from {far * 1e3:.3g} mm at most, the board would allow "
         f"{2 * board * 1e3:.0f} mm, and no position but 0 can be kept: it is no equilibrium)"
     )
 
 
+#: Relative margin of the linear model's move estimates: a move whose linear loads exceed
+#: a limit by more than it is refused without the full model, and the farthest move
+#: proposed is this much inside the linear edge (the full model's loads are higher by
+#: 0.1 % at 20 mm, tests/test_manoeuvre.py).
+_LINEAR_MARGIN = 0.01
+#: A move whose linear load (largest share of a limit) is at least this is refused on the
+#: linear model at once; nearer the edge the full model decides.
+_LINEAR_REFUSAL = 1.1
+
+
+def _refuse_far_move(args: argparse.Namespace, params, board: float) -> None:
+    """Refuse a move far beyond what fits on its linear reference
+    (:func:`equilibrist.manoeuvre.linear_move_reference`), before the full model's (the
+    reference of the full model takes seconds to build, the linear one a tenth of it).
+
+    A move whose tilt pulses leave the tilts of section 1 is left to the full path, which
+    refuses it naming the tilt."""
+    import numpy as np
+
+    from .. import manoeuvre as mv
+
+    lin = mv.linear_move_reference(params, to=args.to, hold=args.hold, pulse=args.pulse)
+    if np.max(np.abs(lin.state[:, 0])) >= mv.TILT_LIMIT:
+        return
+    check = mv.feasibility(params, lin, board_half_length=board)
+    if check.load >= _LINEAR_REFUSAL:
+        raise ParameterError(
+            f"`move` does not fit: on the linear model (3.1) it {'; it '.join(check.problems)}; "
+            f"{_proposal(args, params, board)}",
+            field="move",
+        )
+
+
 def run_command(args: argparse.Namespace) -> int:
     """Build, check and run the manoeuvre; print its figures, write the outputs."""
-    from .. import manoeuvre as mv
     from ..registry import get_controller
 
     params = robot(args)
@@ -218,6 +268,9 @@ def run_command(args: argparse.Namespace) -> int:
         raise ParameterError(
             "`--duration` is set by the manoeuvre and --settle, not given", field="--duration"
         )
+    if args.kind == "move" and args.board_half_length > 0:  # else refused with the limits
+        # before the run's options load the simulation package: a refusal in a second
+        _refuse_far_move(args, params, args.board_half_length)
     sampling = sampling_of(args, params)
     if sampling.rate is None:
         raise ParameterError(
@@ -225,11 +278,25 @@ def run_command(args: argparse.Namespace) -> int:
             field="--rate",
         )
     limits = limits_of(args)
+    step_warnings = check_step_once(params, None, sampling, force=args.force_step)
     out = Outputs(args.out, _NAMES if not args.no_plot else _NAMES[:3] + _NAMES[4:])
+    stages = Stages(not args.no_progress, f"manoeuvre {args.kind}", MANOEUVRE_STAGES)
+    with stages:
+        return _run(args, params, sampling, limits, out, stages, step_warnings)
+
+
+def _run(args, params, sampling, limits, out, stages: Stages, step_warnings: list) -> int:
+    """The manoeuvre's stages (:data:`MANOEUVRE_STAGES`): the reference with its
+    corrections on the full model, the closed-loop run, the figures and files."""
+    import numpy as np
+
+    from .. import manoeuvre as mv
+
+    stages.start("reference")
     try:
         ref = _reference(args, params)
     except ParameterError as err:
-        if args.kind != "move" or err.field != "to":
+        if args.kind != "move" or err.field != "to" or abs(args.to) < mv.move_resolution(params):
             raise
         # a move beyond the tilts of section 1: say how far one can go
         raise ParameterError(
@@ -250,6 +317,7 @@ def run_command(args: argparse.Namespace) -> int:
         args.estimator = "observer"
     controller, measurement = loop_setup(args, params, sampling, reference=ref)
     announce_compile()
+    stages.start("closed loop")
     res = mv.run(
         ref,
         controller,
@@ -259,7 +327,7 @@ def run_command(args: argparse.Namespace) -> int:
         settle=args.settle,
     )
     f = res.figures
-    print(f"{args.kind}: {json.dumps(ref.summary)}")
+    print(f"{args.kind}: {fmt(ref.summary)}")
     print(
         f"closed loop: {f['outcome']} at t = {f['t_event']:.3f} s; peak |u| "
         f"{f['peak_u_motion']:.3g} V during the motion ({f['peak_u']:.3g} V in the run); "
@@ -269,30 +337,28 @@ def run_command(args: argparse.Namespace) -> int:
     for key in ("beta_increment", "beta_ddot_hold", "beta_dot_slide", "held_position"):
         if key in f:
             print(f"{key}: {f[key]:.6g}")
-    files = _outputs(res.batch, plot=not args.no_plot)
+    stages.start("figures and files")
+    files = trajectory_files(res.batch, plot=not args.no_plot, warnings=step_warnings)
     cols = np.column_stack([ref.t, ref.state, ref.u])
     header = "t,alpha,beta,phi,alpha_dot,beta_dot,phi_dot,u_ff\n"
     files["reference.csv"] = (
         header + "\n".join(",".join(repr(float(v)) for v in row) for row in cols) + "\n"
     ).encode()
-    files["manoeuvre.json"] = (
-        json.dumps(
-            {
-                "kind": args.kind,
-                "reference": ref.summary,
-                "phases": ref.phases,
-                "feasibility": {
-                    "u_peak": check.u_peak,
-                    "phi_dot_peak": check.phi_dot_peak,
-                    "clearance": check.clearance,
-                    "overhang": check.overhang,
-                    "recoverable": check.recoverable,
-                },
-                "closed_loop": f,
+    files["manoeuvre.json"] = json_bytes(
+        {
+            "kind": args.kind,
+            "reference": ref.summary,
+            "phases": ref.phases,
+            "feasibility": {
+                "u_peak": check.u_peak,
+                "phi_dot_peak": check.phi_dot_peak,
+                "clearance": check.clearance,
+                "overhang": check.overhang,
+                "recoverable": check.recoverable,
             },
-            indent=2,
-        )
-        + "\n"
-    ).encode()
+            "closed_loop": f,
+            "warnings": step_warnings,
+        }
+    )
     out.write(files)
     return 0

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from ..errors import OutputError
-from ..tolerance import save_robot
+from ..fileio import json_bytes
 from ._common import robot_and_tolerances
 
 __all__ = ["register"]
@@ -33,8 +32,22 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.set_defaults(func=run)
 
 
+def _sheet_summary(path: str | None) -> dict | None:
+    """How a build sheet's robot was derived (None for a robot file or no file)."""
+    if path is None:
+        return None
+    from ..buildsheet import derive, is_sheet, parse_sheet
+    from ..params import read_toml
+
+    data = read_toml(path)
+    if not is_sheet(data):
+        return None
+    return derive(parse_sheet(data, source=str(path))).summary()
+
+
 def run(args: argparse.Namespace) -> int:
     from ..fileio import output_folder
+    from ..tolerance import save_robot
 
     p, tol = robot_and_tolerances(args)
     if args.out is not None:
@@ -46,14 +59,21 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {path}")
         return 0
     out = {"parameters": p.to_dict(), "tolerance": tol.to_toml(), "derived": p.coefficients()}
+    sheet = _sheet_summary(args.params)
+    if sheet is not None:
+        out = {"build sheet": sheet, **out}
     if args.json:
-        print(json.dumps(out, indent=2))
+        print(json_bytes(out).decode(), end="")
         return 0
     for section, values in out.items():
         print(f"[{section}]")
+        if section == "build sheet":
+            for k, v in values.items():
+                print(f"{k:>26} = {v:.6g}" if isinstance(v, float) else f"{k:>26} = {v}")
+            continue
         if section == "tolerance":
             if not values:
-                print("    (none: every parameter exact)")
+                print(f"    (none: {_without_table(args.params)})")
             for e in tol.entries:
                 x = getattr(p, e.name)
                 h = e.half_width(x)
@@ -64,3 +84,17 @@ def run(args: argparse.Namespace) -> int:
         for k, v in values.items():
             print(f"{k:>14} = {v:.10g}")
     return 0
+
+
+def _without_table(path: str | None) -> str:
+    """What the commands that read the [tolerance] table use when there is none."""
+    from ..design.robust import DEFAULT_TOLERANCE, ROBUST_PARAMETERS
+    from ..ident.identify import DEFAULT_UNKNOWN
+
+    robust = (
+        f"`robust` uses +-{100 * DEFAULT_TOLERANCE:g} % uniform on "
+        f"{', '.join(ROBUST_PARAMETERS)} for the section 7 robot"
+        if path is None
+        else "`robust` needs --tolerance P for this file"
+    )
+    return f"{robust}; `identify` estimates {', '.join(DEFAULT_UNKNOWN)}"

@@ -10,56 +10,57 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from ..budget import Estimate, engine_estimate
 from ..budget import check as budget_check
 from ..errors import ParameterError
-from ..params import RobotParams
-from ..region.runner import MAX_STATES, RunConfig
-from ..region.tasks import largest_recoverable, recoverable_fraction, region_slice
-from ..region.theory import COORDINATES, LIMITS, coordinate_index
+from ..fileio import json_bytes
+from ..fmt import fmt
+from ..names import LIMITS, MAX_STATES, STATE_NAMES
 from ..registry import controller_names
 from ._common import (
+    ALPHA_LIMIT,
+    DEFAULT_BOX,
+    SPELLING,
     Outputs,
     add_controller_option,
     add_dask_options,
     add_out_option,
+    add_run_options,
+    add_suite_option,
     announce_compile,
+    assignments,
+    box,
+    check_alpha,
+    check_step_once,
     controller_law,
     count,
+    limits_of,
     name_list,
     note,
     robot,
-)
-from .simulate import (
-    SPELLING,
-    add_run_options,
-    check_step_once,
-    limits_of,
     sampling_of,
     step_checked,
+    suite_of,
+    suite_sampling,
 )
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ..params import RobotParams
+    from ..runner import RunConfig
 
 __all__ = ["register"]
 
+#: ``--rate`` when not given, Hz.
+_DEFAULT_RATE = 1000.0
+
 _UNITS = {"alpha": "rad", "beta": "rad", "phi": "rad"}
-#: |alpha| must stay below this: at pi/2 the robot lies on the floor beside the board.
-_ALPHA_LIMIT = math.pi / 2
-
-
-def _check_alpha(name: str, *values: float) -> None:
-    if name == "alpha" and any(abs(v) >= _ALPHA_LIMIT for v in values):
-        raise argparse.ArgumentTypeError(
-            f"`alpha` must stay within (-pi/2, pi/2) = (-1.5708, 1.5708) rad: "
-            f"{', '.join(f'{v:g}' for v in values)}"
-        )
 
 
 def _axis(text: str) -> tuple[str, float, float, int]:
@@ -67,40 +68,22 @@ def _axis(text: str) -> tuple[str, float, float, int]:
     parts = text.split(":")
     try:
         name, lo, hi, n = parts[0], float(parts[1]), float(parts[2]), int(parts[3])
-        if len(parts) != 4 or not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo or n < 2:
+        bad = len(parts) != 4 or not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo
+        if bad or n < 2 or name not in STATE_NAMES:
             raise ValueError
-        coordinate_index(name)
     except (ValueError, IndexError):
         raise argparse.ArgumentTypeError(
-            f"expected NAME:LO:HI:N with NAME in {', '.join(COORDINATES)}, LO < HI and "
+            f"expected NAME:LO:HI:N with NAME in {', '.join(STATE_NAMES)}, LO < HI and "
             f"N >= 2, e.g. alpha:-0.01:0.01:200; got {text!r}"
         ) from None
-    except ParameterError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-    _check_alpha(name, lo, hi)
+    check_alpha(name, lo, hi)
     return name, lo, hi, n
-
-
-def _assignments(text: str) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for item in filter(None, text.replace(" ", "").split(",")):
-        if "=" not in item:
-            raise argparse.ArgumentTypeError(f"expected NAME=VALUE items, got {item!r}")
-        k, v = item.split("=", 1)
-        if k not in COORDINATES:
-            raise argparse.ArgumentTypeError(
-                f"unknown coordinate {k!r}; allowed: {', '.join(COORDINATES)}"
-            )
-        if k in out:
-            raise argparse.ArgumentTypeError(f"`{k}` is given twice in {text!r}")
-        out[k] = v
-    return out
 
 
 def _values(text: str) -> dict[str, float]:
     """``NAME=V,...`` -> {name: value} (finite values, each name once)."""
     out = {}
-    for k, v in _assignments(text).items():
+    for k, v in assignments(text).items():
         try:
             out[k] = float(v)
         except ValueError:
@@ -110,16 +93,15 @@ def _values(text: str) -> dict[str, float]:
     return out
 
 
-def _state(text: str) -> np.ndarray:
-    x = np.zeros(6)
-    for k, v in _values(text).items():
-        x[COORDINATES.index(k)] = v
-    return x
+def _state(text: str) -> tuple[float, ...]:
+    """``NAME=V,...`` -> the full state, coordinates not named 0."""
+    values = _values(text)
+    return tuple(values.get(k, 0.0) for k in STATE_NAMES)
 
 
-def _direction(text: str) -> np.ndarray:
+def _direction(text: str) -> tuple[float, ...]:
     d = _state(text)
-    if not np.any(d != 0):
+    if not any(v != 0 for v in d):
         raise argparse.ArgumentTypeError(
             f"a direction needs a non-zero coordinate, e.g. alpha=1; got {text!r}"
         )
@@ -128,28 +110,8 @@ def _direction(text: str) -> np.ndarray:
 
 def _base_values(text: str) -> dict[str, float]:
     values = _values(text)
-    _check_alpha("alpha", values.get("alpha", 0.0))
+    check_alpha("alpha", values.get("alpha", 0.0))
     return values
-
-
-def _box(text: str) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = np.zeros(6), np.zeros(6)
-    for k, v in _assignments(text).items():
-        try:
-            a, b = (float(s) for s in v.split(":"))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"`{k}` must be LO:HI, got {v!r}") from None
-        if not (math.isfinite(a) and math.isfinite(b) and a <= b):
-            raise argparse.ArgumentTypeError(f"`{k}` needs finite LO <= HI, got {v!r}")
-        _check_alpha(k, a, b)
-        i = COORDINATES.index(k)
-        lo[i], hi[i] = a, b
-    return lo, hi
-
-
-_DEFAULT_BOX = (
-    "alpha=-0.002:0.002,beta=-0.05:0.05,alpha_dot=-0.01:0.01,beta_dot=-0.05:0.05,phi_dot=-1:1"
-)
 
 
 #: ``--out`` when not given.
@@ -161,7 +123,7 @@ def register(
 ) -> argparse.ArgumentParser:
     """Add ``region`` with its sub-commands; returns the ``region`` parser."""
     sim = argparse.ArgumentParser(add_help=False)
-    add_run_options(sim, duration=None, rate=1000.0)
+    add_run_options(sim, duration=None, rate=_DEFAULT_RATE)
     add_out_option(sim, DEFAULT_OUT)
     add_dask_options(sim)
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -185,7 +147,7 @@ def register(
     p = sub.add_parser("slice", parents=[common_parent, sim], help="2-D grid of outcomes")
     add_controller_option(p, engine_only=True)
     axis_help = (
-        "grid axis: coordinate NAME (" + ", ".join(COORDINATES) + ") from LO to HI in N "
+        "grid axis: coordinate NAME (" + ", ".join(STATE_NAMES) + ") from LO to HI in N "
         "points (rad, rad/s; |alpha| < pi/2)"
     )
     p.add_argument(
@@ -227,10 +189,20 @@ def register(
         help="largest scale tried (default twice the null-controllable limit)",
     )
     p.add_argument(
-        "--tolerance",
+        "--bracket-width",
         type=float,
-        default=1e-3,
+        default=None,
+        metavar="REL",
         help="final bracket width relative to its upper end, in (0, 1) (default 1e-3)",
+    )
+    p.add_argument(
+        "--tolerance",
+        dest="old_bracket_width",
+        type=float,
+        default=None,
+        metavar="REL",
+        help="deprecated spelling of --bracket-width (elsewhere --tolerance is a parameter "
+        "spread); warns",
     )
     p.set_defaults(region_func=_cmd_bisect)
 
@@ -238,10 +210,10 @@ def register(
     add_controller_option(p, engine_only=True)
     p.add_argument(
         "--box",
-        type=_box,
-        default=_box(_DEFAULT_BOX),
+        type=box,
+        default=box(DEFAULT_BOX),
         metavar="NAME=LO:HI,...",
-        help=f"sampling box; coordinates not named are fixed at 0 (default {_DEFAULT_BOX})",
+        help=f"sampling box; coordinates not named are fixed at 0 (default {DEFAULT_BOX})",
     )
     p.add_argument(
         "--n",
@@ -259,6 +231,12 @@ def register(
         help="give every sample its own robot, drawn within +-P (uniform, 0 < P < 1) of the "
         "twelve uncertain parameters, or from the robot file's [tolerance] table ('table'); "
         "the controller stays designed on the nominal robot (default: the nominal robot)",
+    )
+    add_suite_option(
+        p,
+        what="runs the samples through it in the sampled loop (the noise-free ideal suite "
+        "stays on the engine) and reports held beside converged; a camera suite sets "
+        "--rate and --delay (left at their defaults, or given as the camera's)",
     )
     p.set_defaults(region_func=_cmd_montecarlo)
 
@@ -286,8 +264,9 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _config(args: argparse.Namespace, params: RobotParams, controller: str | None = None):
-    """The :class:`~equilibrist.region.runner.RunConfig` of the run options, checked."""
+    """The :class:`~equilibrist.runner.RunConfig` of the run options, checked."""
     from ..region.theory import default_horizon
+    from ..runner import RunConfig
     from ..sim.options import Convergence, plan_run
 
     duration = args.duration
@@ -305,14 +284,18 @@ def _config(args: argparse.Namespace, params: RobotParams, controller: str | Non
     sampling = sampling_of(args, params)
     limits = limits_of(args)
     if args.scheduler is not None:
-        from ..region.runner import check_scheduler_address
+        from ..runner import check_scheduler_address
 
         check_scheduler_address(args.scheduler)
     given = args
     if controller is not None:
         args = argparse.Namespace(**{**vars(args), "controller": controller, "gains": None})
     label, gains, law = controller_law(args, params, rate=sampling.rate)
-    check_step_once(params, gains, sampling)
+    # the step's warnings go to every results file of the command (_json_bytes)
+    given.step_warnings = [
+        *getattr(given, "step_warnings", []),
+        *check_step_once(params, gains, sampling, force=args.force_step),
+    ]
     if duration is None:
         conv = Convergence()
         horizon, settle = default_horizon(
@@ -351,8 +334,9 @@ def _run_options(args: argparse.Namespace, chunks: Path | None) -> dict[str, Any
     }
 
 
-def _json_bytes(data: Any) -> bytes:
-    return (json.dumps(data, indent=2, default=float) + "\n").encode()
+def _json_bytes(args: argparse.Namespace, data: Any) -> bytes:
+    """A results file: ``data`` with the run's ``warnings`` (the numbers included)."""
+    return json_bytes({**data, "warnings": getattr(args, "step_warnings", [])})
 
 
 def _slice_csv(res: Any, names: dict[int, str]) -> Iterator[bytes]:
@@ -378,6 +362,8 @@ _CSV_BYTES_PER_POINT = 48
 
 def _slice_base(args: argparse.Namespace) -> np.ndarray:
     """``--base`` as a full state; naming a slice axis in it is a mistake."""
+    import numpy as np
+
     axes = {args.x[0]: "--x", args.y[0]: "--y"}
     for name in args.base:
         if name in axes:
@@ -389,12 +375,14 @@ def _slice_base(args: argparse.Namespace) -> np.ndarray:
             )
     base = np.zeros(6)
     for name, v in args.base.items():
-        base[COORDINATES.index(name)] = v
+        base[STATE_NAMES.index(name)] = v
     return base
 
 
 def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
-    from ..region.theory import slab_lines
+
+    from ..region.tasks import region_slice
+    from ..region.theory import coordinate_index, slab_lines
     from ..sim import Outcome
     from ..viz.region_plot import slice_png
 
@@ -424,7 +412,7 @@ def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
         res = region_slice(
             cfg, x=args.x, y=args.y, base=base, **_run_options(args, folder / "chunks")
         )
-    names = {int(o): o.name.lower() for o in Outcome}
+    names = {int(o): o.label for o in Outcome}
     axes = (coordinate_index(res.axes[0]), coordinate_index(res.axes[1]))
     theory = {}
     for kind in LIMITS:
@@ -434,6 +422,7 @@ def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
     files = {
         "slice.csv": _slice_csv(res, names),
         "slice.json": _json_bytes(
+            args,
             {
                 "axes": list(res.axes),
                 "base": res.base.tolist(),
@@ -441,7 +430,7 @@ def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
                 "converged_fraction": res.converged_fraction,
                 "theory": theory,
                 "config": cfg.to_json(),
-            }
+            },
         ),
         "slice.png": slice_png(res, title=f"{label}: outcome of each start"),
     }
@@ -455,26 +444,53 @@ def _cmd_slice(args: argparse.Namespace, params: RobotParams) -> int:
 
 
 def _default_directions() -> tuple[list[np.ndarray], list[str]]:
+    import numpy as np
+
     a, b = np.zeros(6), np.zeros(6)
     a[0], b[1] = 1.0, 1.0
     return [a, b], ["alpha", "beta"]
 
 
 def _label(d: np.ndarray) -> str:
-    return ",".join(f"{COORDINATES[i]}={v:g}" for i, v in enumerate(d) if v != 0) or "0"
+    return ",".join(f"{STATE_NAMES[i]}={v:g}" for i, v in enumerate(d) if v != 0) or "0"
 
 
-def _check_tolerance(tolerance: float) -> None:
-    if not (math.isfinite(tolerance) and 0 < tolerance < 1):
+#: bisection's final bracket width relative to its upper end (``--bracket-width``)
+BRACKET_WIDTH = 1e-3
+
+
+def _bracket_width(args: argparse.Namespace) -> float:
+    """``--bracket-width``, or its deprecated spelling ``--tolerance`` with a warning
+    (``--tolerance`` is a parameter spread in every other command)."""
+    width, name = args.bracket_width, "--bracket-width"
+    if args.old_bracket_width is not None:
+        if width is not None:
+            raise ParameterError(
+                "give `--bracket-width` only (`--tolerance` is its deprecated spelling)",
+                field="--tolerance",
+            )
+        width, name = args.old_bracket_width, "--tolerance"
+    if width is None:
+        return BRACKET_WIDTH
+    if not (math.isfinite(width) and 0 < width < 1):
         raise ParameterError(
-            f"`--tolerance` must be in (0, 1) (bracket width relative to its upper end): "
-            f"{tolerance!r}",
-            field="--tolerance",
-            value=tolerance,
+            f"`{name}` must be in (0, 1) (bracket width relative to its upper end): {fmt(width)}",
+            field=name,
+            value=width,
         )
+    if name == "--tolerance":
+        note(
+            "warning: `region bisect --tolerance` is deprecated: the bracket width is "
+            "`--bracket-width` (elsewhere --tolerance is a parameter spread)"
+        )
+    return width
 
 
 def _bisect(cfg: RunConfig, dirs: list[np.ndarray], s_max, args) -> Any:
+    import numpy as np
+
+    from ..region.tasks import largest_recoverable
+
     if s_max is None:
         from ..region.theory import limit_along
 
@@ -484,7 +500,7 @@ def _bisect(cfg: RunConfig, dirs: list[np.ndarray], s_max, args) -> Any:
         cfg,
         np.array(dirs),
         s_max=s_max,
-        tolerance=getattr(args, "tolerance", 1e-3),
+        tolerance=getattr(args, "bracket_width", BRACKET_WIDTH),
         workers=args.workers,
         scheduler=args.scheduler,
         progress=not args.no_progress,
@@ -503,15 +519,15 @@ def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
     dirs_given = args.direction or _default_directions()[0]
     if args.s_max is not None:
         for d in dirs_given:
-            if abs(d[0]) * args.s_max >= _ALPHA_LIMIT:
+            if abs(d[0]) * args.s_max >= ALPHA_LIMIT:
                 raise ParameterError(
                     f"`--s-max` = {args.s_max:g} puts alpha at {abs(d[0]) * args.s_max:g} rad "
                     f"along {_label(d)}; the robot lies on the floor at pi/2, so --s-max must "
-                    f"be < {_ALPHA_LIMIT / abs(d[0]):.6g} for it",
+                    f"be < {ALPHA_LIMIT / abs(d[0]):.6g} for it",
                     field="--s-max",
                     value=args.s_max,
                 )
-    _check_tolerance(args.tolerance)
+    args.bracket_width = _bracket_width(args)
     cfg = _config(args, params)
     out = Outputs(args.out, ("bisect.json",))
     _start(args, 1000)
@@ -534,7 +550,7 @@ def _cmd_bisect(args: argparse.Namespace, params: RobotParams) -> int:
     out.write(
         {
             "bisect.json": _json_bytes(
-                {"rows": rows, "tolerance": args.tolerance, "config": cfg.to_json()}
+                args, {"rows": rows, "bracket_width": args.bracket_width, "config": cfg.to_json()}
             )
         }
     )
@@ -545,7 +561,7 @@ def _start(args: argparse.Namespace, n_trajectories: int) -> None:
     """Every option is checked: say what was chosen, and that the core compiles if so."""
     for text in getattr(args, "pending_notes", []):
         note(text)
-    announce_compile(n_trajectories=n_trajectories)
+    announce_compile(n_trajectories=n_trajectories, method=getattr(args, "method", "rk4"))
 
 
 def _max_hours(args: argparse.Namespace) -> float | None:
@@ -571,15 +587,31 @@ def _horizon_hint(cfg: RunConfig, failures: list[str]) -> None:
 
 
 def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
+    import numpy as np
+
+    from ..region.tasks import recoverable_fraction
+
     if not 1 <= args.n <= MAX_STATES:
         raise ParameterError(
             f"`--n` must be between 1 and {MAX_STATES:.0e}: {args.n}", field="--n", value=args.n
         )
     if args.seed < 0:
         raise ParameterError(f"`--seed` must be >= 0: {args.seed}", field="--seed", value=args.seed)
+    suite = suite_of(args)
+    if suite is not None and suite.camera is not None:
+        # the defaults (shared with the other sub-commands) stand for "not given"
+        args.rate, args.delay = suite_sampling(
+            suite,
+            None if args.rate == _DEFAULT_RATE else args.rate,
+            None if args.delay == 0 else args.delay,
+        )
+    if suite is not None and suite.full_state and not suite.noisy:
+        suite = None  # exact whole-state sensors: the engine measures them
     cfg = _config(args, params)
     tolerances = _montecarlo_tolerances(args, params)
     out = Outputs(args.out, ("montecarlo.json",))
+    if suite is not None:
+        return _sensed_montecarlo(args, params, cfg, tolerances, suite, out)
     budget_check(
         engine_estimate(args.n, cfg.steps, bytes_per_trajectory=120),
         option="--n",
@@ -587,11 +619,11 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
         max_hours=_max_hours(args),
     )
     _start(args, args.n)
-    lo, hi = args.box
+    lo, hi = (np.asarray(v, dtype=float) for v in args.box)
     extra = {}
     if tolerances is not None:
         from ..params import PARAM_FIELDS
-        from ..region.runner import RowInputs
+        from ..runner import RowInputs
         from ..tolerance import sample_robots
 
         robots = sample_robots(params, tolerances, args.n, seed=args.seed)
@@ -625,7 +657,65 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
         "config": cfg.to_json(),
         "tolerances": None if tolerances is None else tolerances.to_toml(),
     }
-    out.write({"montecarlo.json": _json_bytes(data)})
+    out.write({"montecarlo.json": _json_bytes(args, data)})
+    return 0
+
+
+def _sensed_montecarlo(args, params, cfg, tolerances, suite, out) -> int:
+    """``region montecarlo --sensors NAME``: :func:`~equilibrist.region.tasks.sensed_fraction`."""
+    import numpy as np
+
+    from ..region.tasks import sensed_fraction
+    from ..scenarios import loop_controller
+
+    controller = loop_controller(
+        args.controller,
+        params,
+        suite,
+        cfg.sampling,
+        gains=None if args.gains is None else cfg.gains,
+        option="--controller",
+    )
+    robots = None
+    if tolerances is not None:
+        from ..tolerance import sample_robots
+
+        robots = sample_robots(params, tolerances, args.n, seed=args.seed)
+    lo, hi = (np.asarray(v, dtype=float) for v in args.box)
+    with out.working():
+        res, held = sensed_fraction(
+            cfg,
+            suite,
+            controller,
+            lows=lo,
+            highs=hi,
+            n=args.n,
+            seed=args.seed,
+            robots=robots,
+            progress=not args.no_progress,
+        )
+    print(
+        f"through {suite.name}: held {held['share']:.4f} ({held['count']}/{held['n']}), "
+        f"{res.confidence:.0%} CI [{held['ci'][0]:.4f}, {held['ci'][1]:.4f}]; converged "
+        f"{res.fraction:.4f} ({res.converged}/{res.n}) into {held['convergence']}; "
+        + ", ".join(f"{k} {v}" for k, v in res.counts.items() if v)
+    )
+    data = {
+        "box_low": lo.tolist(),
+        "box_high": hi.tolist(),
+        "n": res.n,
+        "seed": res.seed,
+        "path": "loop",
+        "sensors": suite.to_toml(),
+        "held": held,
+        "fraction": res.fraction,
+        "ci": [res.ci_low, res.ci_high],
+        "confidence": res.confidence,
+        "counts": res.counts,
+        "config": cfg.to_json(),
+        "tolerances": None if tolerances is None else tolerances.to_toml(),
+    }
+    out.write({"montecarlo.json": _json_bytes(args, data)})
     return 0
 
 
@@ -701,12 +791,13 @@ def _cmd_table(args: argparse.Namespace, params: RobotParams) -> int:
     out.write(
         {
             "table.json": _json_bytes(
+                args,
                 {
                     "rows": table,
                     "duration": {c: configs[c].duration for c in controllers},
                     "rate": args.rate,
                     "dt": args.dt,
-                }
+                },
             )
         }
     )

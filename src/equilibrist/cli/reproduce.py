@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 
+from ..fileio import json_bytes
 from ._common import robot
 
 __all__ = ["register"]
@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     params = robot(args)
     rows = reproduce(params)
     if args.json:
-        print(json.dumps([r.to_dict() for r in rows], indent=2))
+        print(json_bytes([r.to_dict() for r in rows]).decode(), end="")
         return 0
     if is_section7(params):
         print("Golubev (2002), section 7: printed values against equilibrist")

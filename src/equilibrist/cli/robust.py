@@ -14,26 +14,35 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
 from typing import Any
 
 from ..errors import ParameterError
+from ..fileio import json_bytes
 from ..registry import controller_names
 from ._common import (
+    DEFAULT_BOX,
     Outputs,
     add_dask_options,
     add_out_option,
+    add_run_options,
+    add_suite_option,
+    box,
+    check_step_once,
     count,
     float_list,
+    limits_of,
     name_list,
     note,
     robot_and_tolerances,
+    sampling_of,
+    suite_of,
 )
-from .simulate import add_run_options, limits_of, sampling_of
 
 __all__ = ["register"]
 
+#: Controllers of ``robust --sensors`` when none are named.
+FEEDBACK_CONTROLLERS = ("robust", "robust-output", "robust-integral")
 #: ``--out`` when not given.
 DEFAULT_OUT = "robust-out"
 DEFAULT_DESIGN_OUT = "robust-design-out"
@@ -52,9 +61,9 @@ def _fraction(text: str) -> float:
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
-    from ..region.runner import MAX_STATES
-    from ..robust.analysis import DEFAULT_CONTROLLERS, DEFAULT_SWEEP
-    from .region import _DEFAULT_BOX, _box
+    from ..names import MAX_STATES
+    from ..names import ROBUST_CONTROLLERS as DEFAULT_CONTROLLERS
+    from ..names import ROBUST_SWEEP as DEFAULT_SWEEP
 
     p = sub.add_parser(
         "robust",
@@ -70,11 +79,17 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     add_run_options(p, duration=40.0, rate=1000.0)
     p.add_argument(
         "--controllers",
-        type=name_list(controller_names(engine_only=True), "engine laws"),
-        default=list(DEFAULT_CONTROLLERS),
+        type=name_list(controller_names(), "registered controllers"),
+        default=None,
         metavar="NAME,...",
-        help="comma-separated registered laws the engine runs (linear and self-tuning; "
-        f"default {','.join(DEFAULT_CONTROLLERS)})",
+        help="comma-separated registered laws; without --sensors the engine runs them "
+        f"(linear and self-tuning; default {','.join(DEFAULT_CONTROLLERS)}), with "
+        f"--sensors any law (default {','.join(FEEDBACK_CONTROLLERS)})",
+    )
+    add_suite_option(
+        p,
+        what="see the robots through it in the sampled loop and report held and converged "
+        "with Wilson intervals (robust.json, robust.md); a camera suite sets the rate and delay",
     )
     p.add_argument(
         "--tolerance",
@@ -92,10 +107,10 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     )
     p.add_argument(
         "--box",
-        type=_box,
+        type=box,
         default=None,
         metavar="NAME=LO:HI,...",
-        help=f"draw each run's initial state in this box instead of --alpha0, e.g. {_DEFAULT_BOX}",
+        help=f"draw each run's initial state in this box instead of --alpha0, e.g. {DEFAULT_BOX}",
     )
     p.add_argument(
         "--camera",
@@ -146,9 +161,35 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         metavar="P",
         help="uniform +-P on the twelve parameters instead of the file's table",
     )
-    d.add_argument("--n-train", type=count, default=None, help="training robots (default 400)")
-    d.add_argument("--maxiter", type=count, default=None, help="generations (default 40)")
-    d.add_argument("--seed", type=int, default=None, help="seed of the training robots")
+    d.add_argument(
+        "--n-train",
+        type=count,
+        default=None,
+        help="training robots (default 400; with --sensors 150)",
+    )
+    d.add_argument(
+        "--maxiter",
+        type=count,
+        default=None,
+        help="generations (default 40; with --sensors: Nelder-Mead evaluations per restart, "
+        "default 1500)",
+    )
+    d.add_argument(
+        "--seed", type=int, default=None, help="seed of the training robots (with --sensors 11)"
+    )
+    add_suite_option(
+        d,
+        what="design the robust-output law for it instead: gains and Kalman filter together "
+        "over the tolerance, told the suite's noise at its frame rate (a camera suite with "
+        "one frame of latency; design_output_feedback, minutes); written to design.json, "
+        "not stored",
+    )
+    d.add_argument(
+        "--max-hours",
+        type=float,
+        default=24.0,
+        help="refuse a design estimated to take longer (default 24)",
+    )
     add_out_option(d, DEFAULT_DESIGN_OUT)
     d.add_argument(
         "--sampled",
@@ -157,6 +198,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         "loop with one frame of delay stable over robots within half the tolerance",
     )
     d.add_argument("--no-store", action="store_true", help="do not store the design in the cache")
+    d.add_argument(
+        "--no-progress", action="store_true", help="no progress bar over the generations"
+    )
     d.set_defaults(func=run_design)
 
 
@@ -188,14 +232,26 @@ def _csv(header: list[str], rows: list[list[Any]]) -> bytes:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``equilibrist robust``; every option and ``--out`` are checked before any work."""
-    from dataclasses import replace
 
     from ..errors import check_seed
-    from ..region.runner import MAX_STATES
-    from ..robust.analysis import MonteCarlo, robust_analysis
+    from ..names import MAX_STATES
+    from ..robust.analysis import DEFAULT_CONTROLLERS, MonteCarlo, robust_analysis
 
     params, tol = _tolerances(args)
     check_seed(args.seed, "--seed")
+    if args.sensors is not None:
+        return _run_sensors(args, params, tol)
+    if args.controllers is None:
+        args.controllers = list(DEFAULT_CONTROLLERS)
+    not_engine = [c for c in args.controllers if c not in controller_names(engine_only=True)]
+    if not_engine:
+        raise ParameterError(
+            f"`--controllers` {not_engine[0]!r} runs in the Python loop, not on the engine: "
+            f"give --sensors NAME, or engine laws from "
+            f"{', '.join(controller_names(engine_only=True))}",
+            field="--controllers",
+            value=not_engine[0],
+        )
     for name, v in (("--n", args.n), ("--sweep-n", args.sweep_n)):
         if not 1 <= v <= MAX_STATES:
             raise ParameterError(f"`{name}` must be in [1, {MAX_STATES:.0e}]: {v}", field=name)
@@ -211,23 +267,18 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"`--level` must be in (0, 1]: {args.level!r}", field="--level")
     if args.workers is not None and args.workers < 1:
         raise ParameterError(f"`--workers` must be >= 1: {args.workers!r}", field="--workers")
+    from ..robust.analysis import check_robots
+
+    check_robots(args.n, len(sweep), args.sweep_n, spelling={"n": "--n", "sweep_n": "--sweep-n"})
     sampling = sampling_of(args, params)
+    step_warnings = check_step_once(params, None, sampling, force=args.force_step)
     errors = None
     convergence = None
     if args.camera:
-        from ..compare import LOOSE_BALL
+        from ..scenarios import LOOSE_BALL, default_camera
 
         convergence = LOOSE_BALL
-        from ..analysis.camera import MeasurementErrors
-        from ..compare import default_camera
-        from ..sim.measurement import CameraMeasurement
-
-        cam, errs, _ = default_camera(params)
-        static = CameraMeasurement(params, cam, errors=errs).static_errors()
-        errors = replace(
-            static, dp_alpha=errs.dp_alpha, dp_beta=errs.dp_beta, dpbar_phi=errs.dpbar_phi
-        )
-        assert isinstance(errors, MeasurementErrors)
+        errors = default_camera(params).biased(params).engine_errors()
     try:
         mc = MonteCarlo(
             n=args.n,
@@ -246,21 +297,21 @@ def run(args: argparse.Namespace) -> int:
         args.out,
         ("robust.json", "robust.md", "robust.csv", "sweep.csv", "robust.png", "robust.html"),
     )
-    chunks = out.create() / "chunks"
-    res = robust_analysis(
-        params,
-        tol,
-        controllers=args.controllers,
-        monte_carlo=mc,
-        sweep=sweep,
-        sweep_n=args.sweep_n,
-        level=args.level,
-        n_margins=args.margins_n,
-        out_dir=chunks,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        progress=not args.no_progress,
-    )
+    with out.working() as folder:  # a refusal inside leaves no folder behind
+        res = robust_analysis(
+            params,
+            tol,
+            controllers=args.controllers,
+            monte_carlo=mc,
+            sweep=sweep,
+            sweep_n=args.sweep_n,
+            level=args.level,
+            n_margins=args.margins_n,
+            out_dir=folder / "chunks",
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=not args.no_progress,
+        )
     from ..viz.report import report_html
     from ..viz.robust_plot import sweep_png
 
@@ -282,7 +333,7 @@ def run(args: argparse.Namespace) -> int:
     ]
     out.write(
         {
-            "robust.json": (json.dumps(res.to_json(), indent=2, default=float) + "\n").encode(),
+            "robust.json": json_bytes({**res.to_json(), "warnings": step_warnings}),
             "robust.md": (text + "\n").encode(),
             "robust.csv": _csv(header, rows),
             "sweep.csv": _csv(
@@ -309,6 +360,120 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_sensors(args: argparse.Namespace, params, tol) -> int:
+    """``robust --sensors NAME``: :func:`~equilibrist.robust.feedback.feedback_analysis`."""
+    from ..robust.feedback import feedback_analysis
+
+    suite = suite_of(args)
+    if abs(args.alpha0) >= math.pi / 2 or not math.isfinite(args.alpha0):
+        raise ParameterError(f"`--alpha0` must be in (-pi/2, pi/2) rad: {args.alpha0!r}")
+    for option, given in (("--box", args.box is not None), ("--camera", args.camera)):
+        if given:
+            raise ParameterError(
+                f"`{option}` is not used with --sensors (the suite is the sensors; the start "
+                "is --alpha0)",
+                field=option,
+            )
+    if suite.camera is not None:
+        for option, value, want in (
+            ("--rate", args.rate, suite.camera.rate),
+            ("--delay", args.delay, suite.camera.latency_frames),
+        ):
+            default = 1000.0 if option == "--rate" else 0  # the command's defaults
+            if value not in (None, want, default):
+                raise ParameterError(
+                    f"`{option}` must be {want:g} for --sensors {suite.name} (its camera), "
+                    f"got {value!r}",
+                    field=option,
+                    value=value,
+                )
+    from ..names import MAX_STATES
+    from ..robust.analysis import check_robots
+
+    if not 1 <= args.n <= MAX_STATES:
+        raise ParameterError(f"`--n` must be in [1, {MAX_STATES:.0e}]: {args.n}", field="--n")
+    check_robots(args.n, 0, 0, spelling={"n": "--n"})  # the robots are drawn at once
+    controllers = args.controllers or list(FEEDBACK_CONTROLLERS)
+    out = Outputs(args.out, ("robust.json", "robust.md"))
+    res = feedback_analysis(
+        params,
+        tol,
+        suite,
+        controllers=controllers,
+        n=args.n,
+        seed=args.seed,
+        alpha0=args.alpha0,
+        duration=args.duration,
+        rate=args.rate,
+        delay=args.delay,
+        progress=not args.no_progress,
+    )
+    text = res.to_markdown()
+    print(text)
+    out.write(
+        {
+            "robust.json": json_bytes(res.to_json()),
+            "robust.md": (text + "\n").encode(),
+        }
+    )
+    return 0
+
+
+def _design_sensors(args: argparse.Namespace, params, tol, suite) -> int:
+    """``robust-design --sensors NAME``:
+    :func:`~equilibrist.design.output_feedback.design_output_feedback` for the suite."""
+    from ..errors import check_seed, require
+
+    require(
+        "--sensors",
+        suite.name,
+        suite.camera is not None and suite.camera.latency_frames == 1,
+        "a camera suite with one frame of latency (the co-design models one sample)",
+    )
+    for option, given in (("--sampled", args.sampled), ("--no-store", args.no_store)):
+        if given:
+            raise ParameterError(
+                f"`{option}` is not used with --sensors (the output-feedback design is "
+                "written to design.json, not stored)",
+                field=option,
+            )
+    seed = 11 if args.seed is None else check_seed(args.seed, "--seed")
+    out = Outputs(args.out, ("design.json",))
+    import time
+
+    from ..design.output_feedback import design_output_feedback
+    from ..registry import design_gains
+    from ..scenarios import told_std
+
+    rate = float(suite.camera.rate)
+    center = design_gains("robust", params, rate=rate, option="--params")
+    t0 = time.perf_counter()
+    note("designing the gains and the filter together (Nelder-Mead; minutes at the defaults)")
+    res = design_output_feedback(
+        params,
+        tol,
+        center=center,
+        rate=rate,
+        outputs=suite.outputs,
+        measurement_std=told_std(suite, params),
+        n_train=150 if args.n_train is None else args.n_train,
+        seed=seed,
+        max_evaluations=1500 if args.maxiter is None else args.maxiter,
+        tolerance_text=json_bytes(tol.to_toml(), indent=None).decode().strip(),
+    )
+    stable, worst, volts = res.score
+    print(
+        "robust-output gains k = "
+        + ", ".join(f"{g:.6g}" for g in res.gains)
+        + f" for {suite.name}; training: {stable:.1%} of robots linearly stable, worst "
+        f"spectral radius {worst:.4f}, nominal noise voltage {volts:.3g} V RMS, "
+        f"{time.perf_counter() - t0:.0f} s"
+    )
+    data = {"law": "robust-output", "sensors": suite.to_toml(), **res.to_json()}
+    out.write({"design.json": json_bytes(data)})
+    return 0
+
+
 def run_design(args: argparse.Namespace) -> int:
     """Run ``equilibrist robust-design``: optimize, write design.json, store the gains."""
     from dataclasses import replace
@@ -317,6 +482,9 @@ def run_design(args: argparse.Namespace) -> int:
     from ..robust.design import SAMPLED_OPTIONS, DesignOptions, design_robust
 
     params, tol = _tolerances(args)
+    suite = suite_of(args)
+    if suite is not None:
+        return _design_sensors(args, params, tol, suite)
     changes = {
         k: v
         for k, v in (("n_train", args.n_train), ("maxiter", args.maxiter), ("seed", args.seed))
@@ -327,12 +495,29 @@ def run_design(args: argparse.Namespace) -> int:
     except ParameterError as err:
         name = "--" + str(err.field).replace("_", "-")
         raise ParameterError(f"`{name}`: {err}", field=name) from None
+    from ..budget import check as budget_check
+    from ..robust.design import design_estimate
+
+    if not (math.isfinite(args.max_hours) and args.max_hours > 0):
+        raise ParameterError(f"`--max-hours` must be > 0: {args.max_hours!r}", field="--max-hours")
+    budget_check(
+        design_estimate(opts),
+        option="--n-train` x `--maxiter",
+        value=f"{opts.n_train} x {opts.maxiter}",
+        max_hours=args.max_hours,
+        dask=False,
+    )
     out = Outputs(args.out, ("design.json",))
 
-    def progress(gen: int, score: float) -> None:
-        note(f"generation {gen}/{opts.maxiter}: training score {score:.4f}")
+    from ..runner import ProgressBar
 
-    res = design_robust(params, tol, options=opts, progress=progress)
+    with ProgressBar(not args.no_progress, "robust-design", total=opts.maxiter, unit="gen") as bar:
+
+        def progress(gen: int, score: float) -> None:
+            bar.describe(f"robust-design: training score {score:.4f}")
+            bar.advance(1)
+
+        res = design_robust(params, tol, options=opts, progress=progress)
     data = res.to_json()
     print(
         "robust gains k = "
@@ -340,7 +525,7 @@ def run_design(args: argparse.Namespace) -> int:
         + f"; training score {res.score:.4f}, worst linear decay {res.linear_worst:.3g} 1/s, "
         f"{res.seconds:.0f} s"
     )
-    out.write({"design.json": (json.dumps(data, indent=2, default=float) + "\n").encode()})
+    out.write({"design.json": json_bytes(data)})
     if not args.no_store:
         path = store_design(params, data, "sampled" if args.sampled else "fast")
         print(f"stored {path}")

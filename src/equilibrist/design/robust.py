@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import DesignError
+from ..fileio import json_bytes
 from ..params import RobotParams
 
 __all__ = [
@@ -149,16 +150,105 @@ def _path(params: RobotParams, kind: str) -> Path:
     return cache_dir() / f"{kind}-{_key(params, kind)[:16]}.json"
 
 
+def _checksum(data: Mapping[str, Any]) -> str:
+    """sha256 of a stored design's canonical JSON, its ``checksum`` entry left out."""
+    import hashlib
+
+    from ..fileio import json_ready
+
+    body = {k: v for k, v in data.items() if k != "checksum"}
+    text = json.dumps(json_ready(body), sort_keys=True, allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _loop_growth(params: RobotParams, gains: NDArray[np.float64], data: Mapping[str, Any]):
+    """How the design's nominal linear loop grows: (value, limit, what) with value below
+    limit for a stable loop -- max Re eig(A_u + B_u k) < 0 for continuous control (4.3),
+    the spectral radius < 1 of the zero-order-hold loop with its delay when sampled."""
+    from ..model.linear import voltage_state_space
+    from .lqr import discretize
+
+    A, B = voltage_state_space(params)
+    opts = data.get("options") if isinstance(data.get("options"), Mapping) else {}
+    rate = opts.get("sampled_rate") if data.get("regime") == "sampled" else None
+    if not isinstance(rate, int | float) or not rate > 0:
+        Acl = np.asarray(A) + np.asarray(B).reshape(5, 1) * gains.reshape(1, 5)
+        return float(np.linalg.eigvals(Acl).real.max()), 0.0, "max Re eig(A_u + B_u k), 1/s"
+    delay = int(opts.get("sampled_delay", 0) or 0)
+    Ad, Bd = discretize(A, B, 1.0 / float(rate))
+    b = np.asarray(Bd).reshape(5)
+    n = 5 + delay
+    M = np.zeros((n, n))
+    M[:5, :5] = Ad
+    if delay == 0:
+        M[:5, :5] += np.outer(b, gains)
+    else:  # state (x_j, u_{j-1}, ..., u_{j-delay}); the oldest command acts now
+        M[:5, n - 1] = b
+        M[5, :5] = gains
+        for d in range(1, delay):
+            M[5 + d, 5 + d - 1] = 1.0
+    what = f"spectral radius of the loop sampled at {float(rate):g} Hz, delay {delay}"
+    return float(np.abs(np.linalg.eigvals(M)).max()), 1.0, what
+
+
+def _check_design(params: RobotParams, data: Mapping[str, Any], where: str) -> None:
+    """Refuse a design that does not hold the nominal robot or fails its own record:
+    the nominal linear loop unstable, a training score of 0, ``nominal_ok`` false."""
+    g = np.asarray(data["gains"], dtype=float)
+    value, limit, what = _loop_growth(params, g, data)
+    if not value < limit:
+        raise DesignError(
+            f"{where}: the gains {', '.join(f'{v:.6g}' for v in g)} do not stabilize the "
+            f"nominal linear loop ({what} = {value:.4g}, must be < {limit:g}); run "
+            "robust-design again"
+        )
+    score = data.get("score")
+    if isinstance(score, int | float) and not score > 0:
+        raise DesignError(f"{where}: its training score is {score!r}: run robust-design again")
+    extra = data.get("extra")
+    if isinstance(extra, Mapping) and extra.get("nominal_ok") is False:
+        raise DesignError(
+            f"{where}: it did not recover the nominal robot (nominal_ok false): run "
+            "robust-design again"
+        )
+
+
 def cached_design(params: RobotParams, kind: str = "fast") -> dict[str, Any] | None:
-    """The stored design of regime ``kind`` for ``params`` (a dict with ``gains``), or None."""
+    """The stored design of regime ``kind`` for ``params`` (a dict with ``gains``), or None.
+
+    What is read back is checked before use: it must match the checksum written with
+    it (sha256 of its canonical JSON), stabilize the nominal linear loop (continuous or
+    sampled with its delay, as designed) and carry a training score above 0.
+
+    Raises
+    ------
+    DesignError
+        If the stored design was changed since it was written or fails those checks
+        (naming the file and the number).
+    """
+    path = _path(params, kind)
     try:
-        data = json.loads(_path(params, kind).read_text())
-    except (OSError, ValueError):
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
         return None
+    except (OSError, ValueError) as err:
+        raise DesignError(
+            f"the stored robust design {str(path)!r} cannot be read ({err}): delete it and "
+            "run robust-design again"
+        ) from None
     if not isinstance(data, dict) or data.get("key") != _key(params, kind):
         return None
+    where = f"the stored robust design {str(path)!r}"
+    if data.get("checksum") != _checksum(data):
+        raise DesignError(
+            f"{where} does not match its checksum (changed since robust-design wrote it, or "
+            "written before checksums): run robust-design again"
+        )
     g = np.asarray(data.get("gains", []), dtype=float)
-    return data if g.shape == (5,) and np.all(np.isfinite(g)) else None
+    if g.shape != (5,) or not np.all(np.isfinite(g)):
+        raise DesignError(f"{where} holds no 5 finite gains: run robust-design again")
+    _check_design(params, data, where)
+    return data
 
 
 def store_design(params: RobotParams, design: Mapping[str, Any], kind: str = "fast") -> Path:
@@ -174,7 +264,9 @@ def store_design(params: RobotParams, design: Mapping[str, Any], kind: str = "fa
     make_folder(path.parent)
     data = {"key": _key(params, kind), "params": params.to_dict(), "regime": kind, **dict(design)}
     data["gains"] = g.tolist()
-    atomic_write_bytes(path, (json.dumps(data, indent=2, default=float) + "\n").encode())
+    _check_design(params, data, "the robust design to store")
+    data["checksum"] = _checksum(data)
+    atomic_write_bytes(path, json_bytes(data))
     return path
 
 

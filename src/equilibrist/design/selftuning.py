@@ -50,7 +50,7 @@ Newton iteration, whose positive definite Lyapunov solutions certify that the ne
 stabilize the estimated plant.  If that fails (or the estimate is singular) Kleinman's
 iteration is tried from the ``robust`` gains, then from the gains in use; else the
 gains stay as they are.  The estimator
-and the gain update live in the compiled core (:mod:`equilibrist.sim._kernel`); the
+and the gain update live in the compiled core (:mod:`equilibrist.sim.kernel.selftuning`); the
 engine runs the law itself and the Python loop runs the same compiled step
 (:class:`equilibrist.sim.selftuning.SelfTuningFeedback`).
 

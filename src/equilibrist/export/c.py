@@ -14,7 +14,7 @@
 
 Every sample the C function ``eq_step`` returns the voltage to send to the drive: the
 command through the rule (4.5) with quantization exactly as the compiled core applies
-it (:func:`equilibrist.sim._kernel.limit`: clip to [-u0, u0], round to the nearest
+it (:func:`equilibrist.sim.kernel.physics.limit`: clip to [-u0, u0], round to the nearest
 multiple of the step, ties up, one step inwards if that left [-u0, u0]).
 
 The code has fixed-size state (one struct), no dynamic memory, no library but
@@ -40,12 +40,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from string import Template
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError
 from ..model.linear import REDUCED_STATE_NAMES
+from ..names import EXPORT_ESTIMATORS
 from ..params import RobotParams
 
 __all__ = [
@@ -59,7 +61,11 @@ __all__ = [
 ]
 
 #: The estimators the generator writes (names as in ``equilibrist export-c --estimator``).
-ESTIMATORS: tuple[str, ...] = ("state", "fd", "observer")
+ESTIMATORS: tuple[str, ...] = EXPORT_ESTIMATORS
+#: The estimators that are the Kalman observer (``robust``: tuned for the model error
+#: over the tolerance, :data:`~equilibrist.design.output_feedback.CAMERA_DESIGN`); the
+#: generator writes both as the same observer with their own gain M.
+OBSERVERS: tuple[str, ...] = ("observer", "robust")
 #: Every file :func:`c_sources` may write, in the order it reports them.
 FILE_NAMES: tuple[str, ...] = ("eq_controller.h", "eq_controller.c", "main.c", "hil_client.c")
 #: The outputs the HIL server sends with angle estimates (:data:`~.hil.protocol.ANGLE_FIELDS`).
@@ -116,7 +122,7 @@ def exportable(name: str, *, option: str = "controller") -> None:
     from ..registry import controller_names, get_controller
 
     spec = get_controller(name, option=option)
-    if not spec.linear:
+    if not spec.linear and name != "robust-output":  # static gains on its filter's estimate
         raise ParameterError(
             f"`{option}` {name!r} cannot be exported to C: it is not a static-gain law (it "
             "keeps a state - an optimization, an integral or a plant estimate), which the "
@@ -559,13 +565,18 @@ def controller_for_export(
     measurement_std: Sequence[float] | None = None,
     process_std: float = 0.3,
     option: str = "controller",
+    outputs: Sequence[str] | None = None,
 ) -> object:
     """The Python controller that the exported C reproduces.
 
     The registered design ``name`` (or ``gains``) at ``rate`` with ``estimator``:
     ``"state"`` (:class:`StateFeedback`), ``"fd"`` (:class:`FiniteDifferenceFeedback`
-    on alpha, beta, phi') or ``"observer"`` (:class:`ObserverFeedback` on alpha, beta,
-    phi', modelling ``delay`` and ``quantization``).
+    on alpha, beta, phi'), ``"robust"`` (the observer with the model-error tuning of
+    :data:`~equilibrist.design.output_feedback.CAMERA_DESIGN`; ``robust-output`` takes
+    its own gains with it) or ``"observer"`` (:class:`ObserverFeedback` on alpha, beta,
+    phi', modelling ``delay`` and ``quantization``).  ``outputs`` names the measured
+    columns of ``fd`` and the observers (default alpha, beta, phi'; a sensor suite's
+    :attr:`~equilibrist.sensors.SensorSuite.outputs`, e.g. with a rate gyro).
 
     Raises
     ------
@@ -579,14 +590,30 @@ def controller_for_export(
     from ..sim.measurement import CAMERA_OUTPUTS
 
     require("estimator", estimator, estimator in ESTIMATORS, f"one of {', '.join(ESTIMATORS)}")
-    if gains is None:
+    y = CAMERA_OUTPUTS if outputs is None else tuple(outputs)
+    tuning: dict[str, Any] = {"process_std": process_std}
+    if estimator == "robust" or name == "robust-output":
+        from ..design.output_feedback import CAMERA_DESIGN
+
+        tuning = {
+            "process_std": CAMERA_DESIGN.process_std,
+            "acceleration_std": np.asarray(CAMERA_DESIGN.acceleration_std),
+        }
+    if gains is None and name == "robust-output":
+        from ..design.output_feedback import shipped_design
+
+        require(
+            "estimator", estimator, estimator == "robust", "robust for robust-output (its filter)"
+        )
+        k = np.asarray(shipped_design(params, rate, delay).gains, dtype=float)
+    elif gains is None:
         if name is None:
             raise ParameterError(f"`{option}` or `gains` must be given", field=option)
         exportable(name, option=option)
         k = design_gains(name, params, rate=rate, option=option)
     else:
         k = _one_row(gains)
-    if estimator != "observer":
+    if estimator not in OBSERVERS:
         require(
             "delay",
             delay,
@@ -602,14 +629,14 @@ def controller_for_export(
     if estimator == "state":
         return StateFeedback(k)
     if estimator == "fd":
-        return FiniteDifferenceFeedback(k, rate=rate, outputs=CAMERA_OUTPUTS)
+        return FiniteDifferenceFeedback(k, rate=rate, outputs=y)
     return ObserverFeedback(
         params,
         k,
         rate=rate,
         delay=delay,
         quantization=quantization,
-        outputs=CAMERA_OUTPUTS,
+        outputs=y,
         measurement_std=measurement_std,
-        process_std=process_std,
+        **tuning,
     )

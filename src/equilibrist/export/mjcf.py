@@ -54,14 +54,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 from xml.sax.saxutils import quoteattr
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from ..errors import ParameterError
+from ..names import COLLISIONS as _COLLISIONS
+from ..names import DEFAULT_BOARD_HALF_LENGTH, DEFAULT_MU
 from ..params import RobotParams
-from ..sim.options import DEFAULT_BOARD_HALF_LENGTH, DEFAULT_MU
+
+if TYPE_CHECKING:  # numpy is imported where arrays are made: the options need none
+    import numpy as np
+    from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "COLLISIONS",
@@ -85,7 +88,7 @@ JOINTS: tuple[str, ...] = (
     "rotor",
 )
 #: How the cylinder collides (see the module docstring).
-COLLISIONS: tuple[str, ...] = ("sphere", "cylinder")
+COLLISIONS: tuple[str, ...] = _COLLISIONS
 #: Share of M carried by the rotor body (placed at C, so the sum is M at C as in (1.4)).
 ROTOR_MASS_SHARE = 0.01
 
@@ -181,6 +184,8 @@ def mjcf(
     >>> text.startswith('<mujoco model="equilibrist">'), 'name="drive"' in text
     (True, True)
     """
+    import numpy as np
+
     o = MjcfOptions() if options is None else options
     p = params
     R, L, h, w = p.R, o.board_half_length, o.board_thickness, o.width
@@ -283,6 +288,8 @@ def mjcf(
 
 
 def _state(state: ArrayLike) -> NDArray[np.float64]:
+    import numpy as np
+
     x = np.asarray(state, dtype=float)
     if x.shape[-1:] != (6,):
         raise ParameterError(
@@ -306,6 +313,8 @@ def mujoco_state(
     >>> round(float(qpos[0]), 6), round(float(qpos[5]), 6)  # G moved by -R psi; alpha
     (-0.0005, 0.01)
     """
+    import numpy as np
+
     x = _state(state)
     p = params
     al, be, ph, da, db, dp = (x[..., i] for i in range(6))
@@ -326,6 +335,8 @@ def reduced_state(qpos: ArrayLike, qvel: ArrayLike) -> NDArray[np.float64]:
 
     beta = alpha - psi, as the cylinder's rotation psi = alpha - beta (sect. 1).
     """
+    import numpy as np
+
     q = np.asarray(qpos, dtype=float)
     v = np.asarray(qvel, dtype=float)
     return np.stack(
@@ -343,6 +354,8 @@ def slip(params: RobotParams, qpos: ArrayLike) -> dict[str, NDArray[np.float64]]
     ``floor_depth``: R - z_G; ``board_depth``: R minus the distance of G from the board
     line (positive: penetrating).
     """
+    import numpy as np
+
     q = np.asarray(qpos, dtype=float)
     p = params
     x_g, z_g, psi = q[..., 0], p.R + q[..., 1], q[..., 2]

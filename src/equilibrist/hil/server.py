@@ -41,23 +41,29 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError
+from ..fmt import describe
+from ..names import HIL_SENSORS
 from ..params import RobotParams
 from ..runlog import RunLog
 from ..sim.core import HELD, Carry, advance, limit_voltage, params_matrix
 from ..sim.engine import validated_x0
 from ..sim.measurement import CameraMeasurement
 from ..sim.options import Convergence, Limits, Sampling, plan_run
-from ..sim.results import Outcome
+from ..sim.results import UNFINISHED, Outcome
 from . import protocol as wire
 
 __all__ = ["SENSORS", "Counts", "HilResult", "serve"]
 
 #: What the sensor packets carry.
-SENSORS: tuple[str, ...] = ("angles", "images")
+SENSORS: tuple[str, ...] = HIL_SENSORS
 #: The last part of a wait before a tick is spent polling instead of sleeping, s
 #: (the operating system's sleep overshoots by tens of microseconds).
 SPIN = 3e-4
 _RECV_BYTES = 65536  # larger than any UDP datagram: the length is exact
+#: Most datagrams one drain reads (then the tick goes on; the rest wait).
+DRAIN_MAX = 1024
+#: Share of a control period the drain after a send may take.
+DRAIN_SHARE = 0.25
 
 
 @dataclass
@@ -86,6 +92,11 @@ class Counts:
         Datagrams from another address than the client's (dropped).
     hello
         Hello packets after the first (ignored).
+    refused_hello
+        Hello packets before the start without the session token (ignored).
+    unread
+        Ticks at which the drain's budget ran out with datagrams still waiting (read
+        at the next chance: a flood cannot delay a send).
     """
 
     sent: int = 0
@@ -99,6 +110,8 @@ class Counts:
     future: int = 0
     foreign: int = 0
     hello: int = 0
+    refused_hello: int = 0
+    unread: int = 0
 
     @property
     def on_time_share(self) -> float:
@@ -132,6 +145,8 @@ class HilResult:
         ``"angles"`` or ``"images"``.
     meta
         Options of the run (JSON-ready).
+    interrupted
+        The run was stopped by Ctrl-C (SIGINT): the arrays hold the ticks up to then.
     """
 
     outcome: Outcome
@@ -148,6 +163,7 @@ class HilResult:
     client: tuple
     sensors_kind: str
     meta: dict = field(default_factory=dict)
+    interrupted: bool = False
 
     def log(self) -> RunLog:
         """The run in the log format identification reads (:class:`~.runlog.RunLog`).
@@ -163,6 +179,8 @@ class HilResult:
         for i, name in enumerate(("alpha", "beta", "phi", "alpha_dot", "beta_dot", "phi_dot")):
             cols[f"true_{name}"] = self.states[:, i]
         meta = {k: v for k, v in self.meta.items() if k in ("rate", "delay", "z1", "z2", "h", "k")}
+        if self.interrupted:  # the log says it is a part, where it stops
+            meta["interrupted"] = f"Ctrl-C at t = {float(self.t[-1]):.6g} s"
         return RunLog.from_arrays(cols, source="equilibrist hil", **meta)
 
     def summary(self) -> dict:
@@ -180,7 +198,8 @@ class HilResult:
 
         c = self.counts
         return {
-            "outcome": self.outcome.name.lower(),
+            "outcome": "interrupted" if self.interrupted else self.outcome.label,
+            "interrupted": self.interrupted,
             "t_event": self.t_event,
             "samples": int(self.t.shape[0]),
             "counts": {k: getattr(c, k) for k in c.__dataclass_fields__},
@@ -205,10 +224,18 @@ class _Receiver:
         self.answers: dict[int, float] = {}
         self.arrival: dict[int, float] = {}
 
-    def drain(self, sent: int) -> None:
-        """Read every datagram waiting; ``sent`` sensor packets have gone out."""
+    def drain(self, sent: int, *, until: float | None = None) -> None:
+        """Read the datagrams waiting; ``sent`` sensor packets have gone out.
+
+        ``until`` (a time of ``clock``) bounds the work: at most :data:`DRAIN_MAX`
+        datagrams and no later than ``until``, so that a flood from anyone cannot delay
+        the next send; what is left waits for the next drain (``counts.unread``).
+        """
         c = self.counts
-        while True:
+        for i in range(DRAIN_MAX):
+            if until is not None and i % 16 == 15 and self.clock() >= until:
+                c.unread += 1
+                return
             try:
                 n, addr = self.sock.recvfrom_into(self.buf)
             except (BlockingIOError, InterruptedError):
@@ -237,9 +264,12 @@ class _Receiver:
                 self.last_seq = seq
                 self.answers[seq] = u
                 self.arrival[seq] = now
+        c.unread += 1
 
 
-def _wait_hello(sock: socket.socket, wait: float, counts: Counts) -> tuple:
+def _wait_hello(
+    sock: socket.socket, wait: float, counts: Counts, token: int | None = None
+) -> tuple:
     deadline = time.monotonic() + wait
     buf = bytearray(_RECV_BYTES)
     while True:
@@ -262,7 +292,10 @@ def _wait_hello(sock: socket.socket, wait: float, counts: Counts) -> tuple:
             continue
         parsed = wire.parse_voltage(bytes(buf[:n]))
         if isinstance(parsed, tuple) and parsed[0] == wire.KIND_HELLO:
-            return addr
+            if token is None or parsed[1] == token:
+                return addr
+            counts.refused_hello += 1  # another process: it does not know the token
+            continue
         if parsed == wire.OVERSIZED:
             counts.oversized += 1
         else:
@@ -284,9 +317,14 @@ def serve(
     wait: float = 30.0,
     clock: Callable[[], float] = time.perf_counter,
     on_start: Callable[[tuple], None] | None = None,
+    token: int | None = None,
 ) -> HilResult:
     """Run the simulated robot in real time against the controller at the far end of
     ``sock``.
+
+    A Ctrl-C (``KeyboardInterrupt``) during the run ends it at the tick reached: the
+    result holds the run up to there, marked ``interrupted`` (nothing recorded is
+    dropped).
 
     Parameters
     ----------
@@ -318,6 +356,10 @@ def serve(
         The wall clock (seconds, monotonic).
     on_start
         Called with the client's address when the run starts.
+    token
+        Session token (an integer in [1, 2^64)): only a hello whose ``seq`` field holds
+        it starts the run, so that no other local process can take the session
+        (None: the first hello does).
 
     Returns
     -------
@@ -347,6 +389,12 @@ def serve(
         )
     if not (math.isfinite(wait) and wait > 0):
         raise ParameterError(f"`wait` must be > 0 (s): {wait!r}", field="wait", value=wait)
+    if token is not None and (
+        isinstance(token, bool) or not isinstance(token, int) or not 0 < token < 2**64
+    ):
+        raise ParameterError(
+            f"`token` must be an integer in [1, 2^64): {token!r}", field="token", value=token
+        )
     X0 = validated_x0(x0)[:1]
     limits = Limits() if limits is None else limits
     convergence = Convergence() if convergence is None else convergence
@@ -361,7 +409,7 @@ def serve(
     counts = Counts()
     _warm_up(P, X0, sampling, limits, convergence, every, measurement, images)
     sock.setblocking(False)
-    client = _wait_hello(sock, wait, counts)
+    client = _wait_hello(sock, wait, counts, token)
     if on_start is not None:
         on_start(client)
     rx = _Receiver(sock, client, counts, clock)
@@ -385,54 +433,68 @@ def serve(
         # the packet of tick j is ready before its time, so that the send is on time
         t = j * every * dt
         y = _sensors(measurement, t, carry.X, images)
-        end = j == n_ticks or carry.outcome[0] >= 0
+        end = j == n_ticks or carry.outcome[0] != UNFINISHED
         return t, y, wire.pack_sensor(j, t, y, images=images, end=end), end
 
     last = n_ticks
+    done = -1  # the last tick whose log row is complete
+    interrupted = False
     t, y, packet, end = prepare(0)
-    for j in range(n_ticks + 1):
-        due = start + j * period
-        _wait_until(due, sock, rx, sent=j, clock=clock)
-        now = clock()
-        try:
-            sock.sendto(packet, client)
-        except OSError:
-            pass  # a vanished client is the same as lost packets
-        counts.sent += 1
-        send_at[j], jitter[j] = now, now - due
-        t_log[j], x_log[j], y_log[j] = t, carry.X[0], y
-        if end:
-            last = j
+    try:
+        for j in range(n_ticks + 1):
+            due = start + j * period
+            _wait_until(due, sock, rx, sent=j, clock=clock)
+            now = clock()
+            try:
+                sock.sendto(packet, client)
+            except OSError:
+                pass  # a vanished client is the same as lost packets
+            counts.sent += 1
+            send_at[j], jitter[j] = now, now - due
+            t_log[j], x_log[j], y_log[j] = t, carry.X[0], y
+            if end:
+                last = j
+                u_log[j], cmd_log[j], applied[j] = u_held, cmd_held, seq_held
+                done = j
+                break
+            rx.drain(j + 1, until=clock() + DRAIN_SHARE * period)
+            s = j - D  # the sample whose voltage is due now
+            if s >= 0:
+                counts.expected += 1
+                if s in rx.answers:
+                    cmd_held = rx.answers.pop(s)
+                    u_held = float(limit_voltage(cmd_held, u0, sampling.quantization))
+                    seq_held = s
+                    counts.on_time += 1
+            for old in [k for k in rx.answers if k < s]:
+                del rx.answers[old]  # arrived before its tick but overtaken: never applied
             u_log[j], cmd_log[j], applied[j] = u_held, cmd_held, seq_held
-            break
-        rx.drain(j + 1)
-        s = j - D  # the sample whose voltage is due now
-        if s >= 0:
-            counts.expected += 1
-            if s in rx.answers:
-                cmd_held = rx.answers.pop(s)
-                u_held = float(limit_voltage(cmd_held, u0, sampling.quantization))
-                seq_held = s
-                counts.on_time += 1
-        for old in [k for k in rx.answers if k < s]:
-            del rx.answers[old]  # arrived before its tick but overtaken: never applied
-        u_log[j], cmd_log[j], applied[j] = u_held, cmd_held, seq_held
-        carry.u[0] = u_held
-        pause = (j + 1) * every if j + 1 < n_ticks else None
-        step = dict(mode=HELD, sampling=sampling, limits=limits, n_end=plan.n_steps, pause_at=pause)
-        advance(carry, P, convergence=None if converged_at is not None else convergence, **step)
-        code = int(carry.outcome[0])
-        if code == Outcome.CONVERGED and until_end and converged_at is None:
-            converged_at = float(carry.t_event[0])
-            carry.outcome[0] = -1  # go on from the step where it converged, to the tick
-            advance(carry, P, convergence=None, **step)
+            done = j
+            carry.u[0] = u_held
+            pause = (j + 1) * every if j + 1 < n_ticks else None
+            step = dict(
+                mode=HELD, sampling=sampling, limits=limits, n_end=plan.n_steps, pause_at=pause
+            )
+            advance(carry, P, convergence=None if converged_at is not None else convergence, **step)
             code = int(carry.outcome[0])
-        if code >= 0 and outcome is None:
-            outcome, t_event = Outcome(code), float(carry.t_event[0])
-        t, y, packet, end = prepare(j + 1)
-    # answers still in flight for the last samples: count late arrivals for a period
-    _wait_until(clock() + period, sock, rx, sent=last + 1, clock=clock)
-    rx.drain(last + 1)
+            if code == Outcome.CONVERGED and until_end and converged_at is None:
+                converged_at = float(carry.t_event[0])
+                # go on from the step where it converged, to the tick
+                carry.outcome[0] = UNFINISHED
+                advance(carry, P, convergence=None, **step)
+                code = int(carry.outcome[0])
+            if code >= 0 and outcome is None:
+                outcome, t_event = Outcome(code), float(carry.t_event[0])
+            t, y, packet, end = prepare(j + 1)
+    except KeyboardInterrupt:
+        if done < 0:
+            raise  # nothing was recorded yet
+        # Ctrl-C: keep the run up to the last complete tick (the caller writes it)
+        interrupted, last = True, done
+    if not interrupted:
+        # answers still in flight for the last samples: count late arrivals for a period
+        _wait_until(clock() + period, sock, rx, sent=last + 1, clock=clock)
+        rx.drain(last + 1)
     latency = np.full(last + 1, np.nan)
     for seq, at in rx.arrival.items():
         if seq <= last:
@@ -453,7 +515,7 @@ def serve(
         "duration": duration,
         "sensors": sensors,
         "until_end": until_end,
-        "measurement": repr(measurement),
+        "measurement": describe(measurement),
     }
     if images:
         cam = measurement.camera
@@ -473,6 +535,7 @@ def serve(
         client=client,
         sensors_kind=sensors,
         meta=meta,
+        interrupted=interrupted,
     )
 
 
@@ -516,6 +579,6 @@ def _wait_until(due: float, sock: socket.socket, rx: _Receiver, *, sent: int, cl
         if remaining > SPIN:
             ready, _, _ = select.select([sock], [], [], remaining - SPIN)
             if ready:
-                rx.drain(sent)
+                rx.drain(sent, until=due)
         else:
-            rx.drain(sent)
+            rx.drain(sent, until=due)

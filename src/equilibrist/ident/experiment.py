@@ -40,6 +40,7 @@ played on a robot by ``equilibrist simulate --schedule``.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -51,7 +52,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError
+from ..fileio import json_bytes
+from ..names import DESIGN_KINDS as _DESIGN_KINDS
 from ..params import PARAM_FIELDS, RobotParams
+from ..progress import Stages
 from ..tolerance import Tolerances, sample_robots
 from .input_design import (
     fade_in,
@@ -88,11 +92,20 @@ ACCELERATION_LADDER: tuple[tuple[float, float, float], ...] = (
 )
 #: Voltage disturbance of the observer, V (ObserverFeedback's default).
 PROCESS_STD = 0.3
+#: The stages of :func:`design_experiment` with their shares of the run in percent
+#: (measured for the worked example's prior on the 2-core machine: 254 s under load);
+#: the progress bar's ETA follows them.
+EXPERIMENT_STAGES: dict[str, float] = {
+    "observer": 3.0,
+    "excitation": 42.0,
+    "amplitude": 41.0,
+    "expected errors": 14.0,
+}
 #: RMS of the trial excitation that sets the amplitude, V.
 _TRIAL_RMS = 1.0
 #: The excitations :func:`design_experiment` makes: the optimal multisine of
 #: :mod:`.input_design` and the signals of :mod:`equilibrist.sim.excitation`.
-DESIGN_KINDS: tuple[str, ...] = ("optimal", "multisine", "prbs")
+DESIGN_KINDS: tuple[str, ...] = _DESIGN_KINDS
 #: Default fade-in of the excitation, s: two periods of the swing of a robot near
 #: section 7 on its cylinder (0.43 Hz); switched on at once, the excitation's transient
 #: doubled the peak null-controllable value of the optimal design in the first second.
@@ -207,7 +220,7 @@ class Schedule:
         }
 
     def json_bytes(self) -> bytes:
-        return (json.dumps(self.to_json(), indent=1) + "\n").encode("utf-8")
+        return json_bytes(self.to_json(), indent=1)
 
 
 def load_schedule(path: str | os.PathLike[str]) -> Schedule:
@@ -225,6 +238,7 @@ def load_schedule(path: str | os.PathLike[str]) -> Schedule:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ParameterError(f"cannot read schedule {str(p)!r}: {err}", field="schedule") from None
     where = str(p)
+    _check_schema(data, SCHEDULE_SCHEMA, where)
     try:
         if data.get("format") != SCHEDULE_FORMAT:
             raise ParameterError(
@@ -269,6 +283,109 @@ def load_schedule(path: str | os.PathLike[str]) -> Schedule:
     return schedule
 
 
+def _number(lo: float, hi: float, *, integer: bool = False, optional: bool = False):
+    """Schema entry: a JSON number in [lo, hi] (an integer if asked; null if optional)."""
+    return ("number", lo, hi, integer, optional)
+
+
+def _numbers(n: int | None, lo: float, hi: float):
+    """Schema entry: a list of ``n`` (any count: None) JSON numbers in [lo, hi]."""
+    return ("numbers", n, lo, hi)
+
+
+#: What a schedule file holds: every field, its type and its range.  Ranges are those
+#: a run can have (rates to 100 kHz, steps to 0.1 s, runs to an hour, stds to
+#: errors.MAX_STD, gains to errors.MAX_GAIN, excitations within 1000 V before the
+#: drive's saturation).
+SCHEDULE_SCHEMA: dict[str, Any] = {
+    "format": ("string",),
+    "controller": ("string",),
+    "gains": _numbers(5, -1e6, 1e6),
+    "rate": _number(1e-3, 1e5),
+    "dt": _number(1e-9, 0.1),
+    "duration": _number(1e-3, 3600.0),
+    "observer": {
+        "measurement_std": _numbers(3, 0.0, 1e3),
+        "process_std": _number(1e-12, 1e3),
+        "acceleration_std": _numbers(3, 0.0, 1e3),
+    },
+    "design": ("table",),
+    "excitation": {
+        "kind": ("string",),
+        "band_hz": _numbers(2, 0.0, 1e5),
+        "rms_v": _number(0.0, 1e3),
+        "period_s": _number(1e-6, 3600.0, optional=True),
+        "hold_samples": _number(1, 1e9, integer=True, optional=True),
+        "ramp_s": _number(0.0, 3600.0, optional=True),
+        "lines": ("table", True),
+        "samples": _numbers(None, -1e3, 1e3),
+    },
+    "check": ("table", True),
+}
+#: Fields a schedule may leave out.
+_SCHEDULE_OPTIONAL = frozenset({"check", "excitation.ramp_s", "excitation.lines"})
+
+
+def _bad(where: str, name: str, allowed: str, shown: object = None, *, value=None):
+    """The one-line refusal of a schedule field (the value shortened to 60 characters)."""
+    shown = value if shown is None else shown
+    text = repr(shown)
+    text = text if len(text) <= 60 else text[:57] + "..."
+    return ParameterError(f"{where}: `{name}` must be {allowed}: {text}", field=name, value=shown)
+
+
+def _check_schema(data: object, schema: dict[str, Any], where: str, prefix: str = "") -> None:
+    """Refuse a schedule that does not follow ``schema``, in one line naming the field,
+    its value and what is allowed (before any of it is used)."""
+    if not isinstance(data, dict):
+        what = f"`{prefix.rstrip('.')}`" if prefix else "the file"
+        raise ParameterError(
+            f"{where}: {what} must be a JSON object, got {type(data).__name__}",
+            field=prefix.rstrip(".") or "schedule",
+        )
+    for key, rule in schema.items():
+        name = prefix + key
+        if key not in data:
+            if name in _SCHEDULE_OPTIONAL:
+                continue
+            raise ParameterError(
+                f"{where}: not a valid schedule (missing or malformed field `{name}`: it is "
+                "missing)",
+                field=name,
+            )
+        value = data[key]
+        if isinstance(rule, dict):
+            _check_schema(value, rule, where, name + ".")
+            continue
+        kind = rule[0]
+        bad = functools.partial(_bad, where, name, value=value)
+
+        if kind == "string":
+            if not isinstance(value, str):
+                raise bad("a string")
+        elif kind == "table":
+            optional = len(rule) > 1 and rule[1]
+            if not (isinstance(value, dict) or (optional and value is None)):
+                raise bad("a table (JSON object)")
+        elif kind == "number":
+            _, lo, hi, integer, optional = rule
+            if value is None and optional:
+                continue
+            real = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (real and math.isfinite(value) and lo <= value <= hi) or (
+                integer and not float(value).is_integer()
+            ):
+                raise bad(f"{'an integer' if integer else 'a number'} in [{lo:g}, {hi:g}]")
+        else:
+            _, n, lo, hi = rule
+            if not isinstance(value, list) or (n is not None and len(value) != n):
+                raise bad(f"{n if n is not None else 'a list of'} finite numbers")
+            for i, v in enumerate(value):
+                real = isinstance(v, int | float) and not isinstance(v, bool)
+                if not (real and math.isfinite(v) and lo <= v <= hi):
+                    raise bad(f"finite numbers in [{lo:g}, {hi:g}] (entry {i})", v)
+
+
 def _finite(values: object, n: int | None, name: str, where: str) -> NDArray[np.float64]:
     a = np.asarray(values, dtype=float)
     if a.ndim != 1 or (n is not None and a.size != n) or not np.all(np.isfinite(a)):
@@ -307,6 +424,7 @@ def design_experiment(
     u_limit: float = 0.75,
     alpha_limit: float = 0.05,
     free: tuple[str, ...] | None = None,
+    progress: bool | Stages = False,
 ) -> Schedule:
     """Design a safe identification run for the robot ``prior`` (see the module).
 
@@ -350,6 +468,9 @@ def design_experiment(
     free
         The unknowns the optimal design serves and whose expected errors are reported
         (default: the tolerance's names, or :data:`~.identify.DEFAULT_UNKNOWN`).
+    progress
+        Show a progress bar through :data:`EXPERIMENT_STAGES` on stderr (or a
+        :class:`~equilibrist.progress.Stages` of those stages to report to).
 
     Raises
     ------
@@ -414,173 +535,185 @@ def design_experiment(
     sampling = Sampling(dt=dt, rate=rate)
     plan = plan_run(duration, sampling)
     n_samples = plan.n_steps // plan.ctrl_every + 1
-    gains = design_gains(controller, prior, rate=rate)
-    drawn = [prior]
-    linear = []
-    if tolerances and robots + linear_robots > 0:
-        extra = sample_robots(prior, tolerances, robots + linear_robots, seed=seed)
-        drawn += extra[:robots]
-        linear = extra[robots:]
-    # 1. the observer: the least robust setting that stabilizes every drawn robot
-    observer = None
-    worst = math.inf
-    for q in ACCELERATION_LADDER:
-        candidate = ObserverFeedback(
-            prior,
-            gains,
+    stages = (
+        progress
+        if isinstance(progress, Stages)
+        else Stages(bool(progress), "experiment", EXPERIMENT_STAGES)
+    )
+    with stages:
+        gains = design_gains(controller, prior, rate=rate)
+        drawn = [prior]
+        linear = []
+        if tolerances and robots + linear_robots > 0:
+            extra = sample_robots(prior, tolerances, robots + linear_robots, seed=seed)
+            drawn += extra[:robots]
+            linear = extra[robots:]
+        # 1. the observer: the least robust setting that stabilizes every drawn robot
+        stages.start("observer")
+        observer = None
+        worst = math.inf
+        for q in ACCELERATION_LADDER:
+            candidate = ObserverFeedback(
+                prior,
+                gains,
+                rate=rate,
+                measurement_std=std,
+                process_std=PROCESS_STD,
+                acceleration_std=q,
+            )
+            worst = max(observer_loop_growth(r, candidate) for r in drawn + linear)
+            if worst < 0:
+                observer, accel = candidate, q
+                break
+        if observer is None:
+            raise ParameterError(
+                f"no Kalman observer setting makes `{controller}` stable on all "
+                f"{len(drawn) + len(linear)} robots "
+                f"drawn from the prior's tolerance (worst growth rate {worst:.3g} 1/s): choose "
+                "another controller or narrow the tolerance",
+                field="controller",
+                value=controller,
+            )
+        # 2. the excitation's shape, at unit RMS (full amplitude)
+        stages.start("excitation")
+        hold = None
+        lines = None
+        if kind in ("optimal", "multisine"):
+            period = _check_positive("period", period)
+            shape = multisine(n_samples, rate=rate, rms=1.0, band=band, period=period)
+            if kind == "optimal":
+                limits = (u_limit * prior.u0, nc_limit, alpha_limit)
+                freqs, amps, phases = _optimal_lines(
+                    drawn, linear, observer, band, period, n_samples, rate, std, unknown, limits
+                )
+                unit = math.sqrt(float(np.sum(amps**2)) / 2.0)
+                lines = {"hz": freqs, "amplitude_v": amps / unit, "phase_rad": phases}
+                shape = synthesize(
+                    n_samples, rate=rate, freqs=freqs, amplitudes=amps, phases=phases
+                )
+                shape = shape / unit
+        else:
+            lo, hi = float(band[0]), float(band[1])
+            if not 0 <= lo < hi < rate / 2:
+                raise ParameterError(
+                    f"`band` must be 0 <= low < high < rate / 2: {band!r}", field="band"
+                )
+            hold = max(1, round(rate / (2.0 * hi)))
+            shape = prbs(n_samples, rms=1.0, hold=hold, seed=seed)
+            period = None
+        shape = shape * fade_in(n_samples, rate=rate, seconds=float(ramp))
+
+        # 3. its amplitude: the linear loop on every robot scales with it exactly
+        stages.start("amplitude")
+        unit_peaks = linear_peaks(drawn + linear, observer, shape).max(axis=0)
+
+        def trial(amplitude: float) -> dict[str, Any]:
+            result = _safety(prior, drawn, observer, shape * amplitude, sampling, duration)
+            lin_u, lin_nc, lin_alpha = unit_peaks * amplitude
+            result.update(linear_u=lin_u, linear_nc=lin_nc, linear_alpha=lin_alpha)
+            return result
+
+        def over(result: dict[str, Any]) -> bool:
+            return bool(
+                result["failed"]
+                or max(result["peak_nc"], result["linear_nc"]) > nc_limit
+                or max(result["peak_u"], result["linear_u"]) > u_limit * prior.u0
+                or max(result["peak_alpha"], result["linear_alpha"]) > alpha_limit
+            )
+
+        if rms is None:
+            probe = trial(_TRIAL_RMS)
+            if probe["failed"]:
+                raise ParameterError(
+                    f"`{controller}` loses {probe['failed']} of {len(drawn)} robots drawn from the "
+                    f"tolerance even under a {_TRIAL_RMS:g} V excitation: narrow the tolerance",
+                    field="controller",
+                )
+            scale = min(
+                nc_limit / max(probe["peak_nc"], probe["linear_nc"]),
+                u_limit * prior.u0 / max(probe["peak_u"], probe["linear_u"]),
+                alpha_limit / max(probe["peak_alpha"], probe["linear_alpha"]),
+            )
+            amplitude = 0.95 * _TRIAL_RMS * scale
+        else:
+            amplitude = _check_positive("rms", rms)
+        result = trial(amplitude)
+        for _ in range(6):
+            if not over(result):
+                break
+            if rms is not None:
+                nc = max(result["peak_nc"], result["linear_nc"])
+                u = max(result["peak_u"], result["linear_u"])
+                al = max(result["peak_alpha"], result["linear_alpha"])
+                raise ParameterError(
+                    f"`rms` = {rms!r} V is not safe: peak null-controllable value {nc:.3g} (limit "
+                    f"{nc_limit:g}), peak |u| {u:.3g} V (limit {u_limit * prior.u0:g} V), peak "
+                    f"|alpha| {al:.3g} rad (limit {alpha_limit:g} rad), {result['failed']} robots "
+                    "lost",
+                    field="rms",
+                    value=rms,
+                )
+            amplitude *= 0.8
+            result = trial(amplitude)
+        else:
+            raise ParameterError(
+                "no excitation amplitude keeps every drawn robot inside the limits", field="rms"
+            )
+        stages.start("expected errors")
+        expected = [
+            _expected_errors(r, x, u, sampling, std, unknown)
+            for r, x, u in zip(drawn, result["state"], result["u"], strict=True)
+        ]
+        worst_expected = None
+        if all(e is not None for e in expected):
+            worst_expected = {n: max(e[n] for e in expected) for n in unknown}
+        check = {
+            "robots": len(drawn),
+            "seed": seed,
+            "observer_acceleration_std": list(accel),
+            "worst_linear_growth_rate": worst,
+            "peak_null_controllable_value": result["peak_nc"],
+            "nc_limit": nc_limit,
+            "peak_voltage": result["peak_u"],
+            "u_limit": u_limit * prior.u0,
+            "peak_alpha": result["peak_alpha"],
+            "alpha_limit": alpha_limit,
+            "peak_beta": result["peak_beta"],
+            "peak_phi_dot": result["peak_phi_dot"],
+            "lost": result["failed"],
+            "linear_robots": len(drawn) + len(linear),
+            "linear_peak_null_controllable_value": float(result["linear_nc"]),
+            "linear_peak_voltage": float(result["linear_u"]),
+            "linear_peak_alpha": float(result["linear_alpha"]),
+            "expected_relative_std_error": expected[0],
+            "worst_expected_relative_std_error": worst_expected,
+        }
+        if lines is not None:
+            lines = {
+                "hz": lines["hz"].tolist(),
+                "amplitude_v": (lines["amplitude_v"] * amplitude).tolist(),
+                "phase_rad": lines["phase_rad"].tolist(),
+            }
+        return Schedule(
+            design=prior,
+            controller=controller,
+            gains=np.asarray(gains, dtype=float),
             rate=rate,
+            dt=dt,
+            duration=plan.n_steps * dt,
             measurement_std=std,
             process_std=PROCESS_STD,
-            acceleration_std=q,
+            acceleration_std=np.asarray(accel, dtype=float),
+            excitation=shape * amplitude,
+            kind=kind,
+            band=(float(band[0]), float(band[1])),
+            rms=float(amplitude),
+            period=period,
+            hold=hold,
+            check=check,
+            ramp=float(ramp),
+            lines=lines,
         )
-        worst = max(observer_loop_growth(r, candidate) for r in drawn + linear)
-        if worst < 0:
-            observer, accel = candidate, q
-            break
-    if observer is None:
-        raise ParameterError(
-            f"no Kalman observer setting makes `{controller}` stable on all "
-            f"{len(drawn) + len(linear)} robots "
-            f"drawn from the prior's tolerance (worst growth rate {worst:.3g} 1/s): choose "
-            "another controller or narrow the tolerance",
-            field="controller",
-            value=controller,
-        )
-    # 2. the excitation's shape, at unit RMS (full amplitude)
-    hold = None
-    lines = None
-    if kind in ("optimal", "multisine"):
-        period = _check_positive("period", period)
-        shape = multisine(n_samples, rate=rate, rms=1.0, band=band, period=period)
-        if kind == "optimal":
-            limits = (u_limit * prior.u0, nc_limit, alpha_limit)
-            freqs, amps, phases = _optimal_lines(
-                drawn, linear, observer, band, period, n_samples, rate, std, unknown, limits
-            )
-            unit = math.sqrt(float(np.sum(amps**2)) / 2.0)
-            lines = {"hz": freqs, "amplitude_v": amps / unit, "phase_rad": phases}
-            shape = synthesize(n_samples, rate=rate, freqs=freqs, amplitudes=amps, phases=phases)
-            shape = shape / unit
-    else:
-        lo, hi = float(band[0]), float(band[1])
-        if not 0 <= lo < hi < rate / 2:
-            raise ParameterError(
-                f"`band` must be 0 <= low < high < rate / 2: {band!r}", field="band"
-            )
-        hold = max(1, round(rate / (2.0 * hi)))
-        shape = prbs(n_samples, rms=1.0, hold=hold, seed=seed)
-        period = None
-    shape = shape * fade_in(n_samples, rate=rate, seconds=float(ramp))
-
-    # 3. its amplitude: the linear loop on every robot scales with it exactly
-    unit_peaks = linear_peaks(drawn + linear, observer, shape).max(axis=0)
-
-    def trial(amplitude: float) -> dict[str, Any]:
-        result = _safety(prior, drawn, observer, shape * amplitude, sampling, duration)
-        lin_u, lin_nc, lin_alpha = unit_peaks * amplitude
-        result.update(linear_u=lin_u, linear_nc=lin_nc, linear_alpha=lin_alpha)
-        return result
-
-    def over(result: dict[str, Any]) -> bool:
-        return bool(
-            result["failed"]
-            or max(result["peak_nc"], result["linear_nc"]) > nc_limit
-            or max(result["peak_u"], result["linear_u"]) > u_limit * prior.u0
-            or max(result["peak_alpha"], result["linear_alpha"]) > alpha_limit
-        )
-
-    if rms is None:
-        probe = trial(_TRIAL_RMS)
-        if probe["failed"]:
-            raise ParameterError(
-                f"`{controller}` loses {probe['failed']} of {len(drawn)} robots drawn from the "
-                f"tolerance even under a {_TRIAL_RMS:g} V excitation: narrow the tolerance",
-                field="controller",
-            )
-        scale = min(
-            nc_limit / max(probe["peak_nc"], probe["linear_nc"]),
-            u_limit * prior.u0 / max(probe["peak_u"], probe["linear_u"]),
-            alpha_limit / max(probe["peak_alpha"], probe["linear_alpha"]),
-        )
-        amplitude = 0.95 * _TRIAL_RMS * scale
-    else:
-        amplitude = _check_positive("rms", rms)
-    result = trial(amplitude)
-    for _ in range(6):
-        if not over(result):
-            break
-        if rms is not None:
-            nc = max(result["peak_nc"], result["linear_nc"])
-            u = max(result["peak_u"], result["linear_u"])
-            al = max(result["peak_alpha"], result["linear_alpha"])
-            raise ParameterError(
-                f"`rms` = {rms!r} V is not safe: peak null-controllable value {nc:.3g} (limit "
-                f"{nc_limit:g}), peak |u| {u:.3g} V (limit {u_limit * prior.u0:g} V), peak "
-                f"|alpha| {al:.3g} rad (limit {alpha_limit:g} rad), {result['failed']} robots "
-                "lost",
-                field="rms",
-                value=rms,
-            )
-        amplitude *= 0.8
-        result = trial(amplitude)
-    else:
-        raise ParameterError(
-            "no excitation amplitude keeps every drawn robot inside the limits", field="rms"
-        )
-    expected = [
-        _expected_errors(r, x, u, sampling, std, unknown)
-        for r, x, u in zip(drawn, result["state"], result["u"], strict=True)
-    ]
-    worst_expected = None
-    if all(e is not None for e in expected):
-        worst_expected = {n: max(e[n] for e in expected) for n in unknown}
-    check = {
-        "robots": len(drawn),
-        "seed": seed,
-        "observer_acceleration_std": list(accel),
-        "worst_linear_growth_rate": worst,
-        "peak_null_controllable_value": result["peak_nc"],
-        "nc_limit": nc_limit,
-        "peak_voltage": result["peak_u"],
-        "u_limit": u_limit * prior.u0,
-        "peak_alpha": result["peak_alpha"],
-        "alpha_limit": alpha_limit,
-        "peak_beta": result["peak_beta"],
-        "peak_phi_dot": result["peak_phi_dot"],
-        "lost": result["failed"],
-        "linear_robots": len(drawn) + len(linear),
-        "linear_peak_null_controllable_value": float(result["linear_nc"]),
-        "linear_peak_voltage": float(result["linear_u"]),
-        "linear_peak_alpha": float(result["linear_alpha"]),
-        "expected_relative_std_error": expected[0],
-        "worst_expected_relative_std_error": worst_expected,
-    }
-    if lines is not None:
-        lines = {
-            "hz": lines["hz"].tolist(),
-            "amplitude_v": (lines["amplitude_v"] * amplitude).tolist(),
-            "phase_rad": lines["phase_rad"].tolist(),
-        }
-    return Schedule(
-        design=prior,
-        controller=controller,
-        gains=np.asarray(gains, dtype=float),
-        rate=rate,
-        dt=dt,
-        duration=plan.n_steps * dt,
-        measurement_std=std,
-        process_std=PROCESS_STD,
-        acceleration_std=np.asarray(accel, dtype=float),
-        excitation=shape * amplitude,
-        kind=kind,
-        band=(float(band[0]), float(band[1])),
-        rms=float(amplitude),
-        period=period,
-        hold=hold,
-        check=check,
-        ramp=float(ramp),
-        lines=lines,
-    )
 
 
 def _optimal_lines(drawn, linear, observer, band, period, n_samples, rate, std, unknown, limits):
@@ -629,16 +762,16 @@ def _optimal_lines(drawn, linear, observer, band, period, n_samples, rate, std, 
 def _safety(prior, drawn, observer, excitation, sampling, duration) -> dict[str, Any]:
     """Run the excited loop on every drawn robot (noise-free sensors): the peaks."""
     from ..analysis.null_controllable import null_controllable_value
+    from ..scenarios import EXACT_CAMERA_OUTPUTS
     from ..sim.excitation import ExcitedController
     from ..sim.loop import simulate_loop
-    from ..sim.measurement import CAMERA_OUTPUTS, IdealMeasurement
     from ..sim.options import Convergence
 
     batch = simulate_loop(
         list(drawn),
         np.zeros((len(drawn), 6)),
         ExcitedController(observer, excitation, rate=sampling.rate),
-        measurement=IdealMeasurement(outputs=CAMERA_OUTPUTS),
+        measurement=EXACT_CAMERA_OUTPUTS.measurement(prior),
         duration=duration,
         sampling=sampling,
         convergence=Convergence(tol=0.0),

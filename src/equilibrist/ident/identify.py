@@ -37,7 +37,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ParameterError
+from ..names import IDENTIFY_SEGMENT, IDENTIFY_UNKNOWN
 from ..params import PARAM_FIELDS, RobotParams
+from ..progress import Stages
 from ..runlog import RunLog
 from ..tolerance import ParamTolerance, Tolerances
 from .equation_error import EquationErrorFit, fit_equation_error
@@ -54,7 +56,7 @@ __all__ = [
 
 #: What a prior without a ``[tolerance]`` table leaves to the run: the inertias and
 #: drive constants (masses, lengths, the gear ratio, u0 and g are taken as known).
-DEFAULT_UNKNOWN: tuple[str, ...] = ("J", "J_m", "J_u", "J0", "c1", "c2")
+DEFAULT_UNKNOWN: tuple[str, ...] = IDENTIFY_UNKNOWN
 #: Largest expected relative standard error of an estimate before the run counts as
 #: not exciting it (then :func:`identify` refuses instead of reporting it).
 MAX_RELATIVE_ERROR = 0.25
@@ -76,8 +78,15 @@ _EXCITES = {
     "R": "gravity against inertia: tilt alpha and rolling beta",
     "g": "gravity against inertia: tilt alpha and rolling beta",
 }
+#: The stages of :func:`identify` with their shares of the run (measured: the two
+#: shooting passes take nearly all of it).
+IDENTIFY_STAGES: dict[str, float] = {
+    "equation error": 0.5,
+    "output error, pass 1": 5.0,
+    "output error, pass 2": 4.0,
+}
 #: Default segment length of the multiple shooting, s.
-DEFAULT_SEGMENT = 2.0
+DEFAULT_SEGMENT = IDENTIFY_SEGMENT
 #: Default corner of the equation-error stage's state-variable filter, rad/s (1 Hz):
 #: on simulated 200 Hz camera runs its errors-in-variables bias was a few per cent, at
 #: 4 Hz tens of per cent (docs/identification.md).
@@ -118,6 +127,10 @@ class Identification:
         Counts, times and options (JSON-ready).
     warnings
         Lines to show the user (e.g. coloured residuals).
+    doubt
+        Standard deviation, per estimated parameter, that :meth:`tolerances` writes
+        instead of the standard error when the fit is in doubt (coloured residuals,
+        an estimate outside the prior's interval); empty when it is not.
     """
 
     prior: RobotParams
@@ -138,6 +151,7 @@ class Identification:
     simulated: NDArray[np.float64]
     info: dict[str, Any] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    doubt: dict[str, float] = field(default_factory=dict)
 
     def interval(self, level: float = 0.95) -> NDArray[np.float64]:
         """Two-sided confidence intervals (normal approximation), shape (n_free, 2)."""
@@ -152,12 +166,25 @@ class Identification:
 
     def tolerances(self) -> Tolerances:
         """The ``[tolerance]`` table of the identified robot: each estimated parameter
-        normal with its standard error (absolute), the rest exact."""
+        normal with its standard error (absolute), the rest exact; when the fit is in
+        doubt (:attr:`doubt`), the widened standard deviation instead."""
         return Tolerances(
             tuple(
-                ParamTolerance(n, float(s), relative=False, distribution="normal")
+                ParamTolerance(
+                    n, max(float(s), self.doubt.get(n, 0.0)), relative=False, distribution="normal"
+                )
                 for n, s in zip(self.free, self.std_errors, strict=True)
             )
+        )
+
+    def doubt_note(self) -> str:
+        """Why the tolerances are wider than the standard errors ('' when they are not):
+        the comment that heads ``identified.toml``."""
+        if not self.doubt:
+            return ""
+        widened = ", ".join(f"{n} {v:.3g}" for n, v in self.doubt.items())
+        return f"tolerances widened (standard deviations {widened}) because " + "; ".join(
+            self.warnings
         )
 
     def residuals_csv(self) -> bytes:
@@ -276,6 +303,7 @@ class Identification:
             ),
             "info": self.info,
             "warnings": list(self.warnings),
+            "widened_std": dict(self.doubt),
         }
 
 
@@ -351,6 +379,8 @@ def identify(
     offsets: bool = True,
     dt: float | None = None,
     max_nfev: int = 30,
+    progress: bool | Stages = False,
+    prior_tolerances: Tolerances | None = None,
 ) -> Identification:
     """Estimate the parameters ``free`` of ``prior`` from the recorded run ``log``.
 
@@ -378,6 +408,13 @@ def identify(
         period split into steps of at most 1 ms).
     max_nfev
         Most iterations of each output-error pass.
+    progress
+        Show a progress bar through :data:`IDENTIFY_STAGES` on stderr (or a
+        :class:`~equilibrist.progress.Stages` of those stages to report to).
+    prior_tolerances
+        The prior's ``[tolerance]`` table: an estimate outside its interval (nominal
+        +- bound, +- 3 bounds for a normal entry) is flagged, and so is an estimate of
+        the other sign than the prior's.
 
     Returns
     -------
@@ -402,6 +439,7 @@ def identify(
             field="free",
         )
     u = log["u"]
+    _check_voltage(log, prior)
     if np.ptp(u) <= 1e-6 * prior.u0:
         raise ParameterError(
             f"the log's voltage is constant ({float(u[0])!r} V): nothing excites the drive; "
@@ -427,102 +465,203 @@ def identify(
     sig = filtered(alpha, beta, phi_dot, u, rate=rate, cutoff=cutoff)
     y_all = np.column_stack([alpha, beta, phi_dot])
     noise0 = noise_covariance(y_all)
-    # stage 1: equation error
-    ee = fit_equation_error(sig, prior, free)
-    start = ee.values if ee.physical else np.array([getattr(prior, f) for f in free])
-    # stage 2: output error by multiple shooting
-    K = (n - 1) // (L - 1)
-    starts = np.arange(K) * (L - 1)
-    idx = starts[:, None] + np.arange(L)[None, :]
-    y = y_all[idx]
-    U = u[idx[:, :-1]]
-    smooth_state = _states(alpha, beta, phi_dot, rate)
-    spread = np.std(smooth_state, axis=0)
-    floor = np.sqrt(np.diag(noise0))[[0, 1, 0, 1, 2]]
-    problem = ShootingProblem(
-        y=y,
-        U=U,
-        prior=np.array([getattr(prior, f) for f in PARAM_FIELDS]),
-        free=free,
-        dt=dt,
-        every=every,
-        W=whitening(noise0),
-        x0=smooth_state[starts].copy(),
-        state_scale=np.maximum(spread, np.maximum(floor, 1e-9)),
-        offsets=offsets,
+    stages = (
+        progress
+        if isinstance(progress, Stages)
+        else Stages(bool(progress), "identify", IDENTIFY_STAGES)
     )
-    z = np.concatenate([problem.delta_of(start), np.zeros(3 if offsets else 0)])
-    # pass 1 with the noise guessed from second differences (for phi' it holds signal:
-    # phi' follows each voltage step within a sample, no filter separates the two)
-    fit1 = fit_shooting(problem, z, max_nfev=max_nfev)
-    E = _unwhiten(fit1.residuals, problem.W)
-    dof = E.shape[0] - problem.n_unknowns / 3
-    sigma = (E.T @ E) / max(dof, 1.0)
-    problem.set_noise(sigma)
-    rel, combo = _weakest(information(problem, fit1.z), free)
-    _refuse_unexcited(rel, combo, free)
-    fit = fit_shooting(problem, fit1.z, max_nfev=max_nfev)
-    std = np.sqrt(np.clip(np.diag(fit.covariance), 0, np.inf))
-    rel_final = std / np.abs(fit.values)
-    rel_cov = fit.covariance / np.outer(np.abs(fit.values), np.abs(fit.values))
-    _refuse_unexcited(rel_final, _weakest(np.linalg.pinv(rel_cov), free)[1], free)
-    try:
-        params = with_values(prior, free, fit.values)
-    except ParameterError as err:
-        raise ParameterError(
-            f"the fit leaves the physical range ({err}); the model (1.6) does not describe "
-            "this log",
-            field="log",
-        ) from None
-    corr = fit.covariance / np.outer(std, std)
-    noise_std = np.sqrt(np.diag(sigma))
-    white = _lag1(_unwhiten(fit.residuals, problem.W).reshape(K, L, 3))
-    warnings = []
-    if np.max(np.abs(white)) > 0.2:
-        warnings.append(
-            "residuals are not white (lag-1 autocorrelation "
-            + ", ".join(
-                f"{n} {v:+.2f}" for n, v in zip(("alpha", "beta", "phi'"), white, strict=True)
-            )
-            + "): model error or disturbances the intervals do not cover"
+    with stages:
+        # stage 1: equation error
+        stages.start("equation error")
+        ee = fit_equation_error(sig, prior, free)
+        start = ee.values if ee.physical else np.array([getattr(prior, f) for f in free])
+        # stage 2: output error by multiple shooting
+        stages.start("output error, pass 1")
+        K = (n - 1) // (L - 1)
+        starts = np.arange(K) * (L - 1)
+        idx = starts[:, None] + np.arange(L)[None, :]
+        y = y_all[idx]
+        U = u[idx[:, :-1]]
+        smooth_state = _states(alpha, beta, phi_dot, rate)
+        spread = np.std(smooth_state, axis=0)
+        floor = np.sqrt(np.diag(noise0))[[0, 1, 0, 1, 2]]
+        problem = ShootingProblem(
+            y=y,
+            U=U,
+            prior=np.array([getattr(prior, f) for f in PARAM_FIELDS]),
+            free=free,
+            dt=dt,
+            every=every,
+            W=whitening(noise0),
+            x0=smooth_state[starts].copy(),
+            state_scale=np.maximum(spread, np.maximum(floor, 1e-9)),
+            offsets=offsets,
         )
-    simulated = problem.y - _unwhiten(fit.residuals, problem.W).reshape(K, L, 3)
-    info = {
-        "samples": n,
-        "rate_hz": rate,
-        "rk4_step_s": dt,
-        "segments": K,
-        "segment_samples": L,
-        "svf_cutoff_rad_s": cutoff,
-        "offsets_estimated": offsets,
-        "first_pass_s2": fit1.s2,
-        "first_guess_noise_std": np.sqrt(np.diag(noise0)).tolist(),
-        "iterations": [fit1.nfev, fit.nfev],
-        "simulations": fit.simulations,
-        "status": fit.message,
-        "expected_relative_std_error_after_first_pass": dict(zip(free, rel.tolist(), strict=True)),
-        "seconds": time.perf_counter() - t_start,
-    }
-    return Identification(
-        prior=prior,
-        params=params,
-        free=free,
-        values=fit.values,
-        std_errors=std,
-        covariance=fit.covariance,
-        correlation=corr,
-        equation_error=ee,
-        noise_std=noise_std,
-        noise_correlation=float(sigma[0, 1] / math.sqrt(sigma[0, 0] * sigma[1, 1])),
-        offsets=fit.offsets,
-        s2=fit.s2,
-        whiteness=white,
-        t=log["t"][idx].ravel(),
-        measured=problem.y.reshape(-1, 3),
-        simulated=simulated.reshape(-1, 3),
-        info=info,
-        warnings=tuple(warnings),
-    )
+        z = np.concatenate([problem.delta_of(start), np.zeros(3 if offsets else 0)])
+        # pass 1 with the noise guessed from second differences (for phi' it holds signal:
+        # phi' follows each voltage step within a sample, no filter separates the two)
+        fit1 = fit_shooting(problem, z, max_nfev=max_nfev)
+        E = _unwhiten(fit1.residuals, problem.W)
+        dof = E.shape[0] - problem.n_unknowns / 3
+        sigma = (E.T @ E) / max(dof, 1.0)
+        problem.set_noise(sigma)
+        rel, combo = _weakest(information(problem, fit1.z), free)
+        _refuse_unexcited(rel, combo, free)
+        stages.start("output error, pass 2")
+        fit = fit_shooting(problem, fit1.z, max_nfev=max_nfev)
+        std = np.sqrt(np.clip(np.diag(fit.covariance), 0, np.inf))
+        rel_final = std / np.abs(fit.values)
+        rel_cov = fit.covariance / np.outer(np.abs(fit.values), np.abs(fit.values))
+        _refuse_unexcited(rel_final, _weakest(np.linalg.pinv(rel_cov), free)[1], free)
+        try:
+            params = with_values(prior, free, fit.values)
+        except ParameterError as err:
+            raise ParameterError(
+                f"the fit leaves the physical range ({err}); the model (1.6) does not describe "
+                "this log",
+                field="log",
+            ) from None
+        corr = fit.covariance / np.outer(std, std)
+        noise_std = np.sqrt(np.diag(sigma))
+        white = _lag1(_unwhiten(fit.residuals, problem.W).reshape(K, L, 3))
+        warnings = []
+        doubt: dict[str, float] = {}
+        coloured = np.max(np.abs(white)) > 0.2
+        if coloured:
+            warnings.append(
+                "residuals are not white (lag-1 autocorrelation "
+                + ", ".join(
+                    f"{n} {v:+.2f}" for n, v in zip(("alpha", "beta", "phi'"), white, strict=True)
+                )
+                + "): model error or disturbances the intervals do not cover"
+            )
+        outside = _outside_prior(prior, free, fit.values, prior_tolerances)
+        warnings += [line for _, line in outside]
+        if coloured or outside:
+            doubt = _widened(prior, free, fit.values, std, white, prior_tolerances)
+        simulated = problem.y - _unwhiten(fit.residuals, problem.W).reshape(K, L, 3)
+        info = {
+            "samples": n,
+            "rate_hz": rate,
+            "rk4_step_s": dt,
+            "segments": K,
+            "segment_samples": L,
+            "svf_cutoff_rad_s": cutoff,
+            "offsets_estimated": offsets,
+            "first_pass_s2": fit1.s2,
+            "first_guess_noise_std": np.sqrt(np.diag(noise0)).tolist(),
+            "iterations": [fit1.nfev, fit.nfev],
+            "simulations": fit.simulations,
+            "status": fit.message,
+            "expected_relative_std_error_after_first_pass": dict(
+                zip(free, rel.tolist(), strict=True)
+            ),
+            "seconds": time.perf_counter() - t_start,
+        }
+        return Identification(
+            prior=prior,
+            params=params,
+            free=free,
+            values=fit.values,
+            std_errors=std,
+            covariance=fit.covariance,
+            correlation=corr,
+            equation_error=ee,
+            noise_std=noise_std,
+            noise_correlation=float(sigma[0, 1] / math.sqrt(sigma[0, 0] * sigma[1, 1])),
+            offsets=fit.offsets,
+            s2=fit.s2,
+            whiteness=white,
+            t=log["t"][idx].ravel(),
+            measured=problem.y.reshape(-1, 3),
+            simulated=simulated.reshape(-1, 3),
+            info=info,
+            warnings=tuple(warnings),
+            doubt=doubt,
+        )
+
+
+#: Relative excess over u0 a logged voltage may show (rounding in a CSV).
+_U_SLACK = 1e-6
+
+
+def _check_voltage(log: RunLog, prior: RobotParams) -> None:
+    """Refuse a logged voltage the drive cannot apply (|u| > u0) or that is not the
+    command it was given (``u`` against ``u_command`` saturated at u0, (4.5))."""
+    u = log["u"]
+    peak = float(np.max(np.abs(u)))
+    if peak > prior.u0 * (1 + _U_SLACK):
+        raise ParameterError(
+            f"the log's `u` reaches {peak:.6g} V, beyond the robot's u0 = {prior.u0:g} V: the "
+            "drive cannot apply it (a column scaled or in other units?); the applied voltage "
+            "is needed, |u| <= u0",
+            field="u",
+            value=peak,
+        )
+    if "u_command" not in log.columns:
+        return
+    expected = np.clip(log["u_command"], -prior.u0, prior.u0)
+    scale = float(np.sqrt(np.mean(expected**2)))
+    if scale == 0:
+        return
+    # quantization of the drive moves u by a step at most; a sign flip or a scale
+    # moves it by the signal itself
+    mismatch = float(np.sqrt(np.mean((u - expected) ** 2))) / scale
+    if mismatch > 0.1:
+        raise ParameterError(
+            f"the log's `u` is not the command `u_command` saturated at u0 = {prior.u0:g} V: "
+            f"they differ by {mismatch:.3g} of the command's RMS (allowed 0.1; "
+            f"correlation {float(np.corrcoef(u, expected)[0, 1]):+.3f}): a flipped sign or a "
+            "wrong column?",
+            field="u",
+            value=mismatch,
+        )
+
+
+def _prior_interval(prior: RobotParams, name: str, tol: Tolerances | None):
+    """The prior's interval of ``name``, or None without a [tolerance] entry."""
+    if tol is None or name not in tol.names:
+        return None
+    e = tol[name]
+    x = getattr(prior, name)
+    h = e.half_width(x) * (3.0 if e.distribution == "normal" else 1.0)
+    return x - h, x + h
+
+
+def _outside_prior(prior, free, values, tol) -> list[tuple[str, str]]:
+    """(name, warning) for every estimate outside the prior's interval or of the other
+    sign than the prior's value."""
+    out = []
+    for n, v in zip(free, values, strict=True):
+        x = getattr(prior, n)
+        span = _prior_interval(prior, n, tol)
+        if span is not None and not span[0] <= v <= span[1]:
+            out.append(
+                (n, f"{n} = {v:.6g} is outside the prior's interval [{span[0]:.6g}, {span[1]:.6g}]")
+            )
+        elif x != 0 and v * x < 0:
+            out.append((n, f"{n} = {v:.6g} has the other sign than the prior's {x:.6g}"))
+    return out
+
+
+def _widened(prior, free, values, std, white, tol) -> dict[str, float]:
+    """Standard deviations that carry the doubt of a fit whose residuals are coloured
+    or whose estimates leave the prior: the standard error inflated by the residuals'
+    correlation (an AR(1) of lag-one rho has (1 - rho) / (1 + rho) as many independent
+    samples), and never narrower than the distance from the prior's value or than the
+    prior's own uncertainty (the data did not confirm the model, so it narrows
+    nothing)."""
+    rho = float(min(np.max(np.abs(white)), 0.99))
+    inflate = math.sqrt((1 + rho) / (1 - rho))
+    out = {}
+    for n, v, s in zip(free, values, std, strict=True):
+        x = getattr(prior, n)
+        span = _prior_interval(prior, n, tol)
+        own = 0.0 if span is None else (span[1] - span[0]) / 2
+        if tol is not None and n in tol.names and tol[n].distribution == "normal":
+            own /= 3.0
+        out[n] = float(max(s * inflate, abs(v - x), own))
+    return out
 
 
 def _states(alpha: NDArray, beta: NDArray, phi_dot: NDArray, rate: float) -> NDArray:

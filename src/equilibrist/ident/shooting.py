@@ -94,7 +94,7 @@ def _simulate(P, X0, U, *, dt: float, every: int) -> NDArray[np.float64]:
             pause_at=nxt if nxt < n_end else None,
             rows=None if alive.all() else np.flatnonzero(alive),
         )
-        alive &= carry.outcome <= 0  # RUNNING (-1) or the final TIMEOUT (0)
+        alive &= carry.outcome <= 0  # UNFINISHED (-1) or the final TIMEOUT (0)
         Y[alive, j + 1] = carry.X[alive][:, OUTPUT_INDEX]
         if not alive.any():
             break

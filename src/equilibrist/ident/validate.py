@@ -34,9 +34,9 @@ def alpha_limit(
     recovers more, :mod:`equilibrist.analysis.null_controllable`).
     """
     from ..analysis.null_controllable import largest_along
-    from ..region.runner import RunConfig
     from ..region.tasks import largest_recoverable
     from ..registry import design_gains
+    from ..runner import RunConfig
     from ..sim.options import Sampling
 
     gains = design_gains(controller, designed_on, rate=rate)

@@ -79,7 +79,7 @@ __all__ = [
 ENV_ID = "equilibrist/Balance-v0"
 
 _REDUCED = [0, 1, 3, 4, 5]
-_OUTCOME_NAMES = np.array([o.name.lower() for o in sorted(Outcome)])
+_OUTCOME_NAMES = np.array([o.label for o in sorted(Outcome)])
 
 
 class _Task:

@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..names import STATE_NAMES
 from ..params import RobotParams
 
 __all__ = [
@@ -28,8 +29,6 @@ __all__ = [
     "rhs",
     "total_energy",
 ]
-
-STATE_NAMES: tuple[str, ...] = ("alpha", "beta", "phi", "alpha_dot", "beta_dot", "phi_dot")
 
 
 def _state(state: ArrayLike) -> NDArray[np.float64]:

@@ -15,6 +15,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from ..names import REDUCED_STATE_NAMES
 from ..params import RobotParams
 
 __all__ = [
@@ -28,8 +29,6 @@ __all__ = [
     "paper_state_space",
     "voltage_state_space",
 ]
-
-REDUCED_STATE_NAMES: tuple[str, ...] = ("alpha", "beta", "alpha_dot", "beta_dot", "phi_dot")
 
 
 def paper_entries(params: RobotParams) -> dict[str, float]:

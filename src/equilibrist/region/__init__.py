@@ -1,7 +1,7 @@
 """Regions of attraction of a controller on the nonlinear saturated model, beside the
 theoretical limits: the paper's (5.18) and the exact null-controllable region."""
 
-from .runner import MAX_STATES, RunConfig, evaluate
+from ..runner import MAX_STATES, RunConfig, evaluate
 from .tasks import (
     BisectionResult,
     FractionResult,

@@ -20,8 +20,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError, check_seed
+from ..runner import MAX_STATES, RunConfig, evaluate
 from ..sim import Outcome
-from .runner import MAX_STATES, RunConfig, evaluate
 from .theory import COORDINATES, LIMITS, coordinate_index, limit_along
 
 __all__ = [
@@ -37,9 +37,8 @@ __all__ = [
     "recoverable_fraction",
     "region_slice",
     "scan_grid",
+    "sensed_fraction",
 ]
-
-_CONVERGED = int(Outcome.CONVERGED)
 
 #: Default cap on bisection steps: 60 halvings take any bracket below the spacing of
 #: adjacent floats, so the cap only guards against a tolerance below float precision.
@@ -71,10 +70,10 @@ class SliceResult:
 
     @property
     def converged_fraction(self) -> float:
-        return float(np.mean(self.outcome == _CONVERGED))
+        return float(np.mean(self.outcome == Outcome.CONVERGED))
 
     def counts(self) -> dict[str, int]:
-        return {o.name.lower(): int(np.sum(self.outcome == o)) for o in Outcome}
+        return {o.label: int(np.sum(self.outcome == o)) for o in Outcome}
 
 
 def _grid_states(base, ix, iy, xs, ys) -> NDArray[np.float64]:
@@ -112,14 +111,14 @@ def region_slice(
     """Outcome of every point of a 2-D grid (``x``/``y`` = (name, lo, hi, n)).
 
     The coordinates ``x[0]`` and ``y[0]`` of ``base`` are replaced by the grid values.
-    ``run_options`` go to :func:`~equilibrist.region.runner.evaluate` (``out_dir`` for
+    ``run_options`` go to :func:`~equilibrist.runner.evaluate` (``out_dir`` for
     resumable chunks, ``workers``/``scheduler`` for Dask, ``progress``).
 
     Raises
     ------
     ParameterError
         For equal or unknown axes, fewer than 2 points per axis, or more than
-        :data:`~equilibrist.region.runner.MAX_STATES` grid points.
+        :data:`~equilibrist.runner.MAX_STATES` grid points.
     """
     (xn, x0, x1, nx), (yn, y0, y1, ny) = x, y
     ix, iy = coordinate_index(xn), coordinate_index(yn)
@@ -296,9 +295,9 @@ def bracket_boundary(
     labels = labels.reshape(D, grid.size)
     lo = np.zeros(D)
     hi = np.full(D, np.inf)
-    fail = np.full(D, _CONVERGED, dtype=np.int8)
+    fail = np.full(D, Outcome.CONVERGED, dtype=np.int8)
     for d in range(D):
-        bad = np.flatnonzero(labels[d] != _CONVERGED)
+        bad = np.flatnonzero(labels[d] != Outcome.CONVERGED)
         if bad.size:
             j = bad[0]
             hi[d] = scales[d, j]
@@ -320,7 +319,7 @@ def bracket_boundary(
         if not idx.size:
             continue
         out = np.asarray(labels_of(mid[:, None] * dirs[idx]))
-        ok = out == _CONVERGED
+        ok = out == Outcome.CONVERGED
         lo[idx[ok]] = mid[ok]
         hi[idx[~ok]] = mid[~ok]
         fail[idx[~ok]] = out[~ok]
@@ -391,7 +390,7 @@ def largest_recoverable(
         kind: np.array([limit_along(config.params, kind, d) for d in dirs]) for kind in LIMITS
     }
     failure = [
-        "none up to s_max" if not np.isfinite(hi[d]) else Outcome(int(code[d])).name.lower()
+        "none up to s_max" if not np.isfinite(hi[d]) else Outcome(int(code[d])).label
         for d in range(dirs.shape[0])
     ]
     return BisectionResult(
@@ -459,9 +458,9 @@ def recoverable_fraction(
     rng = np.random.default_rng(seed)
     samples = lo + (hi - lo) * rng.random((int(n), 6))
     labels = evaluate(config, samples, **run_options)
-    k = int(np.sum(labels == _CONVERGED))
+    k = int(np.sum(labels == Outcome.CONVERGED))
     ci = binomtest(k, int(n)).proportion_ci(confidence_level=confidence, method="exact")
-    counts = {o.name.lower(): int(np.sum(labels == o)) for o in Outcome}
+    counts = {o.label: int(np.sum(labels == o)) for o in Outcome}
     return FractionResult(
         lows=lo,
         highs=hi,
@@ -476,6 +475,114 @@ def recoverable_fraction(
         samples=samples,
         outcome=labels,
     )
+
+
+def sensed_fraction(
+    config: RunConfig,
+    suite: Any,
+    controller: Any,
+    *,
+    lows: ArrayLike,
+    highs: ArrayLike,
+    n: int,
+    seed: int,
+    robots: Sequence[Any] | None = None,
+    confidence: float = 0.95,
+    chunk: int = 1000,
+    progress: bool = False,
+) -> tuple[FractionResult, dict[str, Any]]:
+    """:func:`recoverable_fraction` through a sensor suite, in the sampled loop.
+
+    The same samples as :func:`recoverable_fraction` (``seed``), each run in
+    :func:`~equilibrist.sim.loop.simulate_loop` with ``controller`` (built for the suite
+    on the nominal robot, e.g. :func:`~equilibrist.scenarios.loop_controller`) and the
+    suite's measurement (:func:`~equilibrist.sensors.measurement`; the noise of chunk i
+    from the seed (seed, i)), in chunks of ``chunk`` runs.  With noise the convergence
+    ball is :data:`~equilibrist.scenarios.LOOSE_BALL` (noise never lets a run into the
+    exact one), and every run is also judged ``held`` (:func:`~equilibrist.sim.held.held`,
+    its default band, on records every ten control samples).
+
+    Returns
+    -------
+    (FractionResult, dict)
+        The converged fraction as :func:`recoverable_fraction` reports it, and ``held``:
+        count, share, Wilson interval, the band, the convergence ball.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`recoverable_fraction`.
+    """
+    from dataclasses import asdict
+
+    from scipy.stats import binomtest
+
+    from ..runner import ProgressBar
+    from ..scenarios import LOOSE_BALL
+    from ..sensors import measurement
+    from ..sim.held import HeldBand, held, wilson
+    from ..sim.loop import simulate_loop
+
+    lo, hi = np.asarray(lows, dtype=float), np.asarray(highs, dtype=float)
+    if lo.shape != (6,) or hi.shape != (6,) or np.any(hi < lo):
+        raise ParameterError(
+            f"`lows`/`highs` must be 6 numbers with highs >= lows, got {lo.tolist()}, {hi.tolist()}"
+        )
+    if int(n) < 1:
+        raise ParameterError(f"`n` must be >= 1: {n}")
+    _check_count("`n`", int(n))
+    seed = check_seed(seed)
+    n = int(n)
+    samples = lo + (hi - lo) * np.random.default_rng(seed).random((n, 6))
+    sampling = config.sampling
+    rate = float(sampling.rate)
+    ball = LOOSE_BALL if suite.noisy else config.convergence
+    save_every = 10 * max(1, round(1.0 / (rate * sampling.dt)))
+    labels = np.empty(n, dtype=np.int8)
+    ok = np.empty(n, dtype=bool)
+    with ProgressBar(progress, "montecarlo", total=n) as bar:
+        for i, start in enumerate(range(0, n, chunk)):
+            stop = min(n, start + chunk)
+            noise_seed = int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
+            b = simulate_loop(
+                config.params if robots is None else list(robots[start:stop]),
+                samples[start:stop],
+                controller,
+                measurement=measurement(config.params, suite, rate=rate, seed=noise_seed),
+                duration=config.duration,
+                sampling=sampling,
+                limits=config.limits,
+                convergence=ball,
+                save_every=save_every,
+            )
+            labels[start:stop] = b.outcome
+            ok[start:stop] = held(b)["held"]
+            bar.advance(stop - start)
+    k = int(np.sum(labels == Outcome.CONVERGED))
+    ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="exact")
+    res = FractionResult(
+        lows=lo,
+        highs=hi,
+        n=n,
+        seed=seed,
+        converged=k,
+        fraction=k / n,
+        ci_low=float(ci.low),
+        ci_high=float(ci.high),
+        confidence=confidence,
+        counts={o.label: int(np.sum(labels == o)) for o in Outcome},
+        samples=samples,
+        outcome=labels,
+    )
+    h = int(ok.sum())
+    return res, {
+        "count": h,
+        "n": n,
+        "share": h / n,
+        "ci": list(wilson(h, n, confidence)),
+        "band": asdict(HeldBand()),
+        "convergence": asdict(ball),
+    }
 
 
 def _unused() -> tuple[str, ...]:  # keep COORDINATES importable from here

@@ -24,6 +24,7 @@ from ..analysis.stabilizability import (
     region_coefficients,
     region_coefficients_paper,
 )
+from ..names import LIMITS, STATE_NAMES
 from ..params import RobotParams
 
 __all__ = [
@@ -41,10 +42,9 @@ __all__ = [
 ]
 
 #: Coordinates of the full state, in order.
-COORDINATES: tuple[str, ...] = ("alpha", "beta", "phi", "alpha_dot", "beta_dot", "phi_dot")
+COORDINATES: tuple[str, ...] = STATE_NAMES
 #: Indices of the reduced state (alpha, beta, alpha', beta', phi') in the full one.
 _REDUCED = (0, 1, 3, 4, 5)
-LIMITS: tuple[str, ...] = ("paper", "paper_exact", "null_controllable")
 
 
 def coordinate_index(name: str) -> int:
@@ -76,6 +76,16 @@ def slab_coefficients(params: RobotParams, kind: str) -> NDArray[np.float64]:
         s = np.sqrt(mu_roots(params)[1])
         return np.array([-a_alpha, a_beta, -a_alpha / s, a_beta / s, 0.0]) / params.u0
     raise ValueError(f"`kind` must be one of {LIMITS}, got {kind!r}")
+
+
+def axis_limits(params: RobotParams) -> dict[str, tuple[float, float]]:
+    """Each limit of :data:`LIMITS` along alpha and along beta (the others zero): the
+    one source of the region figures the demo, the README and the docs quote."""
+    axes = np.eye(6)[:2]
+    return {
+        kind: (float(limit_along(params, kind, axes[0])), float(limit_along(params, kind, axes[1])))
+        for kind in LIMITS
+    }
 
 
 def limit_along(params: RobotParams, kind: str, direction: ArrayLike) -> float:

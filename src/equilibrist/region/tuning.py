@@ -18,8 +18,8 @@ import numpy as np
 from ..analysis.null_controllable import largest_along
 from ..design.saturation import SaturationAwareDesign, saturation_aware
 from ..params import RobotParams
+from ..runner import RunConfig
 from ..sim import Limits, Outcome, Sampling, simulate
-from .runner import RunConfig
 from .tasks import largest_recoverable
 
 __all__ = ["OptimizationResult", "optimize_saturation_aware"]

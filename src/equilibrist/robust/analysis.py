@@ -7,8 +7,8 @@ or drawn from a box) and, optionally, its own constant and proportional sensor e
 section 6 (:class:`~equilibrist.analysis.camera.MeasurementErrors`, drawn within a
 spread), and simulates every run of every controller on the batched engine through the
 chunked, resumable, optionally distributed runner
-(:func:`~equilibrist.region.runner.evaluate` with per-row robots and errors,
-:class:`~equilibrist.region.runner.RowInputs`).  Every controller is designed once, on
+(:func:`~equilibrist.runner.evaluate` with per-row robots and errors,
+:class:`~equilibrist.runner.RowInputs`).  Every controller is designed once, on
 the *nominal* robot: that is the point.
 
 Per controller it reports
@@ -32,7 +32,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,10 +44,12 @@ from ..analysis.camera import MeasurementErrors
 from ..analysis.null_controllable import unstable_voltage_mode
 from ..errors import ParameterError, check_seed
 from ..fileio import json_ready
+from ..fmt import fmt
+from ..names import ROBUST_CONTROLLERS, ROBUST_SWEEP
 from ..params import PARAM_FIELDS, RobotParams
-from ..region.runner import MAX_STATES, ProgressBar, RowInputs, RunConfig, evaluate
 from ..region.theory import reduced
 from ..registry import controller_names, engine_law, get_controller
+from ..runner import MAX_STATES, ProgressBar, RowInputs, RunConfig, evaluate
 from ..sim.options import Convergence, Limits, Sampling, plan_run
 from ..sim.results import Outcome
 from ..tolerance import Tolerances, deviations, sample_robots, uniform_tolerances
@@ -59,6 +61,7 @@ __all__ = [
     "DEFAULT_SWEEP",
     "MonteCarlo",
     "RobustResult",
+    "check_robots",
     "clopper_pearson",
     "recoverable",
     "robust_analysis",
@@ -66,10 +69,9 @@ __all__ = [
 ]
 
 #: Controllers analysed by default.
-DEFAULT_CONTROLLERS: tuple[str, ...] = ("paper-slow", "lqr", "saturation-aware", "robust")
+DEFAULT_CONTROLLERS: tuple[str, ...] = ROBUST_CONTROLLERS
 #: Uniform tolerances p of the default sweep.
-DEFAULT_SWEEP: tuple[float, ...] = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
-_CONVERGED = int(Outcome.CONVERGED)
+DEFAULT_SWEEP: tuple[float, ...] = ROBUST_SWEEP
 #: Quantiles reported for the spread of the margins.
 _QUANTILES = (0.05, 0.5, 0.95)
 
@@ -242,7 +244,7 @@ def _by_edge(labels: NDArray, position: NDArray) -> list[dict[str, Any]]:
     for lo, hi in itertools.pairwise(EDGE_BINS):
         sel = (position >= lo) & (position < hi)
         n = int(sel.sum())
-        k = int(np.sum(labels[sel] == _CONVERGED))
+        k = int(np.sum(labels[sel] == Outcome.CONVERGED))
         out.append({"range": [lo, hi], "n": n, "success": k / n if n else None})
     return out
 
@@ -252,6 +254,44 @@ def _quantiles(values: NDArray) -> dict[str, float | None]:
     if v.size == 0:
         return {f"q{int(100 * q):02d}": None for q in _QUANTILES}
     return {f"q{int(100 * q):02d}": float(np.quantile(v, q)) for q in _QUANTILES}
+
+
+#: Bytes a robot of the sample holds while the analysis runs (its RobotParams, its
+#: parameter row, initial state, sensor errors, deviations and labels), rounded up.
+ROBOT_BYTES = 2048
+
+
+def check_robots(
+    n: int, n_sweep: int, sweep_n: int, *, spelling: Mapping[str, str] | None = None
+) -> None:
+    """Refuse an analysis whose robots would not fit in memory, before any is drawn:
+    ``n`` of the Monte Carlo and ``n_sweep`` sweep points of ``sweep_n``, at
+    :data:`ROBOT_BYTES` each.
+
+    ``spelling`` maps the fields ``n`` and ``sweep_n`` to the names the caller's user
+    gave them (a command line's ``--n``); the refusal names those.
+
+    Raises
+    ------
+    ParameterError
+        If they need more than half the available memory
+        (:func:`equilibrist.budget.check_memory`).
+    """
+    from ..budget import check_memory
+
+    say = dict(spelling or {})
+    n_name, sweep_name = say.get("n", "n"), say.get("sweep_n", "sweep_n")
+    n_robots = n + n_sweep * sweep_n
+    if n_sweep:
+        parts = f"{n:,} of `{n_name}` and {n_sweep} x {sweep_n:,} of `{sweep_name}`"
+    else:
+        parts = f"{n:,} of `{n_name}`"
+    check_memory(
+        n_robots * ROBOT_BYTES,
+        what=f"{n_robots:,} robots ({parts}, {ROBOT_BYTES} bytes each)",
+        field=n_name,
+        value=n,
+    )
 
 
 #: Why the margins may be missing.
@@ -274,12 +314,13 @@ def _law_gains(law: Any, robot: RobotParams) -> NDArray[np.float64]:
     return lqr(robot, Q=np.diag(law.q), R=law.r).gains
 
 
-def _margins(nominal, robots, gains, n_margins, law=None) -> dict[str, Any]:
+def _margins(nominal, robots, gains, n_margins, law=None, *, rate=None, delay=0) -> dict[str, Any]:
     """Margins of the nominal loop and their spread; the stable share needs only numpy.
 
-    With an engine law the gains are those it converges to on each robot
-    (:data:`MARGINS_OF_LAW`)."""
-    from ..model.linear import voltage_state_space
+    The loop is the one the runs use: continuous, or sampled at ``rate`` with zero-order
+    hold and ``delay`` samples (:func:`~.margins.input_margins`).  With an engine law
+    the gains are those it converges to on each robot (:data:`MARGINS_OF_LAW`)."""
+    from .margins import closed_loop_growth
 
     sub = robots[:n_margins]
 
@@ -289,8 +330,12 @@ def _margins(nominal, robots, gains, n_margins, law=None) -> dict[str, Any]:
     ks = [gains_of(r) for r in sub]
     stable = np.zeros(len(sub), dtype=bool)
     for i, r in enumerate(sub):
-        A, B = voltage_state_space(r)
-        stable[i] = np.linalg.eigvals(A + B @ ks[i][None, :]).real.max() < 0
+        stable[i] = closed_loop_growth(r, ks[i], rate=rate, delay=delay) < 0
+    loop = (
+        "continuous"
+        if rate is None
+        else f"sampled at {rate:g} Hz, zero-order hold, delay {delay} sample(s)"
+    )
     spread: dict[str, Any] = {
         "n": len(sub),
         "stable_fraction": float(stable.mean()) if len(sub) else None,
@@ -299,16 +344,23 @@ def _margins(nominal, robots, gains, n_margins, law=None) -> dict[str, Any]:
     try:
         import control  # noqa: F401
     except ImportError:
-        return {"nominal": None, "spread": spread, "note": MARGINS_NEED_CONTROL, **note}
-    nom = input_margins(nominal, gains_of(nominal)).to_json()
-    ms = [input_margins(r, k) for r, k in zip(sub, ks, strict=True)]
+        return {
+            "nominal": None,
+            "loop": loop,
+            "spread": spread,
+            "note": MARGINS_NEED_CONTROL,
+            **note,
+        }
+    run = {"rate": rate, "delay": delay}
+    nom = input_margins(nominal, gains_of(nominal), **run).to_json()
+    ms = [input_margins(r, k, **run) for r, k in zip(sub, ks, strict=True)]
     for name in ("gain_low", "gain_high", "phase_margin", "delay_margin"):
         spread[name] = _quantiles(np.array([getattr(m, name) for m in ms], dtype=float))
-    return {"nominal": nom, "spread": spread, **note}
+    return {"nominal": nom, "loop": loop, "spread": spread, **note}
 
 
 def _summary(labels: NDArray, rec: NDArray, confidence: float) -> dict[str, Any]:
-    n, ok = labels.size, labels == _CONVERGED
+    n, ok = labels.size, labels == Outcome.CONVERGED
     k, kr, nr = int(ok.sum()), int((ok & rec).sum()), int(rec.sum())
     return {
         "n": n,
@@ -320,7 +372,7 @@ def _summary(labels: NDArray, rec: NDArray, confidence: float) -> dict[str, Any]
         "converged_recoverable": kr,
         "success_recoverable": kr / nr if nr else math.nan,
         "ci_recoverable": list(clopper_pearson(kr, nr, confidence)),
-        "counts": {o.name.lower(): int(np.sum(labels == o)) for o in Outcome},
+        "counts": {o.label: int(np.sum(labels == o)) for o in Outcome},
     }
 
 
@@ -433,12 +485,21 @@ class RobustResult:
         mc = self.monte_carlo
         lines += [
             "",
-            f"{mc['n']} robots (seed {mc['seed']}) drawn from the tolerances "
-            f"{self.tolerances}; start "
-            + (f"{mc['initial']}" if mc["box"] is None else f"in the box {mc['box']}")
-            + f"; {mc['duration']:g} s at {mc['sampling']['rate']} Hz, delay "
-            f"{mc['sampling']['delay']}; sensor errors {mc['errors']}, spread "
-            f"{mc['error_spread']}.",
+            f"{mc['n']} robots (seed {mc['seed']}) drawn with "
+            f"{tolerance_text(self.tolerances)}; start "
+            + (
+                f"(alpha, beta, phi, alpha', beta', phi') = {fmt(mc['initial'])}"
+                if mc["box"] is None
+                else f"in the box {fmt(mc['box'][0])} .. {fmt(mc['box'][1])}"
+            )
+            + f"; {mc['duration']:g} s at "
+            + (
+                "continuous control"
+                if not mc["sampling"]["rate"]
+                else f"{mc['sampling']['rate']:g} Hz, delay {mc['sampling']['delay']} samples"
+            )
+            + f"; sensor errors: {_nonzero_text(mc['errors'])}, "
+            f"spread of each robot's errors: {_nonzero_text(mc['error_spread'])}.",
             "recoverable: the start lies inside the robot's own null-controllable slab "
             "(linear plant, |u| <= u0). Worst parameters: first-order sensitivity indices of "
             "the failures of recoverable runs. Gain margin: the input gain interval that "
@@ -464,7 +525,7 @@ class RobustResult:
             "recoverable",
             *names,
         ]
-        label = {int(o): o.name.lower() for o in Outcome}
+        label = {int(o): o.label for o in Outcome}
         rows = []
         for i in range(s["states"].shape[0]):
             rows.append(
@@ -478,6 +539,26 @@ class RobustResult:
                 ]
             )
         return header, rows
+
+
+def tolerance_text(tolerances: dict[str, Any]) -> str:
+    """A tolerance table as words: ``+-20 % uniform on M, m; sigma 10 % normal on J``."""
+    groups: dict[str, list[str]] = {}
+    for name, v in tolerances.items():
+        if not isinstance(v, dict):
+            v = {"relative": v}
+        dist = v.get("distribution", "uniform")
+        kind = "+-" if dist == "uniform" else "sigma "
+        size = f"{100 * v['relative']:g} %" if "relative" in v else f"{v['absolute']:g}"
+        groups.setdefault(f"{kind}{size} {dist}", []).append(name)
+    return "; ".join(f"{k} on {', '.join(names)}" for k, names in groups.items()) or "none"
+
+
+def _nonzero_text(errors: dict[str, float] | None) -> str:
+    """The non-zero entries of a sensor-error record, or ``none``."""
+    if not errors or not any(errors.values()):
+        return "none"
+    return ", ".join(f"{k} = {fmt(v)}" for k, v in errors.items() if v)
 
 
 def _f(v: float | None, spec: str) -> str:
@@ -525,7 +606,7 @@ def robust_analysis(
     n_margins
         Robots whose linear margins give the spread (the first of the sample).
     out_dir
-        Folder for the resumable chunks (:func:`~equilibrist.region.runner.evaluate`),
+        Folder for the resumable chunks (:func:`~equilibrist.runner.evaluate`),
         one sub-folder per (controller, sample); None: keep nothing.
     workers, scheduler
         Dask: a local cluster of ``workers`` processes or a running scheduler.
@@ -585,6 +666,11 @@ def robust_analysis(
     gains = {n: d[0] for n, d in designs.items()}
     laws = {n: d[1] for n, d in designs.items()}
 
+    check_robots(mc.n, len(sweep), sweep_n)
+    if scheduler is not None:  # unreachable: refused before any progress is shown
+        from ..runner import probe_scheduler
+
+        probe_scheduler(scheduler)
     robots = sample_robots(nominal, tolerances, mc.n, seed=mc.seed)
     states, bias, prop = _draws(mc, mc.n)
     period = mc.sampling.period or 0.0
@@ -640,7 +726,7 @@ def robust_analysis(
                 **_summary(labels, rec, confidence),
                 "by_slab_position": _by_edge(labels, position),
             }
-            fail = (labels != _CONVERGED)[rec].astype(float)
+            fail = (labels != Outcome.CONVERGED)[rec].astype(float)
             if rec.sum() >= 20:
                 sens = first_order_indices(dev[rec], fail, tolerances.names)
                 js = sens.to_json()
@@ -648,7 +734,15 @@ def robust_analysis(
                 row["sensitivity"] = js
             else:
                 row["sensitivity"] = None
-            row["margins"] = _margins(nominal, robots, gains[name], n_margins, laws[name])
+            row["margins"] = _margins(
+                nominal,
+                robots,
+                gains[name],
+                n_margins,
+                laws[name],
+                rate=mc.sampling.rate,
+                delay=mc.sampling.delay,
+            )
             points = []
             for p, rows_p, st, rec_p in sweep_sets:
                 bar.describe(f"{name}: +-{p:.0%}")

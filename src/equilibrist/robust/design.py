@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 
 from ..analysis.null_controllable import largest_along
 from ..design.lqr import lqr_gains
-from ..errors import ParameterError, check_seed
+from ..errors import DesignError, ParameterError, check_seed
 from ..model.linear import voltage_state_space
 from ..params import RobotParams
 from ..sim import Sampling, simulate
@@ -224,6 +224,23 @@ class RobustDesign:
         d = asdict(self)
         d["gains"] = [float(g) for g in self.gains]
         return d
+
+
+def design_estimate(options: DesignOptions):
+    """What :func:`design_robust` with ``options`` will cost at most
+    (:class:`equilibrist.budget.Estimate`): every candidate of every generation (popsize
+    x 5 of them, the first population included) simulated on every training robot from
+    every start and on the nominal robot, for ``duration`` at the 1 ms step; the
+    training robots and a generation's batch in memory."""
+    from ..budget import Estimate, engine_estimate
+
+    o = options
+    starts = len(o.starts) + len(o.edge_starts)
+    per_generation = o.popsize * 5 * (o.n_train * starts + 1)
+    steps = round(o.duration / 1e-3)
+    work = engine_estimate(per_generation * (o.maxiter + 1), steps)
+    memory = o.n_train * 2048 * (2 if o.sampled_rate else 1) + per_generation * 640
+    return Estimate(seconds=work.seconds, memory=memory)
 
 
 def spectral_abscissa(
@@ -455,6 +472,7 @@ def design_robust(
         tol=0.0,
     )
     best = scorer.parts(res.x)
+    _refuse_failed(opts, best)
     return RobustDesign(
         gains=scorer.gains(res.x),
         score=float(best["score"][0]),
@@ -467,3 +485,29 @@ def design_robust(
         evaluations=scorer.evaluations,
         extra={"nominal_ok": bool(best["nominal_ok"][0])},
     )
+
+
+def _refuse_failed(opts: DesignOptions, best: dict[str, NDArray[np.float64]]) -> None:
+    """Refuse a design that fails its own constraints: the nominal robot not recovered,
+    a training robot's linear loop decaying slower than ``decay``, or no training run
+    converged (score 0)."""
+    problems = []
+    if not bool(best["nominal_ok"][0]):
+        problems.append(
+            f"the nominal robot from alpha0 = {opts.nominal_alpha0:g} rad does not converge"
+        )
+    share = float(best["linear_violations"][0])
+    if share > 0:
+        problems.append(
+            f"{share:.1%} of the training robots' linear loops decay slower than "
+            f"{opts.decay:g} 1/s (worst max Re eig {float(best['linear_worst'][0]):.3g} 1/s)"
+        )
+    score = float(best["score"][0])
+    if score <= 0:
+        problems.append("no training run converged (score 0)")
+    if problems:
+        raise DesignError(
+            f"the robust design fails its own constraints after {opts.maxiter} generation(s) "
+            f"on {opts.n_train} training robot(s): {'; '.join(problems)} (training score "
+            f"{score:.4f}); nothing reported or stored: give more --maxiter or --n-train"
+        )

@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import solve_discrete_are
 from scipy.signal import cont2discrete, place_poles
 
-from ..errors import ParameterError
+from ..errors import MAX_STD, ParameterError, check_magnitude
 from ..model.linear import REDUCED_STATE_NAMES, voltage_state_space
 from ..params import RobotParams
 from .core import limit_voltage
@@ -73,7 +73,7 @@ class Reference(Protocol):
     """A trajectory to track: the reduced reference state and the feed-forward voltage.
 
     ``at(t)`` returns ``(x_ref, u_ff)``: x_ref (5,) in the order (alpha, beta, alpha',
-    beta', phi'), u_ff in volts (see :class:`equilibrist.manoeuvre.Reference`).
+    beta', phi'), u_ff in volts (see :class:`equilibrist.manoeuvre.Manoeuvre`).
     """
 
     def at(self, t: float) -> tuple[NDArray[np.float64], float]: ...
@@ -172,6 +172,8 @@ def kalman_gain(
             field="process_std",
             value=process_std,
         )
+    check_magnitude("measurement_std", std, MAX_STD, "standard deviations")
+    check_magnitude("process_std", process_std, MAX_STD, "a standard deviation (V)")
     Rn = np.diag(np.maximum(std, 1e-9) ** 2)
     Qn = process_std**2 * np.outer(B_d, B_d)
     if state_std is not None:
@@ -423,6 +425,7 @@ class ObserverFeedback:
                         f"alpha'', beta'', phi''): {np.asarray(acceleration_std).tolist()!r}",
                         field="acceleration_std",
                     )
+                check_magnitude("acceleration_std", q, MAX_STD, "standard deviations")
                 state_std = np.concatenate([[0.0, 0.0], q * self.period])
             self.M = kalman_gain(
                 Ad,

@@ -1,6 +1,6 @@
 """The stepping core's Python face: one call advances trajectories of the closed loop.
 
-:func:`advance` prepares the arrays of :func:`equilibrist.sim._kernel.run` and calls it;
+:func:`advance` prepares the arrays of :func:`equilibrist.sim.kernel.run` and calls it;
 the engine, the Gymnasium stepper and the Python loop all go through it, so the RK4
 step, the outcome checks and the voltage rule (4.5) exist once, in compiled code.
 :func:`limit_voltage` is that voltage rule for arrays; :func:`compiled_rhs`,
@@ -18,8 +18,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError
 from ..params import PARAM_FIELDS, RobotParams
-from . import _kernel as kn
+from .kernel import dispatch
+from .kernel import layout as ly
+from .kernel import physics as kp
 from .options import Convergence, Limits, Sampling
+from .results import UNFINISHED
 
 __all__ = [
     "Carry",
@@ -33,26 +36,17 @@ __all__ = [
 ]
 
 #: How the voltage is made in :func:`advance`.
-CONTINUOUS, SAMPLED, HELD = kn.MODE_CONTINUOUS, kn.MODE_SAMPLED, kn.MODE_HELD
+CONTINUOUS, SAMPLED, HELD = ly.MODE_CONTINUOUS, ly.MODE_SAMPLED, ly.MODE_HELD
 
 
-def compiled_ready(n_trajectories: int = 1) -> bool:
-    """Whether the core that advances ``n_trajectories`` is compiled already (in this
-    process or in numba's disk cache).
+def compiled_ready(n_trajectories: int = 1, method: str = "rk4") -> bool:
+    """Whether the core that advances ``n_trajectories`` by ``method`` steps (``"rk4"``
+    or ``"tsit5"``) is compiled already (in this process or fresh in numba's disk cache).
 
     False before the first run after an install (or an edit of the kernel): the first
     call then compiles for some 20 s, and a command says so instead of sitting silent.
     """
-    import os
-
-    dispatcher = kn.run_serial if n_trajectories < kn.SERIAL_BELOW else kn.run_workers
-    if dispatcher.signatures:
-        return True
-    try:
-        index = dispatcher._cache._cache_file._index_path  # numba's cache layout
-    except AttributeError:
-        return True  # no disk cache, or numba changed its layout: cannot tell
-    return os.path.exists(index)
+    return dispatch.compiled_ready(n_trajectories, method)
 
 
 def params_matrix(
@@ -88,7 +82,7 @@ def limit_voltage(
 
     Rounding is to the nearest multiple of ``quantization`` volts (ties up), moved one
     step inwards if it left [-u0, u0].  This is the compiled rule every simulation path
-    applies (:func:`equilibrist.sim._kernel.limit`).
+    applies (:func:`equilibrist.sim.kernel.physics.limit`).
 
     Examples
     --------
@@ -99,7 +93,7 @@ def limit_voltage(
     flat = np.ascontiguousarray(v.reshape(-1))
     limits = np.ascontiguousarray(np.broadcast_to(np.asarray(u0, dtype=float), v.shape).reshape(-1))
     out = np.empty_like(flat)
-    kn.limit_array(flat, limits, float(quantization), out)
+    kp.limit_array(flat, limits, float(quantization), out)
     return out.reshape(v.shape)
 
 
@@ -118,8 +112,9 @@ class Carry:
     inside, t_enter
         Steps spent in the convergence ball in a row and the time of entry, (N,).
     outcome, t_event, forces
-        Written when a trajectory ends: its :class:`~.results.Outcome` code (-1 while
-        running), the time and the contact forces at its last check.
+        Written when a trajectory ends: its :class:`~.results.Outcome` code
+        (:data:`~.results.UNFINISHED` while running), the time and the contact forces at
+        its last check.
     h, log_err, steps
         Error-controlled steps only (``method="tsit5"``): the next step's proposal (0:
         not chosen yet), the log of the last accepted step's scaled error (the step
@@ -147,7 +142,7 @@ class Carry:
             step=np.zeros(n, dtype=np.int64),
             inside=np.zeros(n),
             t_enter=np.zeros(n),
-            outcome=np.full(n, kn.RUNNING, dtype=np.int8),
+            outcome=np.full(n, UNFINISHED, dtype=np.int8),
             t_event=np.zeros(n),
             forces=np.zeros((n, 4)),
         )
@@ -223,73 +218,53 @@ def advance(
     if idx.size == 0:
         return
     conv = convergence
-    fopt = np.empty(kn.N_FOPT)
-    fopt[kn.F_DT] = sampling.dt
-    fopt[kn.F_CONV_TOL] = -1.0 if conv is None else conv.tol
-    fopt[kn.F_CONV_TOL_PHI_DOT] = -1.0 if conv is None else conv.tol_phi_dot
-    fopt[kn.F_FALL_ANGLE] = limits.fall_angle
-    fopt[kn.F_HALF_LENGTH] = limits.board_half_length
-    fopt[kn.F_MU_BOARD] = limits.mu_board
-    fopt[kn.F_MU_FLOOR] = limits.mu_floor
-    fopt[kn.F_DIVERGE] = limits.diverge_limit
-    fopt[kn.F_QUANT] = sampling.quantization
-    fopt[kn.F_HOLD] = np.inf if conv is None else float(round(conv.hold_time / sampling.dt))
-    fopt[kn.F_RTOL] = sampling.rtol if sampling.adaptive else 0.0
-    fopt[kn.F_ATOL] = sampling.atol if sampling.adaptive else 0.0
-    fopt[kn.F_HOLD_TIME] = np.inf if conv is None else conv.hold_time
-    iopt = np.empty(kn.N_IOPT, dtype=np.int64)
-    iopt[kn.I_MODE] = mode
-    iopt[kn.I_N_END] = n_end
-    iopt[kn.I_PAUSE_AT] = n_end + 1 if pause_at is None else pause_at
-    iopt[kn.I_CTRL_EVERY] = sampling.ctrl_every if mode == SAMPLED else 0
-    iopt[kn.I_DELAY] = sampling.delay if mode == SAMPLED else 0
-    iopt[kn.I_SAVE_EVERY] = save_every if records is not None else 0
-    iopt[kn.I_N_SAVE] = records.shape[1] if records is not None else 0
+    fopt = np.empty(ly.N_FOPT)
+    fopt[ly.F_DT] = sampling.dt
+    fopt[ly.F_CONV_TOL] = -1.0 if conv is None else conv.tol
+    fopt[ly.F_CONV_TOL_PHI_DOT] = -1.0 if conv is None else conv.tol_phi_dot
+    fopt[ly.F_FALL_ANGLE] = limits.fall_angle
+    fopt[ly.F_HALF_LENGTH] = limits.board_half_length
+    fopt[ly.F_MU_BOARD] = limits.mu_board
+    fopt[ly.F_MU_FLOOR] = limits.mu_floor
+    fopt[ly.F_DIVERGE] = limits.diverge_limit
+    fopt[ly.F_QUANT] = sampling.quantization
+    fopt[ly.F_HOLD] = np.inf if conv is None else float(round(conv.hold_time / sampling.dt))
+    fopt[ly.F_RTOL] = sampling.rtol if sampling.adaptive else 0.0
+    fopt[ly.F_ATOL] = sampling.atol if sampling.adaptive else 0.0
+    fopt[ly.F_HOLD_TIME] = np.inf if conv is None else conv.hold_time
+    iopt = np.empty(ly.N_IOPT, dtype=np.int64)
+    iopt[ly.I_MODE] = mode
+    iopt[ly.I_N_END] = n_end
+    iopt[ly.I_PAUSE_AT] = n_end + 1 if pause_at is None else pause_at
+    iopt[ly.I_CTRL_EVERY] = sampling.ctrl_every if mode == SAMPLED else 0
+    iopt[ly.I_DELAY] = sampling.delay if mode == SAMPLED else 0
+    iopt[ly.I_SAVE_EVERY] = save_every if records is not None else 0
+    iopt[ly.I_N_SAVE] = records.shape[1] if records is not None else 0
     zeros = np.zeros((n, 5))
     gains = zeros if gains is None else gains
     bias = zeros if bias is None else bias
     scale = zeros + 1.0 if scale is None else scale
-    rec = np.empty((1, 1, kn.N_REC)) if records is None else records
+    rec = np.empty((1, 1, ly.N_REC)) if records is None else records
     ubuf = np.zeros((n, 1)) if ubuf is None else ubuf
     # grid steps of the call, at most: what decides between one thread and all of them
-    span = min(n_end, iopt[kn.I_PAUSE_AT]) - int(carry.step[idx].min())
+    span = min(n_end, iopt[ly.I_PAUSE_AT]) - int(carry.step[idx].min())
     if law is not None and (sampling.adaptive or mode != SAMPLED or law_state is None):
         raise ParameterError(
             "the self-tuning law runs at the control samples of the RK4 step: it needs a "
             "control rate, method 'rk4' and its state"
         )
+    arrays = (
+        idx, carry.X, P, gains, bias, scale, carry.u, carry.step, carry.inside,
+        carry.t_enter, fopt, iopt, carry.outcome, carry.t_event, carry.forces, rec, ubuf,
+    )  # fmt: skip
     if sampling.adaptive:
         h, log_err, steps = carry.adaptive_state()
         # an error-controlled step costs about two RK4 steps and spans tens of grid steps
         work = idx.size * (max(1, span) // 16 + TRAJECTORY_WORK)
-        kn.run_ts(
-            idx, carry.X, P, gains, bias, scale, carry.u, carry.step, carry.inside,
-            carry.t_enter, h, log_err, steps, fopt, iopt, carry.outcome, carry.t_event,
-            carry.forces, rec, ubuf, work=work,
-        )  # fmt: skip
+        dispatch.run("tsit5", *arrays, hcar=h, lcar=log_err, nsteps=steps, work=work)
         return
-    kn.run(
-        idx,
-        carry.X,
-        P,
-        gains,
-        bias,
-        scale,
-        carry.u,
-        carry.step,
-        carry.inside,
-        carry.t_enter,
-        fopt,
-        iopt,
-        carry.outcome,
-        carry.t_event,
-        carry.forces,
-        rec,
-        ubuf,
-        lp=law,
-        ls=law_state,
-        work=idx.size * (max(1, span) + TRAJECTORY_WORK),
-    )
+    work = idx.size * (max(1, span) + TRAJECTORY_WORK)
+    dispatch.run("rk4", *arrays, lp=law, ls=law_state, work=work)
 
 
 def _batch_inputs(params, state, u) -> tuple[NDArray, NDArray, NDArray]:
@@ -308,7 +283,7 @@ def compiled_rhs(
     """
     P, X, U = _batch_inputs(params, state, u)
     out = np.empty_like(X)
-    kn.rhs_batch(P, X, U, out)
+    kp.rhs_batch(P, X, U, out)
     return out
 
 
@@ -321,7 +296,7 @@ def compiled_contact_forces(
     """
     P, X, U = _batch_inputs(params, state, u)
     out = np.empty((X.shape[0], 4))
-    kn.forces_batch(P, X, U, out)
+    kp.forces_batch(P, X, U, out)
     return out
 
 
@@ -333,12 +308,12 @@ def compiled_events(
     Exposed to verify the check against the numpy model (tests).
     """
     P, X, U = _batch_inputs(params, state, u)
-    fopt = np.zeros(kn.N_FOPT)
-    fopt[kn.F_FALL_ANGLE] = limits.fall_angle
-    fopt[kn.F_HALF_LENGTH] = limits.board_half_length
-    fopt[kn.F_MU_BOARD] = limits.mu_board
-    fopt[kn.F_MU_FLOOR] = limits.mu_floor
-    fopt[kn.F_DIVERGE] = limits.diverge_limit
+    fopt = np.zeros(ly.N_FOPT)
+    fopt[ly.F_FALL_ANGLE] = limits.fall_angle
+    fopt[ly.F_HALF_LENGTH] = limits.board_half_length
+    fopt[ly.F_MU_BOARD] = limits.mu_board
+    fopt[ly.F_MU_FLOOR] = limits.mu_floor
+    fopt[ly.F_DIVERGE] = limits.diverge_limit
     out = np.empty(X.shape[0], dtype=np.int8)
-    kn.events_batch(P, X, U, fopt, out)
+    kp.events_batch(P, X, U, fopt, out)
     return out

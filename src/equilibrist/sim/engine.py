@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..analysis.camera import MeasurementErrors
 from ..design.selftuning import SelfTuningLaw
-from ..errors import ParameterError
+from ..errors import MAX_GAIN, ParameterError, check_magnitude
 from ..params import RobotParams
 from .core import CONTINUOUS, SAMPLED, Carry, advance, params_matrix
 from .options import Convergence, Limits, Sampling, plan_run
@@ -38,6 +38,25 @@ def validated_x0(x0: ArrayLike) -> NDArray[np.float64]:
     if not np.all(np.isfinite(X0)):
         raise ParameterError("`x0` must be finite", field="x0")
     return np.ascontiguousarray(X0)
+
+
+#: Bytes the engine holds per trajectory besides its records: the parameter row (15
+#: doubles), gains, errors (bias, scale), the carry (state, outcome, event time, step
+#: counts, timers) and the batch's copies, rounded up.
+ROW_BYTES = 640
+
+
+def _check_memory(n: int, sampling) -> None:
+    """Refuse a batch whose rows alone would not fit in memory, before any is made."""
+    from ..budget import check_memory
+
+    per = ROW_BYTES + 8 * (sampling.delay + 1)
+    check_memory(
+        n * per,
+        what=f"`x0` holds {n:,} initial states ({per} bytes each in the engine)",
+        field="x0",
+        value=n,
+    )
 
 
 def _per_row(name: str, values: ArrayLike, n: int, what: str) -> NDArray[np.float64]:
@@ -165,9 +184,11 @@ def simulate(
     """
     X0 = validated_x0(x0)
     n = X0.shape[0]
+    sampling = _DEFAULT_SAMPLING if sampling is None else sampling
+    _check_memory(n, sampling)
     P = params_matrix(params, n)
     K = _per_row("gains", gains, n, "k1..k5 of (4.3)")
-    sampling = _DEFAULT_SAMPLING if sampling is None else sampling
+    check_magnitude("gains", K, MAX_GAIN, "gains (V per SI unit)")
     limits = _DEFAULT_LIMITS if limits is None else limits
     convergence = _DEFAULT_CONVERGENCE if convergence is None else convergence
     plan = plan_run(duration, sampling, save_every=save_every, n_trajectories=n)

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError
 from ..model.linear import REDUCED_STATE_NAMES
-from .controllers import FiniteDifferenceFeedback, _check_y, _gains, _period
+from .controllers import FiniteDifferenceFeedback, ObserverFeedback, _check_y, _gains, _period
 from .measurement import _check_outputs
 
 __all__ = ["IntegralFeedback"]
@@ -44,6 +44,12 @@ class IntegralFeedback:
         :class:`~equilibrist.sim.controllers.FiniteDifferenceFeedback`).
     anti_windup
         Hold the integral while the command is saturated.
+    observer
+        An observer (:class:`~equilibrist.sim.controllers.ObserverFeedback`, with these
+        ``gains`` and ``outputs``) that estimates the state instead of the backward
+        differences: V = observer(y, feedforward = k_I I), so that its model knows the
+        integral's voltage too, and I integrates the measured phi'.  Under camera noise
+        the differences put the robot on the floor (issue 20); the robust filter holds it.
     """
 
     def __init__(
@@ -55,6 +61,7 @@ class IntegralFeedback:
         u0: float,
         outputs: Sequence[str] = REDUCED_STATE_NAMES,
         anti_windup: bool = True,
+        observer: ObserverFeedback | None = None,
     ) -> None:
         self.gains = _gains(gains)
         if self.gains.ndim != 1:
@@ -72,9 +79,22 @@ class IntegralFeedback:
         self.u0 = float(u0)
         self.outputs = _check_outputs(outputs)
         self.anti_windup = bool(anti_windup)
+        self.observer = observer
+        if observer is not None:
+            if not isinstance(observer, ObserverFeedback):
+                raise ParameterError(
+                    f"`observer` must be an ObserverFeedback, got {type(observer).__name__}",
+                    field="observer",
+                )
+            if observer.outputs != self.outputs or not np.array_equal(observer.gains, self.gains):
+                raise ParameterError(
+                    "`observer` must have the law's gains and outputs", field="observer"
+                )
+            self.delay = observer.delay
+        self._phi = self.outputs.index("phi_dot") if "phi_dot" in self.outputs else None
         self._fd = (
             None
-            if self.outputs == REDUCED_STATE_NAMES
+            if self.outputs == REDUCED_STATE_NAMES or observer is not None
             else FiniteDifferenceFeedback(self.gains, rate=rate, outputs=self.outputs)
         )
         self.integral: NDArray[np.float64] | None = None
@@ -84,6 +104,8 @@ class IntegralFeedback:
         self.integral = np.zeros(n)
         if self._fd is not None:
             self._fd.reset(n, rng=rng)
+        if self.observer is not None:
+            self.observer.reset(n, rng=rng)
 
     def estimate(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """The reduced-state estimate (n, 5) of this sample."""
@@ -93,6 +115,14 @@ class IntegralFeedback:
 
     def __call__(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """V_j = k . x-hat_j + k_I I_j; then I_{j+1} = I_j + T phi'_m,j where not saturated."""
+        if self.observer is not None:
+            y = np.asarray(y, dtype=float)
+            if self.integral is None or self.integral.shape != (y.shape[0],):
+                self.integral = np.zeros(y.shape[0])
+            v = self.observer(t, y, feedforward=self.integral_gain * self.integral)
+            grow = np.abs(v) < self.u0 if self.anti_windup else np.ones(v.shape, dtype=bool)
+            self.integral = self.integral + np.where(grow, self.period * y[:, self._phi], 0.0)
+            return v
         x = self.estimate(y)
         if self.integral is None or self.integral.shape != (x.shape[0],):
             self.integral = np.zeros(x.shape[0])

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..fileio import atomic_write_bytes, render
+from ..fileio import atomic_write_bytes, json_bytes, render
 from ..params import PARAM_FIELDS
 from .results import RECORD_COLUMNS, Batch, Outcome
 
@@ -68,7 +67,7 @@ def trajectory_table(batch: Batch, index: int = 0) -> dict[str, NDArray]:
         z_o = R * (1.0 + np.cos(al) + be * np.sin(al))
         cols["floor_clearance"] = z_o - L * np.abs(np.sin(al)) if math.isfinite(L) else z_o
         cols["board_overhang"] = L - R * np.abs(be)
-    name = Outcome(int(batch.outcome[index])).name.lower()
+    name = Outcome(int(batch.outcome[index])).label
     cols["outcome"] = np.full(cols["t"].shape, name)
     return cols
 
@@ -77,13 +76,13 @@ def npz_bytes(batch: Batch) -> bytes:
     """The whole batch (outcomes, events, final states, records, inputs) as NPZ."""
     arrays: dict[str, Any] = {
         "outcome": batch.outcome,
-        "outcome_names": np.array([o.name.lower() for o in Outcome]),
+        "outcome_names": np.array([o.label for o in Outcome]),
         "t_event": batch.t_event,
         "final_state": batch.final_state,
         "gains": batch.gains,
         "params": batch.params,
         "param_fields": np.array(PARAM_FIELDS),
-        "options_json": np.array(json.dumps(batch.options)),
+        "options_json": np.array(json_bytes(batch.options, indent=None).decode()),
     }
     if batch.records is not None:
         arrays["records"] = batch.records
@@ -105,12 +104,17 @@ def csv_bytes(batch: Batch, *, index: int = 0) -> bytes:
     return buf.getvalue().encode("utf-8")
 
 
-def summary(batch: Batch, *, max_listed: int = 1000) -> dict[str, Any]:
-    """JSON-ready summary: outcome counts, options and (up to ``max_listed``) per-run rows."""
+def summary(
+    batch: Batch, *, max_listed: int = 1000, warnings: list[str] | tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """JSON-ready summary: outcome counts, options, ``warnings`` (what the run was
+    warned about, with the numbers: the results file must say it, not only stderr) and
+    (up to ``max_listed``) per-run rows."""
     out: dict[str, Any] = {
         "n_trajectories": len(batch),
         "counts": batch.counts(),
         "options": batch.options,
+        "warnings": list(warnings),
     }
     n = min(len(batch), max_listed)
     names = batch.outcome_names
@@ -140,7 +144,7 @@ def summary_bytes(batch: Batch, **kwargs: Any) -> bytes:
             return [clean(x) for x in v]
         return v
 
-    return (json.dumps(clean(summary(batch, **kwargs)), indent=2) + "\n").encode("utf-8")
+    return json_bytes(clean(summary(batch, **kwargs)))
 
 
 def write_npz(batch: Batch, path: str | os.PathLike[str]) -> Path:

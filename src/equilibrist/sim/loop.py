@@ -32,13 +32,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ParameterError, check_seed
+from ..fmt import describe
 from ..params import PARAM_FIELDS, RobotParams
 from .controllers import Controller
 from .core import HELD, Carry, advance, limit_voltage, params_matrix
 from .engine import validated_x0
 from .measurement import IdealMeasurement, Measurement
 from .options import Convergence, Limits, Sampling, plan_run
-from .results import Batch, Samples, run_options
+from .results import UNFINISHED, Batch, Samples, run_options
 from .stepcheck import check_step
 
 __all__ = ["simulate_loop"]
@@ -205,7 +206,7 @@ def simulate_loop(
     every, n_steps, dt = plan.ctrl_every, plan.n_steps, sampling.dt
     seen: list[tuple[float, NDArray, NDArray, NDArray, NDArray, NDArray]] = []
     for first in range(0, n_steps + 1, every):
-        running = carry.outcome < 0
+        running = carry.outcome == UNFINISHED
         if not running.any():
             break
         t = first * dt
@@ -243,8 +244,8 @@ def simulate_loop(
         convergence,
         save_every,
         seed=seed,
-        controller=repr(controller),
-        measurement=repr(measurement),
+        controller=describe(controller),
+        measurement=describe(measurement),
     )
     return Batch(
         outcome=carry.outcome,

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..analysis.camera import CameraSetup, MeasurementErrors, estimate_angles, image_points
-from ..errors import ParameterError, check_seed
+from ..errors import MAX_STD, ParameterError, check_magnitude, check_seed
 from ..model.linear import REDUCED_STATE_NAMES
 from ..params import RobotParams
 
@@ -80,6 +80,7 @@ def _check_std(name: str, value: object) -> float:
         raise ParameterError(
             f"`{name}` must be a finite number >= 0: {value!r}", field=name, value=value
         )
+    check_magnitude(name, value, MAX_STD, "a standard deviation")
     return float(value)
 
 

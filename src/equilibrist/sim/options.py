@@ -25,6 +25,7 @@ from dataclasses import InitVar, dataclass, fields
 import numpy as np
 
 from ..errors import ParameterError
+from ..names import DEFAULT_BOARD_HALF_LENGTH, DEFAULT_MU
 
 __all__ = [
     "ATOL_RANGE",
@@ -43,13 +44,6 @@ __all__ = [
     "plan_run",
 ]
 
-#: Default half-length of the board DE, m.  The paper gives no board length; 0.5 m
-#: (a 1 m board, as long as the 1 m rod of section 7) is a simulation option, not a
-#: robot parameter.
-DEFAULT_BOARD_HALF_LENGTH = 0.5
-#: Default friction coefficients (dry wood on wood / rubber on floor, order of
-#: magnitude); ``math.inf`` disables the slip check.
-DEFAULT_MU = 0.8
 #: Most RK4 steps one run may take (a guard against a mistyped ``dt``, not a limit of
 #: the method: 1e9 steps of the compiled kernel take minutes per trajectory).
 MAX_STEPS = 1_000_000_000

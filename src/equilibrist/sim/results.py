@@ -24,6 +24,7 @@ __all__ = [
     "RECORD_COLUMNS",
     "RUNNING",
     "TERMINAL_OUTCOMES",
+    "UNFINISHED",
     "Batch",
     "Outcome",
     "Samples",
@@ -34,7 +35,7 @@ __all__ = [
 class Outcome(IntEnum):
     """How a trajectory ended; checked in this order of severity at every step.
 
-    The compiled core (:mod:`equilibrist.sim._kernel`) takes its codes from here.
+    The compiled core (:mod:`equilibrist.sim.kernel`) takes its codes from here.
     """
 
     TIMEOUT = 0
@@ -54,9 +55,18 @@ class Outcome(IntEnum):
     DIVERGED = 7
     """A non-finite value or a rate above ``diverge_limit``."""
 
+    @property
+    def label(self) -> str:
+        """The outcome's one name in files, tables and messages, e.g. ``"rolled_off"``."""
+        return self.name.lower()
+
 
 #: Outcome code of a robot still valid at the end of a :class:`StepResult` period.
 RUNNING: int = int(Outcome.TIMEOUT)
+
+#: Outcome array value of a trajectory that has not ended yet (a run paused between
+#: control samples, or never advanced); not an :class:`Outcome`: every run ends with one.
+UNFINISHED: int = -1
 
 #: Outcomes after which the model (1.6) no longer describes the robot.
 TERMINAL_OUTCOMES: frozenset[Outcome] = frozenset(
@@ -248,11 +258,11 @@ class Batch:
     @property
     def outcome_names(self) -> list[str]:
         """Outcome names, one per trajectory, e.g. ``"converged"``."""
-        return [Outcome(int(c)).name.lower() for c in self.outcome]
+        return [Outcome(int(c)).label for c in self.outcome]
 
     def counts(self) -> dict[str, int]:
         """How many trajectories ended with each outcome (all outcomes listed)."""
-        return {o.name.lower(): int(np.count_nonzero(self.outcome == o)) for o in Outcome}
+        return {o.label: int(np.count_nonzero(self.outcome == o)) for o in Outcome}
 
     def param(self, name: str) -> NDArray[np.float64]:
         """Per-trajectory values of the robot parameter ``name`` (e.g. ``"c2"``), (N,)."""

@@ -1,7 +1,7 @@
 """The self-tuning law (:mod:`equilibrist.design.selftuning`) in the engine and in the loop.
 
 The estimator and the gain update are compiled once, in the stepping core
-(:func:`equilibrist.sim._kernel.selftuning_step`).  :func:`law_vector` turns an
+(:func:`equilibrist.sim.kernel.selftuning.selftuning_step`).  :func:`law_vector` turns an
 :class:`~equilibrist.design.selftuning.SelfTuningLaw` into the core's law vector;
 :func:`equilibrist.sim.simulate` (``law=``) runs it at the control samples of every
 trajectory, and :class:`SelfTuningFeedback` runs the same compiled step as a controller
@@ -19,15 +19,15 @@ from numpy.typing import NDArray
 from ..design.selftuning import SelfTuningLaw
 from ..errors import ParameterError
 from ..model.linear import REDUCED_STATE_NAMES
-from . import _kernel as kn
 from .core import limit_voltage
+from .kernel import selftuning as kn
 from .measurement import _check_outputs
 
 __all__ = ["SelfTuningFeedback", "check_law", "law_state", "law_vector"]
 
 
 def law_vector(law: SelfTuningLaw) -> NDArray[np.float64]:
-    """The stepping core's vector of ``law`` (layout ``AL_*`` of :mod:`._kernel`)."""
+    """The stepping core's vector of ``law`` (layout ``AL_*`` of :mod:`.kernel.selftuning`)."""
     if not isinstance(law, SelfTuningLaw):
         raise ParameterError(
             f"`law` must be an SelfTuningLaw or None, got {type(law).__name__}", field="law"

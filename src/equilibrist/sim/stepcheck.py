@@ -52,6 +52,7 @@ from ..params import PARAM_FIELDS, RobotParams
 __all__ = [
     "MAX_ROWS_CHECKED",
     "POLE_ERROR_LIMIT",
+    "REFUSE_ERROR_LIMIT",
     "StepReport",
     "check_step",
     "rk4_pole_error",
@@ -59,6 +60,9 @@ __all__ = [
     "step_report",
 ]
 
+#: Relative error of RK4's image of a pole above which a command refuses the run unless
+#: the user insists (``--force-step``; ``check_step(refuse_above=...)``).
+REFUSE_ERROR_LIMIT = 0.10
 #: Relative error of RK4's image of a pole above which a run is warned about.
 POLE_ERROR_LIMIT = 0.01
 #: Distinct (robot, gains) rows linearized at most; larger batches are checked on this
@@ -223,6 +227,7 @@ def check_step(
     law: bool,
     spelling: Mapping[str, str] | None = None,
     stacklevel: int = 3,
+    refuse_above: float | None = None,
 ) -> StepReport | None:
     """Refuse or warn when RK4's step ``dt`` is too coarse for the batch's closed loop.
 
@@ -238,7 +243,11 @@ def check_step(
         sampled control or a given voltage (the open loop).
     spelling
         How the caller spells ``dt`` and ``method`` (a command line: ``--dt``; a
-        ``method`` of None: the caller has no other method to suggest).
+        ``method`` of None: the caller has no other method to suggest; a
+        ``force_step``: how the caller insists on a refused step).
+    refuse_above
+        Refuse (``ParameterError``) a step that puts a pole more than this relative
+        error off (None: only warn; the commands use :data:`REFUSE_ERROR_LIMIT`).
 
     Returns
     -------
@@ -280,6 +289,15 @@ def check_step(
     )
     if name_method:
         advice += f" or `{name_method}` = tsit5 (error-controlled steps)"
+    if worst.stable and refuse_above is not None and worst.error > refuse_above:
+        insist = spell.get("force_step")
+        raise ParameterError(
+            f"{head}, where RK4 integrates that pole {worst.error:.0%} off (more than "
+            f"{refuse_above:.0%}): outcomes would be artifacts of the step; {advice}"
+            + (f", or {insist} to run it anyway" if insist else ""),
+            field=name_dt,
+            value=dt,
+        )
     if not worst.stable:
         raise ParameterError(
             f"{head}, where RK4 is unstable (|R(lambda dt)| = "

@@ -99,7 +99,12 @@ JS = r"""
     ctx.fillText(text, a[0] + dx, a[1] - dy);
   }
 
-  function uText(u, sat) { return (u >= 0 ? "+" : "") + u.toFixed(2) + " V" + (sat ? " sat" : ""); }
+  function uText(u, sat) {
+    // to the 0.01 V shown: a voltage that rounds to zero is "0.00 V", never "-0.00 V"
+    var r = Math.round(u * 100) / 100;
+    var txt = r === 0 ? "0.00" : (r > 0 ? "+" : "") + r.toFixed(2);
+    return txt + " V" + (sat ? " sat" : "");
+  }
 
   function drawPanel(P, i, vx, vw, titled) {
     var T = transform(P, i, vx, vw);

@@ -34,6 +34,8 @@ def trajectory_figure(
     angle_unit: Literal["deg", "rad"] = "deg",
     width: float = 8.0,
     panel_height: float = 1.8,
+    reference: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+    phases: Mapping[str, tuple[float, float]] | None = None,
 ) -> Any:
     """A matplotlib ``Figure`` with one panel per signal against time.
 
@@ -51,6 +53,12 @@ def trajectory_figure(
         ``"deg"`` or ``"rad"`` for alpha and beta.
     width, panel_height
         Figure size in inches.
+    reference
+        A reference trajectory ``(t, states, u_ff)`` (a manoeuvre's), drawn dashed on
+        the alpha, beta, phi' and voltage panels (its feed-forward voltage).
+    phases
+        Named time spans ``{name: (t0, t1)}`` (a manoeuvre's phases), shaded and
+        named on every panel.
 
     Returns
     -------
@@ -77,8 +85,28 @@ def trajectory_figure(
     fig = Figure(figsize=(width, panel_height * len(panels) + 0.6), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+    ref_curves: list[np.ndarray | None] = [None] * len(panels)
+    if reference is not None:
+        rt, rx, ru = (np.asarray(a, dtype=float) for a in reference)
+        ref_curves[:4] = [rx[:, 0] * scale, rx[:, 1] * scale, rx[:, 5], ru]
+    shades = ("#f2e6c9", "#dde8f3", "#e4f0dc", "#efdfe9")
     for i, (ax, (label, y, color)) in enumerate(zip(axes, panels, strict=True)):
-        ax.plot(tt, y, color=color, lw=1.4)
+        for k, (name, (a, b)) in enumerate((phases or {}).items()):
+            ax.axvspan(a, b, color=shades[k % len(shades)], lw=0, zorder=0)
+            if i == 0:
+                ax.text(0.5 * (a + b), 1.02, name, transform=ax.get_xaxis_transform(),
+                        ha="center", va="bottom", fontsize=8, color="#555555")  # fmt: skip
+        if phases and i == 0:
+            end = max(b for _, b in phases.values())
+            if end < tt[-1]:
+                ax.text(0.5 * (end + tt[-1]), 1.02, "then the feedback alone",
+                        transform=ax.get_xaxis_transform(), ha="center", va="bottom",
+                        fontsize=8, color="#555555")  # fmt: skip
+        ax.plot(tt, y, color=color, lw=1.4, label="closed loop")
+        if ref_curves[i] is not None:  # on top, so that where they agree both show
+            ax.plot(rt, ref_curves[i], color="#d95f02", lw=1.3, ls=(0, (3, 2)),
+                    label="reference" if i != voltage_panel else "feed-forward")  # fmt: skip
+            ax.legend(fontsize=7, loc="upper right", framealpha=0.85)
         ax.set_ylabel(label)
         ax.grid(True, lw=0.4, alpha=0.6)
         if i == voltage_panel:
@@ -112,9 +140,21 @@ def trajectory_png(
     title: str | None = None,
     angle_unit: Literal["deg", "rad"] = "deg",
     dpi: float = 110.0,
+    reference: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+    phases: Mapping[str, tuple[float, float]] | None = None,
 ) -> bytes:
     """The :func:`trajectory_figure` as PNG bytes (for embedding in a report)."""
-    fig = trajectory_figure(params, t, states, u, extra=extra, title=title, angle_unit=angle_unit)
+    fig = trajectory_figure(
+        params,
+        t,
+        states,
+        u,
+        extra=extra,
+        title=title,
+        angle_unit=angle_unit,
+        reference=reference,
+        phases=phases,
+    )
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()

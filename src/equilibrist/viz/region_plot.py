@@ -12,7 +12,14 @@ from ..region.tasks import SliceResult
 from ..region.theory import coordinate_index, slab_lines
 from ..sim.results import Outcome
 
-__all__ = ["BASIN_COLORS", "OUTCOME_COLORS", "basins_png", "plot_slice", "slice_png"]
+__all__ = [
+    "BASIN_COLORS",
+    "OUTCOME_COLORS",
+    "basins_figure",
+    "basins_png",
+    "plot_slice",
+    "slice_png",
+]
 
 #: Largest number of grid points drawn along a side of the picture.
 MAX_IMAGE_SIDE = 1500
@@ -48,7 +55,7 @@ def slice_png(result: SliceResult, *, title: str = "") -> bytes:
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    names = [o.name.lower() for o in Outcome]
+    names = [o.label for o in Outcome]
     codes = [int(o) for o in Outcome]
     # codes are 0..7 in Outcome order: the image indexes the colour map by code; a grid
     # larger than the picture's pixels is thinned to every k-th point (the CSV has all)
@@ -139,6 +146,12 @@ def _extent(result: SliceResult) -> tuple[float, float, float, float]:
 
 
 def basins_png(finding, *, title: str = "") -> bytes:
+    """:func:`basins_figure` as PNG bytes."""
+    fig = basins_figure(finding, title=title)
+    return render(lambda fh: fig.savefig(fh, format="png"))
+
+
+def basins_figure(finding, *, title: str = ""):
     """Three panels of the (alpha0, beta0) plane (rates zero) for a
     :class:`~equilibrist.findings.RegionFinding`.
 
@@ -154,7 +167,7 @@ def basins_png(finding, *, title: str = "") -> bytes:
     slices = finding.slices
     ours = [n for n in slices if n not in ("paper-slow", "paper-fast")]
     paper = [n for n in slices if n in ("paper-slow", "paper-fast")]
-    fig = Figure(figsize=(13.5, 4.6), dpi=100)
+    fig = Figure(figsize=(13.5, 5.4), dpi=100)
     axes = fig.subplots(1, 3)
     a_claim = max(finding.limits["paper"][0], finding.limits["paper_exact"][0])
     b_claim = max(finding.limits["paper"][1], finding.limits["paper_exact"][1])
@@ -188,11 +201,14 @@ def basins_png(finding, *, title: str = "") -> bytes:
     ax.set_title("the paper's designs, zoomed in", fontsize=10)
     for ax in axes:
         ax.set_xlabel("alpha0, rad")
+        ax.set_ylabel("beta0, rad")  # each panel has its own scale
         ax.axhline(0.0, color="#bbb", lw=0.6)
         ax.axvline(0.0, color="#bbb", lw=0.6)
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7, loc="upper right", framealpha=0.85)
-    axes[0].set_ylabel("beta0, rad")
+            # below the panel: inside it would cover the slabs' boundary lines
+            ax.legend(
+                fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False
+            )
     rate = f"{1000:g} Hz" if not slices else _rate_text(next(iter(slices.values())))
     fig.suptitle(
         title
@@ -201,7 +217,7 @@ def basins_png(finding, *, title: str = "") -> bytes:
         fontsize=11,
     )
     fig.tight_layout()
-    return render(lambda fh: fig.savefig(fh, format="png"))
+    return fig
 
 
 def _rate_text(result: SliceResult) -> str:

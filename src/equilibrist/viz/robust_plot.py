@@ -11,11 +11,17 @@ import numpy as np
 
 from ..fileio import render
 
-__all__ = ["sweep_png"]
+__all__ = ["sweep_figure", "sweep_png"]
 
 
 def sweep_png(result: Any, *, title: str = "") -> bytes:
-    """PNG of success (among recoverable runs) against p for each controller.
+    """:func:`sweep_figure` as PNG bytes."""
+    fig = sweep_figure(result, title=title)
+    return render(lambda fh: fig.savefig(fh, format="png"))
+
+
+def sweep_figure(result: Any, *, title: str = ""):
+    """Success (among recoverable runs) against p for each controller.
 
     ``result`` is a :class:`~equilibrist.robust.analysis.RobustResult` or its
     ``to_json()`` dict (the report reads the JSON).
@@ -34,20 +40,37 @@ def sweep_png(result: Any, *, title: str = "") -> bytes:
         s = np.array([pt["success_recoverable"] for pt in pts])
         lo = np.array([pt["ci_recoverable"][0] for pt in pts])
         hi = np.array([pt["ci_recoverable"][1] for pt in pts])
-        line = ax.plot(p, 100 * s, "o-", lw=1.5, ms=4, label=r["controller"])[0]
-        ax.fill_between(p, 100 * lo, 100 * hi, color=line.get_color(), alpha=0.18, lw=0)
+        # success as a share (0..1), as the legend's level, robust.md and the tables give it
+        line = ax.plot(p, s, "o-", lw=1.5, ms=4, label=r["controller"])[0]
+        ax.fill_between(p, lo, hi, color=line.get_color(), alpha=0.18, lw=0)
     level = data.get("level")
     if level is not None:
-        ax.axhline(100 * level, ls="--", color="#555555", lw=1, label=f"level {level:g}")
+        ax.axhline(level, ls="--", color="#555555", lw=1, label=f"level {level:g}")
     ax.set_xlabel("uniform tolerance p, % (each parameter within +-p of nominal)")
-    ax.set_ylabel("converged, % of the recoverable robots")
-    ax.set_ylim(-2, 102)
+    ax.set_ylabel("success among the recoverable robots (share)")
+    ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower left")
     mc = data.get("monte_carlo", {})
-    start = mc.get("initial")
-    ax.set_title(
-        title or f"success against tolerance (start {start}, {mc.get('duration')} s)", fontsize=9
-    )
+    ax.set_title(title or f"success against tolerance ({_start_text(mc)})", fontsize=9)
     fig.tight_layout()
-    return render(lambda fh: fig.savefig(fh, format="png"))
+    return fig
+
+
+def _start_text(mc: Mapping[str, Any]) -> str:
+    """Where the runs start and for how long, in words."""
+    names = ("alpha", "beta", "phi", "alpha'", "beta'", "phi'")
+    duration = mc.get("duration")
+    tail = "" if duration is None else f", {duration:g} s"
+    if mc.get("box") is not None:
+        lo, hi = mc["box"]
+        box = ", ".join(
+            f"{n} {a:g}..{b:g}" for n, a, b in zip(names, lo, hi, strict=True) if a or b
+        )
+        return f"starts in the box {box or 'at rest'}{tail}"
+    start = mc.get("initial") or []
+    units = ("rad", "rad", "rad", "rad/s", "rad/s", "rad/s")
+    given = ", ".join(
+        f"{n}0 = {v:g} {u}" for n, v, u in zip(names, start, units, strict=False) if v
+    )
+    return f"from rest{' at ' + given if given else ''}{tail}"

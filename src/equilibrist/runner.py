@@ -1,10 +1,13 @@
 """Chunked, resumable, optionally distributed evaluation of closed-loop outcomes.
 
-A region computation is a long list of initial states, each simulated to an outcome
-class by the compiled engine (:func:`equilibrist.sim.simulate`).  The list is cut into
+A batch of runs (a region, a robustness study, a comparison) is a long list of initial
+states, each simulated to an outcome class by the compiled engine
+(:func:`equilibrist.sim.simulate`).  The list is cut into
 chunks of about a second of work.  Each finished chunk is written to the output folder at
 once (atomically) into a sub-folder named after a fingerprint of the whole run (config,
-states, chunk size), beside a manifest holding the full fingerprint.  An interrupted run
+states, chunk size), beside a manifest holding the full fingerprint and each chunk's
+sha256: a chunk read back is used only if it matches (else it is computed again, with a
+notice).  An interrupted run
 resumes where it stopped and gives bit-for-bit the same result as an uninterrupted one;
 runs with other options use other sub-folders, so one output folder can hold many.  Chunks
 run in this process (numba threads) or on a Dask cluster, which sends back only the
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import json
 import math
 import os
@@ -30,12 +34,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..analysis.camera import MeasurementErrors
-from ..errors import EquilibristWarning, OutputError, ParameterError
-from ..fileio import atomic_write_bytes, make_folder, remove_folders, render
-from ..params import RobotParams
-from ..sim.options import Convergence, Limits, Sampling
-from ..sim.results import Outcome
+from .analysis.camera import MeasurementErrors
+from .errors import EquilibristWarning, OutputError, ParameterError
+from .fileio import atomic_write_bytes, json_bytes, make_folder, remove_folders, render
+from .names import MAX_STATES
+from .params import RobotParams
+from .sim.options import Convergence, Limits, Sampling
+from .sim.results import Outcome
 
 __all__ = [
     "MAX_STATES",
@@ -48,9 +53,6 @@ __all__ = [
     "run_folder",
 ]
 
-#: Most initial states one computation may ask for (the states alone take 48 bytes
-#: each; 1e8 is 4.8 GB and, at 1e4 steps each, days of work on a workstation).
-MAX_STATES = 10**8
 #: Seconds to wait for a Dask scheduler before giving up.
 SCHEDULER_TIMEOUT = 10.0
 #: Length of the fingerprint prefix naming a run's chunk sub-folder.
@@ -62,6 +64,9 @@ _RUN_ID_LENGTH = 12
 CHUNK_STEPS = 2 * 10**7
 #: Seconds between checks that a Dask cluster still has workers.
 WORKER_POLL = 2.0
+#: Seconds a local worker waits for a scheduler that has gone (its parent killed) before
+#: it exits.
+WORKER_DEATH_TIMEOUT = 10.0
 #: Seconds without any worker after which a Dask run gives up (its chunks are kept).
 NO_WORKER_LIMIT = 30.0
 
@@ -200,7 +205,7 @@ def _run_chunk(
     rows: RowInputs | None = None,
 ) -> NDArray:
     """Outcome labels of one chunk (module-level so Dask can pickle it)."""
-    from ..sim import simulate
+    from .sim import simulate
 
     if threads is not None:
         import numba
@@ -224,27 +229,56 @@ def _chunk_bytes(array: NDArray) -> bytes:
     return render(lambda fh: np.save(fh, array))
 
 
-def _read_chunk(path: Path, length: int) -> tuple[NDArray[np.int8] | None, str]:
-    """A stored chunk if it is whole and valid, else (None, why it is not)."""
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _read_chunk(
+    path: Path, length: int, checksum: str | None = None
+) -> tuple[NDArray[np.int8] | None, str]:
+    """A stored chunk if it is whole, valid and matches ``checksum`` (its sha256 in the
+    manifest), else (None, why it is not)."""
     if not path.exists():
         return None, ""
     try:
-        arr = np.load(path, allow_pickle=False)
+        data = path.read_bytes()
+    except OSError as err:
+        return None, f"unreadable ({err.strerror or type(err).__name__})"
+    try:
+        arr = np.load(io.BytesIO(data), allow_pickle=False)
     except (OSError, ValueError, EOFError) as err:
         return None, f"unreadable ({str(err).splitlines()[0] if str(err) else type(err).__name__})"
     if arr.dtype != np.int8 or arr.shape != (length,):
         return None, f"holds {arr.dtype}{list(arr.shape)}, not {length} outcome codes"
     if arr.size and (arr.min() < 0 or arr.max() >= len(Outcome)):
         return None, "holds values that are no outcome codes"
+    if checksum is None:
+        return None, "has no checksum in the manifest"
+    if _sha256(data) != checksum:
+        return None, "does not match its sha256 in the manifest (damaged or changed)"
     return arr, ""
 
 
-def _manifest_fingerprint(folder: Path) -> str | None:
+def _read_manifest(folder: Path) -> dict[str, Any] | None:
     try:
         data = json.loads((folder / _MANIFEST).read_text())
     except (OSError, ValueError):
         return None
-    return data.get("fingerprint") if isinstance(data, dict) else None
+    return data if isinstance(data, dict) else None
+
+
+def _manifest_fingerprint(folder: Path) -> str | None:
+    data = _read_manifest(folder)
+    return None if data is None else data.get("fingerprint")
+
+
+def _manifest_sums(folder: Path) -> dict[str, str]:
+    """The sha256 of each stored chunk, by file name, as the manifest records them."""
+    data = _read_manifest(folder) or {}
+    sums = data.get("chunks")
+    if not isinstance(sums, dict):
+        return {}
+    return {k: v for k, v in sums.items() if isinstance(k, str) and isinstance(v, str)}
 
 
 def _prepare_folder(
@@ -263,8 +297,7 @@ def _prepare_folder(
         old = _manifest_fingerprint(folder) if folder.exists() else None
     made = make_folder(folder)
     if old != fingerprint:
-        text = json.dumps({"fingerprint": fingerprint, **meta}, indent=2, default=repr) + "\n"
-        atomic_write_bytes(folder / _MANIFEST, text.encode())
+        atomic_write_bytes(folder / _MANIFEST, json_bytes({"fingerprint": fingerprint, **meta}))
     return folder, made
 
 
@@ -367,9 +400,11 @@ def evaluate(
             fp = _fingerprint(config, states, chunk_size, rows)
             meta = {"n": n, "chunk_size": chunk_size, "config": config.to_json()}
             folder, made = _prepare_folder(Path(out_dir), fp, meta)
+            # the manifest records each chunk's sha256: what is read back is checked
+            sums = _manifest_sums(folder)
             for ci, (a, b) in enumerate(bounds):
                 path = folder / f"chunk-{ci:06d}.npy"
-                arr, why = _read_chunk(path, b - a)
+                arr, why = _read_chunk(path, b - a, sums.get(path.name))
                 if arr is not None:
                     labels[a:b] = arr
                     continue
@@ -386,7 +421,13 @@ def evaluate(
             a, b = bounds[ci]
             labels[a:b] = out
             if folder is not None:
-                atomic_write_bytes(folder / f"chunk-{ci:06d}.npy", _chunk_bytes(out))
+                data = _chunk_bytes(out)
+                name = f"chunk-{ci:06d}.npy"
+                atomic_write_bytes(folder / name, data)
+                # the chunk first, then its checksum: a chunk without one is recomputed
+                sums[name] = _sha256(data)
+                manifest = {"fingerprint": fp, **meta, "chunks": sums}
+                atomic_write_bytes(folder / _MANIFEST, json_bytes(manifest))
             stored += 1
             if on_chunk is not None:
                 on_chunk(ci)
@@ -470,6 +511,13 @@ class _Cluster:
                 self.local.close(timeout=5)
 
 
+def probe_scheduler(scheduler: str) -> None:
+    """Connect to the Dask scheduler at ``scheduler`` and leave: a command that cannot
+    reach it is refused before it shows any progress or writes anything."""
+    check_scheduler_address(scheduler)
+    _connect(scheduler, None).close()
+
+
 def _connect(scheduler: str | None, workers: int | None) -> _Cluster:
     try:
         from dask.distributed import Client, LocalCluster
@@ -478,10 +526,28 @@ def _connect(scheduler: str | None, workers: int | None) -> _Cluster:
             "`--scheduler`/`--workers` need Dask: pip install 'dask[distributed]'"
         ) from None
     if scheduler is None:
-        local = LocalCluster(
-            n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        return _Cluster(Client(local), local, "a local cluster")
+        from .budget import check_workers
+
+        check_workers(workers)  # processes and memory the machine has, before any start
+        # death_timeout: a worker that has lost its scheduler (this process, killed)
+        # exits instead of living on as an orphan
+        local = None
+        try:
+            local = LocalCluster(
+                n_workers=int(workers),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                death_timeout=WORKER_DEATH_TIMEOUT,
+            )
+            return _Cluster(Client(local), local, "a local cluster")
+        except (RuntimeError, OSError, TimeoutError) as err:
+            # dask's own failures to start (a nanny that does not come up under load, a
+            # start that times out, a port in use): an answer, not a traceback
+            if local is not None:
+                with contextlib.suppress(Exception):
+                    local.close(timeout=5)
+            raise OutputError(_no_local_cluster(workers, err)) from None
     # The handshake with something that is not a scheduler (an HTTP server) can hang
     # past Client's own timeout: connect in a thread and give up after the limit.
     box: dict[str, Any] = {}
@@ -506,6 +572,18 @@ def _connect(scheduler: str | None, workers: int | None) -> _Cluster:
     raise OutputError(
         f"`--scheduler` {scheduler!r}: no Dask scheduler answered within "
         f"{SCHEDULER_TIMEOUT:g} s ({reason}); is a scheduler running there?"
+    )
+
+
+def _no_local_cluster(workers: int | None, err: BaseException) -> str:
+    """The one line of a local Dask cluster that could not start: ``--workers``, its
+    value, dask's reason, and what the user can do."""
+    reason = str(err).splitlines()[0] if str(err).strip() else ""
+    what = f"{type(err).__name__}: {reason}" if reason else type(err).__name__
+    return (
+        f"`--workers` = {workers}: the local Dask cluster of {workers} worker processes "
+        f"could not start ({what}); the finished chunks are kept: rerun to resume, with "
+        "fewer --workers, without --workers, or on a running cluster (--scheduler)"
     )
 
 

@@ -1,0 +1,173 @@
+"""Sensor suites as data (issue 20): presets, the [sensors] table, the measurement."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from equilibrist import RobotParams
+from equilibrist.errors import ParameterError
+from equilibrist.sensors import (
+    SUITES,
+    Encoder,
+    get_suite,
+    measurement,
+    suite_from_mapping,
+)
+
+P = RobotParams()
+
+
+def test_presets_outputs_and_loop_timing():
+    assert get_suite("ideal").full_state and not get_suite("ideal").noisy
+    cam = get_suite("camera")
+    assert cam.outputs == ("alpha", "beta", "phi_dot")
+    assert (cam.rate, cam.delay) == (100.0, 1)
+    assert get_suite("camera+gyro").outputs == ("alpha", "beta", "alpha_dot", "phi_dot")
+    assert set(SUITES) == {"ideal", "camera", "camera+gyro", "noisy-state"}
+
+
+def test_unknown_preset_names_option():
+    with pytest.raises(ParameterError, match="`--sensors` must be one of ideal, camera"):
+        get_suite("kinect", option="--sensors")
+
+
+def test_table_overrides_and_strict_keys():
+    s = suite_from_mapping({"preset": "camera+gyro", "gyro": {"bias": 0.0}, "name": "bench"})
+    assert s.name == "bench" and s.gyro.bias == 0.0 and s.gyro.noise_density == 1.75e-4
+    assert suite_from_mapping({"preset": "camera+gyro", "gyro": False}).gyro is None
+    with pytest.raises(ParameterError, match=r"unknown key \[sensors.camera\] 'fps'"):
+        suite_from_mapping({"preset": "camera", "camera": {"fps": 30}}, source="r.toml")
+    with pytest.raises(ParameterError, match=r"r.toml: .*`rate` must be a finite number > 0"):
+        suite_from_mapping({"preset": "camera", "camera": {"rate": -1}}, source="r.toml")
+    with pytest.raises(ParameterError, match="needs a `camera`"):
+        suite_from_mapping({"encoder": {"noise": 0.1}})
+    with pytest.raises(ParameterError, match=r"unknown key \[sensors\] 'lidar'"):
+        suite_from_mapping({"lidar": {}})
+
+
+def test_toml_round_trip():
+    for s in SUITES.values():
+        table = s.to_toml()
+        assert suite_from_mapping({"preset": s.name, **table}) == s
+
+
+def test_camera_biases_are_section_6():
+    """At the upright pose the aligned estimate of a misaligned camera is off by
+    -arctan(delta2) on alpha (6.3) and about (delta3 h + 2 R delta2) / (2 R) plus the
+    alpha error on beta (6.4) (CameraMeasurement's docstring)."""
+    m = measurement(P, get_suite("camera"))
+    b = m.static_bias()
+    d2, d3, h = 1e-3, 5e-4, 3.0
+    assert b[0] == pytest.approx(-math.atan(d2), rel=1e-9)
+    assert b[1] == pytest.approx((d3 * h + 2 * P.R * d2) / (2 * P.R) + b[0], rel=1e-3)
+
+
+def test_encoder_counts_difference_and_noise_levels():
+    """phi' is a difference of counts: on a flywheel at constant speed the mean over
+    many frames is the speed (the roundings telescope), each sample within one count."""
+    suite = suite_from_mapping(
+        {"preset": "camera", "camera": {"alpha_noise": 0, "beta_noise": 0}, "encoder": {"noise": 0}}
+    )
+    m = measurement(P, suite)
+    m.reset(1)
+    q = Encoder().step(P)
+    speed, T = 1.234, 0.01
+    ys = [m(j * T, np.array([[0, 0, speed * j * T, 0, 0, speed]]))[0, 2] for j in range(400)]
+    assert np.all(np.abs(np.array(ys) - speed) <= q / T + 1e-12)
+    assert np.mean(ys) == pytest.approx(speed, abs=q / T / 400 * 2)
+    std = get_suite("camera").noise_std(P, 100.0)
+    assert std[2] == pytest.approx(math.sqrt(1e-6 + (q * 100) ** 2 / 6))
+
+
+def test_same_seed_same_noise_and_gyro_bias():
+    m = measurement(P, get_suite("camera+gyro"), seed=4)
+    x = np.zeros((3, 6))
+    m.reset(3)
+    a = m(0.0, x)
+    m.reset(3)
+    assert np.array_equal(a, m(0.0, x))
+    many = np.zeros((20000, 6))
+    m.reset(20000)
+    g = m(0.0, many)[:, 2]
+    assert g.mean() == pytest.approx(1e-3, abs=5 * 1.24e-3 / math.sqrt(20000))
+    assert g.std() == pytest.approx(1.75e-4 * math.sqrt(50.0), rel=0.03)
+
+
+def test_fast_camera_estimate_is_the_analysis_functions():
+    """The written-out (6.1)-(6.4) of the measurement equals image_points +
+    estimate_angles of analysis.camera over tilts up to 1.2 rad and beta up to 0.5."""
+    from dataclasses import replace as dc_replace
+
+    from equilibrist.sensors import Camera, SensorSuite
+
+    rng = np.random.default_rng(0)
+    x = np.zeros((500, 6))
+    x[:, 0] = rng.uniform(-1.2, 1.2, 500)
+    x[:, 1] = rng.uniform(-0.5, 0.5, 500)
+    for cam in (Camera(), Camera(delta1=2e-3, delta2=-3e-3, delta3=1e-3, distance=2.0)):
+        suite = dc_replace(get_suite("camera"), camera=cam)
+        assert isinstance(suite, SensorSuite)
+        m = measurement(P, suite)
+        fa, fb = m._angles(x)
+        ra, rb = m._angles_reference(x)
+        assert np.allclose(fa, ra, rtol=0, atol=1e-12)
+        assert np.allclose(fb, rb, rtol=0, atol=1e-11)
+
+
+def test_robot_file_sensors_table(tmp_path):
+    import tomli_w
+
+    from equilibrist.sensors import load_suite, resolve_suite
+    from equilibrist.tolerance import load_robot
+
+    path = tmp_path / "robot.toml"
+    path.write_text(
+        tomli_w.dumps(
+            {**P.to_dict(), "sensors": {"preset": "camera", "encoder": {"counts_per_rev": 1024}}}
+        )
+    )
+    params, _ = load_robot(path)  # the parameters loader accepts the table
+    assert params == P
+    suite = load_suite(path)
+    assert suite.encoder.counts_per_rev == 1024 and suite.camera.rate == 100.0
+    assert resolve_suite("file", path) == suite
+    path.write_text(tomli_w.dumps({**P.to_dict(), "sensors": {"encoder": {"cpr": 1}}}))
+    with pytest.raises(ParameterError, match=r"robot.toml: unknown key \[sensors.encoder\]"):
+        load_suite(path)
+    plain = tmp_path / "plain.toml"
+    plain.write_text(tomli_w.dumps(P.to_dict()))
+    assert load_suite(plain) is None
+    with pytest.raises(ParameterError, match="has none"):
+        resolve_suite("file", plain)
+
+
+def test_a_suite_goes_where_scenarios_sensors_go():
+    """scenarios.loop_controller builds the controller for a suite (gyro included), told
+    the suite's noise, on the robust filter; the engine refuses a noisy suite."""
+    from equilibrist.scenarios import loop_controller
+    from equilibrist.sim.controllers import ObserverFeedback
+    from equilibrist.sim.loop import simulate_loop
+    from equilibrist.sim.options import Sampling
+
+    suite = get_suite("camera+gyro")
+    sampling = Sampling(rate=suite.rate, delay=suite.delay)
+    c = loop_controller("robust", P, suite, sampling)
+    assert isinstance(c, ObserverFeedback) and c.M.shape == (5, 4)
+    assert c.outputs == suite.measured()
+    b = simulate_loop(
+        P,
+        [0.005, 0, 0, 0, 0, 0],
+        c,
+        measurement=suite.measurement(P, seed=2),
+        duration=1.0,
+        sampling=sampling,
+    )
+    assert b.outcome_names == ["timeout"]
+    assert get_suite("ideal").engine_errors() is None
+    with pytest.raises(ParameterError, match="runs in the Python loop"):
+        suite.engine_errors()
+    e = suite.static_errors(P)
+    assert e.d_alpha == pytest.approx(-1e-3, rel=1e-3) and e.dbar_alpha == 1e-3
