@@ -179,7 +179,7 @@ def test_region_montecarlo_with_a_tolerance(tmp_path, capsys):
     assert code == 2 and "[tolerance] table" in capsys.readouterr().err
 
 
-def test_robust_design_through_a_sensor_suite(tmp_path, capsys):
+def test_robust_design_through_a_sensor_suite(tmp_path, capsys, monkeypatch):
     """``robust-design --sensors camera``: gains and filter designed together for the
     suite (a short search here); the law it writes holds the nominal robot through the
     camera suite in the sampled nonlinear loop, a check the linear score does not make."""
@@ -191,11 +191,13 @@ def test_robust_design_through_a_sensor_suite(tmp_path, capsys):
     from equilibrist.sim.loop import simulate_loop
     from equilibrist.sim.options import Sampling
 
+    monkeypatch.setenv("EQUILIBRIST_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "d"
     argv = ["robust-design", "--sensors", "camera", "--tolerance", "0.1", "--n-train", "5"]
     assert main([*argv, "--maxiter", "40", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "robust-output gains k = " in printed and "for camera" in printed
+    assert "keeps the shipped design" in printed  # the section 7 robot: shipped stays
     d = json.loads((out / "design.json").read_text())
     assert d["law"] == "robust-output" and d["sensors"]["name"] == "camera"
     assert d["rate"] == 100.0 and d["delay"] == 1 and d["outputs"] == ["alpha", "beta", "phi_dot"]
@@ -220,6 +222,50 @@ def test_robust_design_through_a_sensor_suite(tmp_path, capsys):
         save_every=10,
     )
     assert bool(held(b)["held"][0])
+
+
+def test_a_stored_output_design_is_what_robust_output_uses(tmp_path, capsys, monkeypatch):
+    """``robust-design --sensors`` for another robot stores the design where
+    ``--controller robust-output`` finds it; a stored file edited afterwards is refused
+    in one line, before anything is written."""
+    from equilibrist.design.output_feedback import shipped_design, store_design, stored_design
+    from equilibrist.errors import DesignError
+
+    monkeypatch.setenv("EQUILIBRIST_CACHE", str(tmp_path / "cache"))
+    other = RobotParams(M=2.2)
+    robot = tmp_path / "robot.toml"
+    robot.write_text(tomli_w.dumps({**other.to_dict(), "tolerance": {"c2": 0.05, "R": 0.05}}))
+    sim = ["simulate", "--params", str(robot), "--controller", "robust-output"]
+    sim += ["--sensors", "camera", "--no-plot", "--duration", "2"]
+    assert main([*sim, "--out", str(tmp_path / "s0")]) == 2  # nothing stored yet
+    assert "robust-design --sensors camera" in capsys.readouterr().err
+    out = tmp_path / "d"
+    argv = ["robust-design", "--sensors", "camera", "--params", str(robot), "--n-train", "5"]
+    assert main([*argv, "--maxiter", "40", "--out", str(out)]) == 0
+    assert "--controller robust-output uses it" in capsys.readouterr().out
+    d = json.loads((out / "design.json").read_text())
+    got = shipped_design(other, 100.0, 1)
+    assert list(got.gains) == d["gains"] and got.process_std == d["process_std"]
+    assert stored_design(other, 50.0, 1) is None  # another loop: not this design
+    assert main([*sim, "--out", str(tmp_path / "s1")]) == 0, capsys.readouterr().err
+    summary = json.loads((tmp_path / "s1" / "summary.json").read_text())
+    law = summary["options"]["controller"]
+    assert law["kind"] == "ObserverFeedback" and law["gains"] == d["gains"]
+    # the stored file edited (gains flipped): the checksum refuses it, one line, no output
+    path = next((tmp_path / "cache" / "robust").glob("output-*.json"))
+    data = json.loads(path.read_text())
+    data["design"]["gains"] = [-g for g in data["design"]["gains"]]
+    path.write_text(json.dumps(data))
+    capsys.readouterr()
+    assert main([*sim, "--out", str(tmp_path / "s2")]) == 2
+    err = capsys.readouterr().err
+    assert "does not match its checksum" in err and err.count("\n") == 1
+    assert not (tmp_path / "s2").exists()
+    # a design that does not hold the nominal loop is never stored
+    with pytest.raises(DesignError, match="not stable"):
+        from dataclasses import replace
+
+        store_design(other, replace(got, gains=tuple(-g for g in got.gains)))
 
 
 @pytest.mark.parametrize(

@@ -171,3 +171,35 @@ def test_a_suite_goes_where_scenarios_sensors_go():
         suite.engine_errors()
     e = suite.static_errors(P)
     assert e.d_alpha == pytest.approx(-1e-3, rel=1e-3) and e.dbar_alpha == 1e-3
+
+
+@pytest.mark.parametrize("command", ["simulate", "manoeuvre"])
+def test_a_camera_suite_sets_the_rate_and_delay(tmp_path, capsys, command):
+    """``--sensors camera`` runs at the camera's frame rate and latency without --rate and
+    --delay (docs/sensors.md); another rate or delay is refused in one line, naming the
+    camera's, before anything is written."""
+    import json
+
+    from equilibrist.cli import main
+
+    if command == "simulate":
+        argv = ["simulate", "--controller", "robust", "--duration", "1", "--no-plot"]
+    else:
+        argv = ["manoeuvre", "tilt", "--settle", "1", "--no-plot", "--no-progress"]
+    argv += ["--sensors", "camera"]
+    out = tmp_path / "ok"
+    assert main([*argv, "--out", str(out)]) == 0, capsys.readouterr().err
+    name = "summary.json"
+    text = (out / name).read_text()
+    assert '"rate": 100.0' in text and '"delay": 1' in text, text[:400]
+    json.loads(text)
+    for extra, fragment in (
+        (["--rate", "50"], "`--rate` must be 100 for --sensors camera"),
+        (["--delay", "2"], "`--delay` must be 1 for --sensors camera"),
+    ):
+        capsys.readouterr()
+        bad = tmp_path / "bad"
+        assert main([*argv, *extra, "--out", str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert fragment in err and err.count("\n") == 1, err
+        assert not bad.exists()

@@ -397,6 +397,7 @@ def add_run_options(
     ``duration`` None: the default horizon follows the controller
     (:func:`equilibrist.region.theory.default_horizon`).
     """
+    p.set_defaults(run_defaults=(rate, delay))  # what "not given" is, for sampling_of
     what = (
         f"{duration:g}"
         if duration is not None
@@ -476,9 +477,21 @@ def add_run_options(
     )
 
 
-def sampling_of(args: argparse.Namespace, params: RobotParams) -> Sampling:
+def sampling_of(args: argparse.Namespace, params: RobotParams, *, suite: Any = None) -> Sampling:
     """The :class:`~equilibrist.sim.options.Sampling` of the run options, checked (the
-    simple checks before the simulation package is imported)."""
+    simple checks before the simulation package is imported).
+
+    With a camera ``suite`` (``--sensors``) the rate and delay are the camera's frame
+    rate and latency: ``--rate`` and ``--delay`` at the command's defaults stand for
+    "not given", any other value must equal the camera's (:func:`suite_sampling`).
+    """
+    if suite is not None and suite.camera is not None:
+        rate0, delay0 = getattr(args, "run_defaults", (None, 0))
+        args.rate, args.delay = suite_sampling(
+            suite,
+            None if args.rate is None or args.rate == rate0 else args.rate,
+            None if args.delay == delay0 else args.delay,
+        )
     require(
         "--dt", args.dt, math.isfinite(args.dt) and 0 < args.dt <= MAX_DT, f"in (0, {MAX_DT:g}] s"
     )

@@ -30,6 +30,7 @@ from ._common import (
     positive,
     robot,
     sampling_of,
+    suite_of,
     trajectory_files,
 )
 
@@ -271,7 +272,7 @@ def run_command(args: argparse.Namespace) -> int:
     if args.kind == "move" and args.board_half_length > 0:  # else refused with the limits
         # before the run's options load the simulation package: a refusal in a second
         _refuse_far_move(args, params, args.board_half_length)
-    sampling = sampling_of(args, params)
+    sampling = sampling_of(args, params, suite=suite_of(args))
     if sampling.rate is None:
         raise ParameterError(
             "`--rate` must be > 0 Hz: a manoeuvre is tracked by a sampled controller",

@@ -181,8 +181,8 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         d,
         what="design the robust-output law for it instead: gains and Kalman filter together "
         "over the tolerance, told the suite's noise at its frame rate (a camera suite with "
-        "one frame of latency; design_output_feedback, minutes); written to design.json, "
-        "not stored",
+        "one frame of latency; design_output_feedback, minutes); written to design.json "
+        "and stored where --controller robust-output finds it for this robot",
     )
     d.add_argument(
         "--max-hours",
@@ -430,13 +430,12 @@ def _design_sensors(args: argparse.Namespace, params, tol, suite) -> int:
         suite.camera is not None and suite.camera.latency_frames == 1,
         "a camera suite with one frame of latency (the co-design models one sample)",
     )
-    for option, given in (("--sampled", args.sampled), ("--no-store", args.no_store)):
-        if given:
-            raise ParameterError(
-                f"`{option}` is not used with --sensors (the output-feedback design is "
-                "written to design.json, not stored)",
-                field=option,
-            )
+    if args.sampled:
+        raise ParameterError(
+            "`--sampled` is not used with --sensors (the output-feedback design is for the "
+            "suite's camera rate and its frame of latency)",
+            field="--sampled",
+        )
     seed = 11 if args.seed is None else check_seed(args.seed, "--seed")
     out = Outputs(args.out, ("design.json",))
     import time
@@ -446,7 +445,15 @@ def _design_sensors(args: argparse.Namespace, params, tol, suite) -> int:
     from ..scenarios import told_std
 
     rate = float(suite.camera.rate)
-    center = design_gains("robust", params, rate=rate, option="--params")
+    from ..errors import DesignError
+
+    try:
+        center = design_gains("robust", params, rate=rate, option="--params")
+    except DesignError:  # no sampled robust design stored for this robot: start from dlqr
+        note(
+            f"no sampled `robust` design for this robot: the search starts from dlqr at {rate:g} Hz"
+        )
+        center = design_gains("dlqr", params, rate=rate, option="--params")
     t0 = time.perf_counter()
     note("designing the gains and the filter together (Nelder-Mead; minutes at the defaults)")
     res = design_output_feedback(
@@ -471,6 +478,17 @@ def _design_sensors(args: argparse.Namespace, params, tol, suite) -> int:
     )
     data = {"law": "robust-output", "sensors": suite.to_toml(), **res.to_json()}
     out.write({"design.json": json_bytes(data)})
+    if not args.no_store:
+        from ..design.output_feedback import store_design
+
+        path = store_design(params, res)
+        if params == type(params)():
+            print(
+                f"stored {path} (the section 7 robot keeps the shipped design for "
+                "--controller robust-output; build this law from design.json)"
+            )
+        else:
+            print(f"stored {path} (--controller robust-output uses it for this robot)")
     return 0
 
 

@@ -39,6 +39,7 @@ from ._common import (
     robot,
     sampling_of,
     step_checked,
+    suite_of,
     trajectory_files,
 )
 
@@ -127,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.gains is None:  # an unknown name is refused before the simulation is imported
         get_controller(args.controller, option="--controller")
-    sampling = sampling_of(args, params)
+    sampling = sampling_of(args, params, suite=suite_of(args))
     limits = limits_of(args)
     x0 = [args.alpha0, args.beta0, 0.0, args.alpha_dot0, args.beta_dot0, args.phi_dot0]
     check_initial_state(args, params, limits)

@@ -62,6 +62,8 @@ __all__ = [
     "output_matrix",
     "score",
     "shipped_design",
+    "store_design",
+    "stored_design",
 ]
 
 
@@ -144,20 +146,138 @@ CAMERA_DESIGN = OutputFeedbackDesign(
 
 
 def shipped_design(params: RobotParams, rate: float, delay: int) -> OutputFeedbackDesign:
-    """The shipped design for ``params`` at ``rate`` Hz and ``delay`` samples.
+    """The design for ``params`` at ``rate`` Hz and ``delay`` samples: the shipped
+    :data:`CAMERA_DESIGN` for the section 7 robot at 100 Hz, one frame; otherwise the one
+    ``robust-design --sensors`` stored for this robot and loop (:func:`stored_design`,
+    checked before use).
 
     Raises
     ------
     DesignError
-        For another robot or loop (naming :func:`design_output_feedback`).
+        If none is shipped or stored (naming ``robust-design --sensors``), or the stored
+        one fails its checks.
     """
     if params == RobotParams() and rate == CAMERA_DESIGN.rate and delay == CAMERA_DESIGN.delay:
         return CAMERA_DESIGN
+    stored = stored_design(params, rate, delay)
+    if stored is not None:
+        return stored
     raise DesignError(
         "a robust output-feedback design ships only for the section 7 robot at 100 Hz with "
-        f"one frame of delay (asked: rate {rate!r} Hz, delay {delay!r}); make one with "
-        "equilibrist.design.output_feedback.design_output_feedback (minutes)"
+        f"one frame of delay, and none is stored for this robot at rate {rate!r} Hz, delay "
+        f"{delay!r}: make one with `equilibrist robust-design --sensors camera --params "
+        "FILE` (minutes; it is stored where this law finds it)"
     )
+
+
+def _store_key(params: RobotParams, rate: float, delay: int) -> str:
+    from ..rowcache import fingerprint
+
+    loop = {"rate": float(rate), "delay": int(delay)}
+    return fingerprint({"robust-output-design-for": params.to_dict(), "loop": loop})
+
+
+def _store_path(params: RobotParams, rate: float, delay: int):
+    from .robust import cache_dir
+
+    return cache_dir() / f"output-{_store_key(params, rate, delay)[:16]}.json"
+
+
+def _check_stored(params: RobotParams, design: OutputFeedbackDesign, where: str) -> None:
+    """Refuse a design whose nominal loop (the observer, the gains, one sample of delay:
+    :func:`loop_matrices`) is not stable, or whose training made no robot stable."""
+    g = np.asarray(design.gains, dtype=float)
+    if g.shape != (5,) or not np.all(np.isfinite(g)):
+        raise DesignError(f"{where} holds no 5 finite gains: run robust-design --sensors again")
+    rho = float(score(design, [params], params)["rho"][0])
+    if not rho < 1.0:
+        raise DesignError(
+            f"{where}: its nominal output-feedback loop is not stable (spectral radius "
+            f"{rho:.4g}, must be < 1): run robust-design --sensors again"
+        )
+    if not design.score[0] > 0:
+        raise DesignError(
+            f"{where}: none of its training robots is stable (share {design.score[0]!r}): "
+            "run robust-design --sensors again"
+        )
+
+
+def store_design(params: RobotParams, design: OutputFeedbackDesign):
+    """Keep ``design`` for ``params`` and its loop (rate, delay) where
+    :func:`shipped_design` (and so ``--controller robust-output``) finds it: a checked,
+    checksummed file in the design cache (:func:`equilibrist.design.robust.cache_dir`),
+    written atomically.  Returns its path.
+
+    Raises
+    ------
+    DesignError
+        If the design does not keep the nominal loop stable (nothing is written).
+    """
+    from ..fileio import atomic_write_bytes, json_bytes, make_folder
+    from .robust import _checksum
+
+    _check_stored(params, design, "the robust output-feedback design to store")
+    path = _store_path(params, design.rate, design.delay)
+    data = {
+        "key": _store_key(params, design.rate, design.delay),
+        "params": params.to_dict(),
+        "design": design.to_json(),
+    }
+    data["checksum"] = _checksum(data)
+    make_folder(path.parent)
+    atomic_write_bytes(path, json_bytes(data))
+    return path
+
+
+def stored_design(params: RobotParams, rate: float, delay: int) -> OutputFeedbackDesign | None:
+    """The design :func:`store_design` kept for ``params`` at ``rate``, ``delay``, or None.
+
+    What is read back is checked before use: its checksum (sha256 of its canonical JSON),
+    its fields, and that its nominal loop is stable.
+
+    Raises
+    ------
+    DesignError
+        If the stored file was changed since it was written or fails those checks.
+    """
+    import json
+
+    from .robust import _checksum
+
+    path = _store_path(params, rate, delay)
+    where = f"the stored robust output-feedback design {str(path)!r}"
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as err:
+        raise DesignError(f"{where} cannot be read ({err}): delete it") from None
+    if not isinstance(data, dict) or data.get("key") != _store_key(params, rate, delay):
+        return None
+    if data.get("checksum") != _checksum(data):
+        raise DesignError(
+            f"{where} does not match its checksum (changed since robust-design wrote it): "
+            "run robust-design --sensors again"
+        )
+    d = data.get("design")
+    try:
+        design = OutputFeedbackDesign(
+            gains=tuple(float(v) for v in d["gains"]),
+            process_std=float(d["process_std"]),
+            acceleration_std=tuple(float(v) for v in d["acceleration_std"]),  # type: ignore[arg-type]
+            rate=float(d["rate"]),
+            delay=int(d["delay"]),
+            outputs=tuple(str(v) for v in d["outputs"]),
+            measurement_std=tuple(float(v) for v in d["measurement_std"]),
+            tolerance=str(d.get("tolerance", "")),
+            score=tuple(float(v) for v in d["score"]),  # type: ignore[arg-type]
+        )
+    except (KeyError, TypeError, ValueError) as err:
+        raise DesignError(f"{where} is not a design ({err!r} missing or wrong)") from None
+    if (design.rate, design.delay) != (float(rate), int(delay)):
+        raise DesignError(f"{where} is for another loop: run robust-design --sensors again")
+    _check_stored(params, design, where)
+    return design
 
 
 def output_matrix(outputs: Sequence[str]) -> NDArray[np.float64]:
