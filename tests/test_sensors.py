@@ -203,3 +203,76 @@ def test_a_camera_suite_sets_the_rate_and_delay(tmp_path, capsys, command):
         err = capsys.readouterr().err
         assert fragment in err and err.count("\n") == 1, err
         assert not bad.exists()
+
+
+def test_simulate_reports_held_with_the_band_it_was_given(tmp_path, capsys):
+    """``simulate`` says whether a noisy run was held and writes it, with its band and
+    figures, to summary.json: the camera suite's robust-output run is held at the default
+    band (0.48 V of fluctuation) and not held when the band asks for 0.1 V; a converged
+    noise-free run is held, its window figures null (it stopped), never NaN."""
+    import json
+
+    from equilibrist.cli import main
+
+    argv = ["simulate", "--controller", "robust-output", "--sensors", "camera", "--no-plot"]
+    argv += ["--duration", "20"]
+    for band, want in ((None, True), ("5e-3,0.03,0.1,5", False)):
+        out = tmp_path / f"s{want}"
+        extra = [] if band is None else ["--held-band", band]
+        assert main([*argv, *extra, "--out", str(out)]) == 0
+        printed = capsys.readouterr().out
+        assert ("held: yes" if want else "held: no") in printed, printed
+        h = json.loads((out / "summary.json").read_text())["held"]
+        run = h["runs"][0]
+        assert run["held"] is want and run["no_failure"] is True
+        assert 0.2 < run["voltage_rms"] < 1.0  # the camera's noise through the filter
+        assert run["alpha_max"] < 5e-3 and run["beta_max"] < 0.03
+        assert h["band"]["voltage_rms"] == (1.0 if band is None else 0.1)
+    out = tmp_path / "lqr"
+    assert main(["simulate", "--controller", "lqr", "--no-plot", "--out", str(out)]) == 0
+    assert "held: yes (converged)" in capsys.readouterr().out
+    text = (out / "summary.json").read_text()
+    assert "NaN" not in text and json.loads(text)["held"]["runs"][0]["alpha_max"] is None
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["simulate", "--held-band", "1,2,3"], "`--held-band` must be 4 finite"),
+        (["simulate", "--held-band", "1,2,3,-1"], "each > 0"),
+        (["simulate", "--held-band", "1,2,nan,1"], "`--held-band` must be 4 finite"),
+        (["robust", "--held-band", "1,1,1,1"], "`--held-band` is used with --sensors only"),
+        (["region", "montecarlo", "--held-band", "1,1,1,1"], "used with --sensors only"),
+    ],
+)
+def test_a_bad_held_band_is_one_line(tmp_path, capsys, argv, fragment):
+    from equilibrist.cli import main
+
+    out = tmp_path / "o"
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_the_analyses_judge_held_with_the_band_given(tmp_path, capsys):
+    """``robust --sensors`` and ``region montecarlo --sensors`` judge held with
+    ``--held-band`` and write the band they used."""
+    import json
+
+    from equilibrist.cli import main
+
+    band = ["--held-band", "5e-3,0.03,0.3,5"]
+    out = tmp_path / "r"
+    argv = ["robust", "--sensors", "camera", "--n", "2", "--duration", "6"]
+    argv += ["--controllers", "robust", "--no-progress", *band, "--out", str(out)]
+    assert main(argv) == 0, capsys.readouterr().err
+    got = json.loads((out / "robust.json").read_text())["band"]
+    assert got == {"alpha_band": 5e-3, "beta_band": 0.03, "voltage_rms": 0.3, "window": 5.0}
+    out = tmp_path / "m"
+    argv = ["region", "montecarlo", "--sensors", "camera", "--n", "2", "--duration", "6"]
+    assert main([*argv, "--no-progress", *band, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "into the ball (tol " in printed and "{" not in printed  # no raw dict
+    got = json.loads((out / "montecarlo.json").read_text())["held"]["band"]
+    assert got["voltage_rms"] == 0.3 and got["window"] == 5.0

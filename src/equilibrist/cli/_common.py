@@ -72,6 +72,7 @@ __all__ = [
     "UsageError",
     "add_controller_option",
     "add_dask_options",
+    "add_held_option",
     "add_measurement_options",
     "add_out_option",
     "add_run_options",
@@ -85,6 +86,8 @@ __all__ = [
     "controller_gains",
     "controller_law",
     "float_list",
+    "held_band_of",
+    "held_summary",
     "limits_of",
     "loop_setup",
     "name_list",
@@ -676,15 +679,21 @@ def check_initial_state(args: argparse.Namespace, params: RobotParams, limits: L
         )
 
 
-def trajectory_files(batch, *, plot: bool, warnings: list[str] | None = None) -> dict[str, bytes]:
-    """The run's files as bytes, in the order they are reported; ``warnings`` go to
-    summary.json."""
+def trajectory_files(
+    batch,
+    *,
+    plot: bool,
+    warnings: list[str] | None = None,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, bytes]:
+    """The run's files as bytes, in the order they are reported; ``warnings`` and
+    ``extra`` entries (e.g. ``held``) go to summary.json."""
     from ..sim.io import csv_bytes, npz_bytes, summary_bytes
 
     files = {
         "trajectory.csv": csv_bytes(batch),
         "trajectory.npz": npz_bytes(batch),
-        "summary.json": summary_bytes(batch, warnings=warnings or []),
+        "summary.json": summary_bytes(batch, warnings=warnings or [], extra=extra),
     }
     if plot:
         from ..viz.batch_plot import batch_png, require_matplotlib
@@ -1038,6 +1047,65 @@ def add_suite_option(
         help=f"a sensor suite: {', '.join(SENSOR_SUITES)}, or file (the robot file's "
         f"[sensors] table; docs/sensors.md); {what}",
     )
+
+
+#: ``--held-band`` when not given: :class:`~equilibrist.sim.held.HeldBand`'s defaults.
+HELD_BAND_TEXT = "5e-3,0.03,1,10"
+
+
+def add_held_option(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--held-band ALPHA,BETA,VRMS,WINDOW``: what ``held`` means (read with
+    :func:`held_band_of`; :class:`~equilibrist.sim.held.HeldBand`)."""
+    p.add_argument(
+        "--held-band",
+        default=None,
+        metavar="ALPHA,BETA,VRMS,WINDOW",
+        help="held = no failure and, over the last WINDOW s, |alpha| <= ALPHA rad, |beta| <= "
+        "BETA rad and the voltage fluctuation RMS <= VRMS V (default "
+        f"{HELD_BAND_TEXT}; docs/sensors.md)",
+    )
+
+
+def held_band_of(args: argparse.Namespace) -> Any:
+    """The :class:`~equilibrist.sim.held.HeldBand` of ``--held-band`` (its defaults when
+    not given).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``--held-band``, its text and what is allowed.
+    """
+    from ..sim.held import HeldBand
+
+    text = getattr(args, "held_band", None)
+    if text is None:
+        return HeldBand()
+    what = "(ALPHA rad, BETA rad, VRMS V, WINDOW s, each > 0)"
+    values = _floats("--held-band", str(text), 4, what)
+    if not all(v > 0 for v in values):
+        raise ParameterError(
+            f"`--held-band` must be 4 finite comma-separated numbers {what}: {text!r}",
+            field="--held-band",
+            value=text,
+        )
+    return HeldBand(*values)
+
+
+def held_summary(batch: Any, band: Any) -> dict[str, Any]:
+    """``held`` of the runs of ``batch`` for summary.json and the printed line: per run
+    held, its figures over the window, and the band."""
+    from dataclasses import asdict
+
+    from ..sim.held import held
+
+    def value(v: Any) -> Any:  # a run that stopped (converged) has no window: null
+        if v.dtype == bool:
+            return bool(v)
+        return float(v) if math.isfinite(float(v)) else None
+
+    h = held(batch, band)
+    rows = [{k: value(v[i]) for k, v in h.items()} for i in range(len(h["held"]))]
+    return {"band": asdict(band), "runs": rows}
 
 
 def suite_of(args: argparse.Namespace, flag: str = "--sensors") -> Any:

@@ -29,6 +29,7 @@ from ._common import (
     Outputs,
     add_controller_option,
     add_dask_options,
+    add_held_option,
     add_out_option,
     add_run_options,
     add_suite_option,
@@ -39,6 +40,7 @@ from ._common import (
     check_step_once,
     controller_law,
     count,
+    held_band_of,
     limits_of,
     name_list,
     note,
@@ -238,6 +240,7 @@ def register(
         "stays on the engine) and reports held beside converged; a camera suite sets "
         "--rate and --delay (left at their defaults, or given as the camera's)",
     )
+    add_held_option(p)
     p.set_defaults(region_func=_cmd_montecarlo)
 
     p = sub.add_parser(
@@ -598,6 +601,12 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
     if args.seed < 0:
         raise ParameterError(f"`--seed` must be >= 0: {args.seed}", field="--seed", value=args.seed)
     suite = suite_of(args)
+    held_band_of(args)  # checked before any work
+    if suite is None and args.held_band is not None:
+        raise ParameterError(
+            "`--held-band` is used with --sensors only (held is judged through a suite)",
+            field="--held-band",
+        )
     if suite is not None and suite.camera is not None:
         # the defaults (shared with the other sub-commands) stand for "not given"
         args.rate, args.delay = suite_sampling(
@@ -693,11 +702,14 @@ def _sensed_montecarlo(args, params, cfg, tolerances, suite, out) -> int:
             seed=args.seed,
             robots=robots,
             progress=not args.no_progress,
+            band=held_band_of(args),
         )
     print(
         f"through {suite.name}: held {held['share']:.4f} ({held['count']}/{held['n']}), "
         f"{res.confidence:.0%} CI [{held['ci'][0]:.4f}, {held['ci'][1]:.4f}]; converged "
-        f"{res.fraction:.4f} ({res.converged}/{res.n}) into {held['convergence']}; "
+        f"{res.fraction:.4f} ({res.converged}/{res.n}) into the ball "
+        f"(tol {held['convergence']['tol']:g}, phi' {held['convergence']['tol_phi_dot']:g} "
+        f"rad/s, held {held['convergence']['hold_time']:g} s); "
         + ", ".join(f"{k} {v}" for k, v in res.counts.items() if v)
     )
     data = {

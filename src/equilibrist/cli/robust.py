@@ -24,6 +24,7 @@ from ._common import (
     DEFAULT_BOX,
     Outputs,
     add_dask_options,
+    add_held_option,
     add_out_option,
     add_run_options,
     add_suite_option,
@@ -31,6 +32,7 @@ from ._common import (
     check_step_once,
     count,
     float_list,
+    held_band_of,
     limits_of,
     name_list,
     note,
@@ -91,6 +93,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         what="see the robots through it in the sampled loop and report held and converged "
         "with Wilson intervals (robust.json, robust.md); a camera suite sets the rate and delay",
     )
+    add_held_option(p)
     p.add_argument(
         "--tolerance",
         type=_fraction,
@@ -241,6 +244,11 @@ def run(args: argparse.Namespace) -> int:
     check_seed(args.seed, "--seed")
     if args.sensors is not None:
         return _run_sensors(args, params, tol)
+    if args.held_band is not None:
+        raise ParameterError(
+            "`--held-band` is used with --sensors only (held is judged through a suite)",
+            field="--held-band",
+        )
     if args.controllers is None:
         args.controllers = list(DEFAULT_CONTROLLERS)
     not_engine = [c for c in args.controllers if c not in controller_names(engine_only=True)]
@@ -365,6 +373,7 @@ def _run_sensors(args: argparse.Namespace, params, tol) -> int:
     from ..robust.feedback import feedback_analysis
 
     suite = suite_of(args)
+    band = held_band_of(args)
     if abs(args.alpha0) >= math.pi / 2 or not math.isfinite(args.alpha0):
         raise ParameterError(f"`--alpha0` must be in (-pi/2, pi/2) rad: {args.alpha0!r}")
     for option, given in (("--box", args.box is not None), ("--camera", args.camera)):
@@ -407,6 +416,7 @@ def _run_sensors(args: argparse.Namespace, params, tol) -> int:
         rate=args.rate,
         delay=args.delay,
         progress=not args.no_progress,
+        band=band,
     )
     text = res.to_markdown()
     print(text)

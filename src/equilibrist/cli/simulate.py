@@ -27,6 +27,7 @@ from ._common import (
     SPELLING,
     Outputs,
     add_controller_option,
+    add_held_option,
     add_measurement_options,
     add_out_option,
     add_run_options,
@@ -34,6 +35,8 @@ from ._common import (
     check_initial_state,
     check_step_once,
     controller_law,
+    held_band_of,
+    held_summary,
     limits_of,
     loop_setup,
     robot,
@@ -78,6 +81,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         )
     add_run_options(p, duration=20.0, rate=None)
     add_measurement_options(p)
+    add_held_option(p)
     p.add_argument(
         "--save-every",
         type=int,
@@ -129,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
     if args.gains is None:  # an unknown name is refused before the simulation is imported
         get_controller(args.controller, option="--controller")
     sampling = sampling_of(args, params, suite=suite_of(args))
+    band = held_band_of(args)
     limits = limits_of(args)
     x0 = [args.alpha0, args.beta0, 0.0, args.alpha_dot0, args.beta_dot0, args.phi_dot0]
     check_initial_state(args, params, limits)
@@ -189,7 +194,21 @@ def run(args: argparse.Namespace) -> int:
             )
     name = Outcome(int(batch.outcome[0])).label
     print(f"outcome: {name} at t = {batch.t_event[0]:.3f} s")
-    files = trajectory_files(batch, plot=not args.no_plot, warnings=step_warnings)
+    held_info = held_summary(batch, band)
+    h = held_info["runs"][0]
+    if h["alpha_max"] is None:  # stopped before the window: converged, or failed
+        how = "converged" if name == "converged" else f"{name} before the last {band.window:g} s"
+        print(f"held: {'yes' if h['held'] else 'no'} ({how})")
+    else:
+        print(
+            f"held: {'yes' if h['held'] else 'no'} (last {band.window:g} s: |alpha| <= "
+            f"{h['alpha_max']:.3g} rad, |beta| <= {h['beta_max']:.3g} rad, voltage "
+            f"{h['voltage_mean']:.3g} V mean, {h['voltage_rms']:.3g} V RMS fluctuation; "
+            f"band {band.alpha_band:g} rad, {band.beta_band:g} rad, {band.voltage_rms:g} V)"
+        )
+    files = trajectory_files(
+        batch, plot=not args.no_plot, warnings=step_warnings, extra={"held": held_info}
+    )
     if log_name is not None:
         log = batch.samples.log(source="equilibrist simulate")  # type: ignore[union-attr]
         files[log_name] = log.csv_bytes() if log_name.lower().endswith(".csv") else log.npz_bytes()

@@ -490,6 +490,7 @@ def sensed_fraction(
     confidence: float = 0.95,
     chunk: int = 1000,
     progress: bool = False,
+    band: Any = None,
 ) -> tuple[FractionResult, dict[str, Any]]:
     """:func:`recoverable_fraction` through a sensor suite, in the sampled loop.
 
@@ -499,8 +500,9 @@ def sensed_fraction(
     suite's measurement (:func:`~equilibrist.sensors.measurement`; the noise of chunk i
     from the seed (seed, i)), in chunks of ``chunk`` runs.  With noise the convergence
     ball is :data:`~equilibrist.scenarios.LOOSE_BALL` (noise never lets a run into the
-    exact one), and every run is also judged ``held`` (:func:`~equilibrist.sim.held.held`,
-    its default band, on records every ten control samples).
+    exact one), and every run is also judged ``held`` (:func:`~equilibrist.sim.held.held`
+    with ``band``, a :class:`~equilibrist.sim.held.HeldBand`, its defaults when None, on
+    records every ten control samples).
 
     Returns
     -------
@@ -523,6 +525,7 @@ def sensed_fraction(
     from ..sim.held import HeldBand, held, wilson
     from ..sim.loop import simulate_loop
 
+    band = HeldBand() if band is None else band
     lo, hi = np.asarray(lows, dtype=float), np.asarray(highs, dtype=float)
     if lo.shape != (6,) or hi.shape != (6,) or np.any(hi < lo):
         raise ParameterError(
@@ -556,7 +559,7 @@ def sensed_fraction(
                 save_every=save_every,
             )
             labels[start:stop] = b.outcome
-            ok[start:stop] = held(b)["held"]
+            ok[start:stop] = held(b, band)["held"]
             bar.advance(stop - start)
     k = int(np.sum(labels == Outcome.CONVERGED))
     ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="exact")
@@ -580,7 +583,7 @@ def sensed_fraction(
         "n": n,
         "share": h / n,
         "ci": list(wilson(h, n, confidence)),
-        "band": asdict(HeldBand()),
+        "band": asdict(band),
         "convergence": asdict(ball),
     }
 

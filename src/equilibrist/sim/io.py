@@ -105,16 +105,21 @@ def csv_bytes(batch: Batch, *, index: int = 0) -> bytes:
 
 
 def summary(
-    batch: Batch, *, max_listed: int = 1000, warnings: list[str] | tuple[str, ...] = ()
+    batch: Batch,
+    *,
+    max_listed: int = 1000,
+    warnings: list[str] | tuple[str, ...] = (),
+    extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """JSON-ready summary: outcome counts, options, ``warnings`` (what the run was
-    warned about, with the numbers: the results file must say it, not only stderr) and
-    (up to ``max_listed``) per-run rows."""
+    warned about, with the numbers: the results file must say it, not only stderr),
+    ``extra`` entries (e.g. ``held``) and (up to ``max_listed``) per-run rows."""
     out: dict[str, Any] = {
         "n_trajectories": len(batch),
         "counts": batch.counts(),
         "options": batch.options,
         "warnings": list(warnings),
+        **(extra or {}),
     }
     n = min(len(batch), max_listed)
     names = batch.outcome_names
