@@ -12,7 +12,9 @@ aligned camera, ideal encoder); ``camera`` = the preset (misaligned, 4096-count
 encoder).  Run: ``python benchmarks/bench_feedback.py [N]`` (default 200 robots);
 ``python benchmarks/bench_feedback.py scale [N]``: one ``robust --sensors camera`` analysis
 (:func:`~equilibrist.robust.feedback.feedback_analysis`) of ``robust-output`` on N robots
-(default 10,000) x 40 s, timed (the issue's target: <= 60 s on 2 cores).
+(default 10,000) x 40 s, timed (the issue's target: <= 60 s on 2 cores);
+``python benchmarks/bench_feedback.py noisy-state [N]``: the whole state with gyro-class
+noise at 1 kHz, ``robust`` and ``self-tuning`` (default 200 robots).
 """
 
 from __future__ import annotations
@@ -149,8 +151,48 @@ def scale(n: int) -> None:
     )
 
 
+def noisy_state(n: int) -> None:
+    """The whole reduced state with gyro-class noise (``noisy-state``) at 1 kHz: held
+    among the recoverable robots (1 ms dead time), 40 s from alpha0 = 0.01 rad, with no
+    delay and with one sample; ``self-tuning`` is told the noise (its bias-compensated
+    estimate, docs/robustness.md), ``self-tuning (plain sums)`` is the same law without
+    the compensation (what the issue measured)."""
+    from equilibrist.sim.kernel import selftuning as kn
+
+    suite = get_suite("noisy-state")
+    std = suite.noise_std(NOMINAL, 1000.0)
+    print(f"noisy-state, 1 kHz, {n} robots (seed 2026), 40 s, alpha0 = 0.01 rad")
+    print("| law | delay | +-10 % | +-20 % |")
+    print("|---|---|---|---|")
+    for name, plain in (("robust", False), ("self-tuning", False), ("self-tuning", True)):
+        for delay in (0, 1):
+            cells = []
+            for p in (0.1, 0.2):
+                tol = uniform_tolerances(p, ROBUST_PARAMETERS)
+                robots = sample_robots(NOMINAL, tol, n, seed=2026)
+                x0 = np.tile([0.01, 0, 0, 0, 0, 0], (n, 1))
+                rec = recoverable(robots, x0, dead_time=0.001)
+                m = measurement(NOMINAL, suite, rate=1000.0, seed=3)
+                c = make_controller(
+                    name, NOMINAL, rate=1000.0, delay=delay, outputs=m.outputs,
+                    measurement_std=std,
+                )  # fmt: skip
+                if plain:
+                    c._lp[kn.AL_SV : kn.AL_SV + 5] = 0.0
+                b = simulate_loop(
+                    robots, x0, c, measurement=m, duration=40.0,
+                    sampling=Sampling(rate=1000.0, delay=delay),
+                )  # fmt: skip
+                held = np.isin(np.array(b.outcome_names), ["converged", "timeout"])
+                cells.append(f"{100 * held[rec].mean():.1f} % of {int(rec.sum())}")
+            label = name + (" (plain sums)" if plain else "")
+            print(f"| {label} | {delay} | {cells[0]} | {cells[1]} |")
+
+
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "scale":
         scale(int(sys.argv[2]) if len(sys.argv) > 2 else 10_000)
+    elif len(sys.argv) > 1 and sys.argv[1] == "noisy-state":
+        noisy_state(int(sys.argv[2]) if len(sys.argv) > 2 else 200)
     else:
         main(int(sys.argv[1]) if len(sys.argv) > 1 else 200)

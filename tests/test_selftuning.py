@@ -262,6 +262,67 @@ def test_law_options_are_checked():
     noisy = law.with_sensor_noise([1e-4, 1e-4, 1e-4])
     assert noisy.model_error[0] == pytest.approx(np.hypot(MODEL_ERROR, np.sqrt(2) * 0.1))
     assert law_vector(noisy)[kn.AL_W] < law_vector(law)[kn.AL_W]
+    noisy = law.with_sensor_noise([1e-3, 2e-3, 3e-3], angle_std=[1e-4, 2e-4])
+    assert noisy.sensor_std == (1e-4, 2e-4, 1e-3, 2e-3, 3e-3)
+    v = law_vector(noisy, delay=0)
+    assert v[kn.AL_SV : kn.AL_SV + 5] == pytest.approx(np.square(noisy.sensor_std))
+    assert v[kn.AL_D0] == 1.0 and law_vector(noisy, delay=1)[kn.AL_D0] == 0.0
+    assert not np.any(law_vector(law)[kn.AL_SV : kn.AL_SV + 5])  # exact sensors: no term
+    with pytest.raises(ParameterError, match="`sensor_std` must be >= 0"):
+        replace(law, sensor_std=(0.0, 0.0, -1e-3, 0.0, 0.0))
+
+
+def _estimate(c, i):
+    """The posterior mean (A3) of trajectory i of a SelfTuningFeedback, (3, 4)."""
+    lp, s = c._lp, c._state[i]
+    rows = []
+    for j in range(3):
+        w = lp[kn.AL_W + j]
+        M = lp[kn.AL_LAM + 16 * j : kn.AL_LAM + 16 * (j + 1)].reshape(4, 4)
+        M = M + w * s[kn.AS_G : kn.AS_G + 16].reshape(4, 4)
+        rhs = lp[kn.AL_LMU + 4 * j : kn.AL_LMU + 4 * (j + 1)]
+        rhs = rhs + w * s[kn.AS_BV + 4 * j : kn.AS_BV + 4 * (j + 1)]
+        rows.append(np.linalg.solve(M, rhs))
+    return np.array(rows)
+
+
+def test_gyro_class_noise_is_taken_out_of_the_estimate():
+    """Whole state with gyro-class noise (1e-4 rad, 1e-3 rad/s) at 1 kHz, no delay: the
+    command k . m_j carries the noise of m_j, which the differenced velocity carries
+    with the opposite sign (/T), so plain least squares biases the voltage column
+    (issue 20: 63 % / 59 % of +-10 / +-20 % robots kept up).  With the compensation
+    (bias-compensated least squares, kernel ``noise_compensation``) every recoverable
+    robot of 16 within +-20 % (all recoverable) is held for 10 s, and after 1 s the estimate of the
+    alpha'' row's voltage entry is close to the truth where the plain sums are not."""
+    from equilibrist.sensors import get_suite, measurement
+
+    suite = get_suite("noisy-state")
+    robots = sample_robots(P, uniform_tolerances(0.2, ROBUST_PARAMETERS), 16, seed=2026)
+    x0 = np.tile([0.01, 0, 0, 0, 0, 0], (16, 1))
+    std = suite.noise_std(P, 1000.0)
+
+    def run(compensate: bool, duration: float):
+        m = measurement(P, suite, rate=1000.0, seed=3)
+        c = make_controller(
+            "self-tuning", P, rate=1000.0, delay=0, outputs=m.outputs, measurement_std=std
+        )
+        if not compensate:
+            c._lp[kn.AL_SV : kn.AL_SV + 5] = 0.0  # the plain sums
+        b = simulate_loop(
+            robots, x0, c, measurement=m, duration=duration, sampling=Sampling(rate=1000.0)
+        )
+        return c, np.array(b.outcome_names)
+
+    truth = np.array([theta_of(*voltage_state_space(r)) for r in robots])
+    errors = {}
+    for compensate in (False, True):
+        c, _ = run(compensate, 1.0)
+        est = np.array([_estimate(c, i) for i in range(16)])
+        errors[compensate] = np.median(np.abs(est[:, 0, 3] / truth[:, 0, 3] - 1))
+    # measured: 0.13 plain, 0.008 compensated (median over 16 robots)
+    assert errors[True] < 0.05 < errors[False], errors
+    _, names = run(True, 10.0)
+    assert set(names) <= {"converged", "timeout"}, names
 
 
 def test_other_robots_need_a_robust_design_first():

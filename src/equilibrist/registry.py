@@ -483,7 +483,8 @@ def make_controller(
 
             law = spec.law(params, rate)
             if measurement_std is not None and outputs == REDUCED_STATE_NAMES:
-                law = law.with_sensor_noise(np.asarray(measurement_std, dtype=float)[2:5])
+                std = np.asarray(measurement_std, dtype=float)
+                law = law.with_sensor_noise(std[2:5], angle_std=std[0:2])
             return SelfTuningFeedback(law, delay=delay, quantization=quantization, outputs=outputs)
         k = design_gains(name, params, rate=rate, option=option)
     else:

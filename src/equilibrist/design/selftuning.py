@@ -37,6 +37,23 @@ G the sum of the regressors' outer products, b_r of the regressors times the
 differenced velocities, Lam_r the prior precision.  Everything a real controller would
 need is what it measures and what it commanded; nothing of the true robot.
 
+Noise
+-----
+With sensor noise n_j (variances v, ``sensor_std``) the sums G and b pick up what the
+noise adds on average, and the estimate takes it out (bias-compensated least squares,
+Soderstrom 2007).  The voltage is known exactly (the law's own command), but with no
+delay and an unsaturated command u_j = k . m_j it carries k . n_j, the noise of the
+sample whose velocity is differenced with the opposite sign:
+
+    E[u_j acc_r] gains -k_{2+r} v_{2+r} / T,     E[u_j mid_c] gains k_c v_c / 2,
+
+and the midpoint regressors of alpha, beta, phi' carry v_c / 2 on G's diagonal (errors
+in variables, whatever the delay).  The 1/T term dominates: without it the voltage
+column is biased by 13 % (median, +-20 % robots, 1 s, gyro-class noise at 1 kHz) and
+the law kept 62 % / 57 % of +-10 / +-20 % robots up; with it 0.8 % and 100 % / 98.5 %
+(docs/sensors.md).  The kernel applies it per sample
+(:func:`equilibrist.sim.kernel.selftuning.noise_compensation`).
+
 The law
 -------
 V = k . m (4.3), saturated (4.5).  k starts as the ``robust`` gains (they stabilize the
@@ -59,7 +76,9 @@ References
 D. L. Kleinman, "On an iterative technique for Riccati equation computations", IEEE
 Trans. Automatic Control 13 (1968) 114-115.  K. J. Astrom, B. Wittenmark, *Adaptive
 Control*, 2nd ed., Addison-Wesley 1995, ch. 3 and 5 (certainty-equivalence
-self-tuning regulators; recursive least squares with a prior).
+self-tuning regulators; recursive least squares with a prior).  T. Soderstrom,
+"Errors-in-variables methods in system identification", Automatica 43 (2007) 939-958
+(bias-compensated least squares).
 """
 
 from __future__ import annotations
@@ -158,6 +177,10 @@ class SelfTuningLaw:
     u0
         The supply voltage it knows, V (the nominal robot's): the voltage it regresses on
         is its own command through the drive's rule with this limit.
+    sensor_std
+        Noise standard deviations of the five measured states (alpha, beta, alpha',
+        beta', phi'), taken out of the estimate's sums (module docstring, "Noise"); 0
+        for exact sensors.
     """
 
     initial_gains: tuple[float, ...]
@@ -169,9 +192,11 @@ class SelfTuningLaw:
     r: float
     rate: float
     u0: float
+    sensor_std: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         k = _finite(self.initial_gains, (5,), "initial_gains")
+        sd = _finite(self.sensor_std, (5,), "sensor_std")
         mu = _finite(self.prior_mean, (3, 4), "prior_mean")
         cov = _finite(self.prior_covariance, (3, 4, 4), "prior_covariance")
         sig = _finite(self.model_error, (3,), "model_error")
@@ -184,6 +209,7 @@ class SelfTuningLaw:
             ("r", math.isfinite(self.r) and self.r > 0, "> 0"),
             ("rate", math.isfinite(self.rate) and self.rate > 0, "> 0 (Hz)"),
             ("u0", math.isfinite(self.u0) and self.u0 > 0, "> 0 (V)"),
+            ("sensor_std", bool(np.all(sd >= 0)), ">= 0 (five standard deviations)"),
             (
                 "updates",
                 upd.ndim == 1
@@ -210,6 +236,7 @@ class SelfTuningLaw:
         object.__setattr__(self, "r", float(self.r))
         object.__setattr__(self, "rate", float(self.rate))
         object.__setattr__(self, "u0", float(self.u0))
+        object.__setattr__(self, "sensor_std", tuple(float(v) for v in sd))
 
     def update_samples(self) -> NDArray[np.int64]:
         """The sample indices of the updates at :attr:`rate` (distinct, ascending)."""
@@ -221,14 +248,25 @@ class SelfTuningLaw:
             )
         return s
 
-    def with_sensor_noise(self, velocity_std: ArrayLike) -> SelfTuningLaw:
-        """The law for velocity sensors (alpha', beta', phi') of these standard deviations:
-        each row's data error grows by the finite-difference noise sqrt(2) std / T."""
+    def with_sensor_noise(
+        self, velocity_std: ArrayLike, angle_std: ArrayLike = (0.0, 0.0)
+    ) -> SelfTuningLaw:
+        """The law for sensors of these standard deviations (alpha', beta', phi'; alpha,
+        beta): each row's data error grows by the finite-difference noise
+        sqrt(2) std / T, and the estimate takes out what the noise adds to its sums on
+        average (``sensor_std``; module docstring, "Noise")."""
         std = _finite(velocity_std, (3,), "velocity_std")
-        if np.any(std < 0):
-            raise ParameterError(f"`velocity_std` must be >= 0: {std.tolist()!r}")
+        ang = _finite(angle_std, (2,), "angle_std")
+        if np.any(std < 0) or np.any(ang < 0):
+            raise ParameterError(
+                f"`velocity_std`, `angle_std` must be >= 0: {std.tolist()!r}, {ang.tolist()!r}"
+            )
         sig = np.hypot(np.asarray(self.model_error), math.sqrt(2.0) * std * self.rate)
-        return _replace(self, model_error=tuple(float(v) for v in sig))
+        return _replace(
+            self,
+            model_error=tuple(float(v) for v in sig),
+            sensor_std=(*(float(v) for v in ang), *(float(v) for v in std)),
+        )
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)

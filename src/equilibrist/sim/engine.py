@@ -197,7 +197,7 @@ def simulate(
     if law is not None:
         from .selftuning import check_law, law_state, law_vector
 
-        lp = law_vector(law)
+        lp = law_vector(law, sampling.delay)
         check_law(law, sampling.rate, sampling.method)
         ls = law_state(n, sampling.delay)
     if not sampling.adaptive:

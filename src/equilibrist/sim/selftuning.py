@@ -26,8 +26,10 @@ from .measurement import _check_outputs
 __all__ = ["SelfTuningFeedback", "check_law", "law_state", "law_vector"]
 
 
-def law_vector(law: SelfTuningLaw) -> NDArray[np.float64]:
-    """The stepping core's vector of ``law`` (layout ``AL_*`` of :mod:`.kernel.selftuning`)."""
+def law_vector(law: SelfTuningLaw, delay: int = 0) -> NDArray[np.float64]:
+    """The stepping core's vector of ``law`` (layout ``AL_*`` of :mod:`.kernel.selftuning`)
+    in a loop with ``delay`` samples of delay (with delay 0 the voltage it regresses on
+    was commanded from the sample whose noise is in the differenced velocities)."""
     if not isinstance(law, SelfTuningLaw):
         raise ParameterError(
             f"`law` must be an SelfTuningLaw or None, got {type(law).__name__}", field="law"
@@ -47,6 +49,8 @@ def law_vector(law: SelfTuningLaw) -> NDArray[np.float64]:
     v[kn.AL_R] = law.r
     v[kn.AL_T] = 1.0 / law.rate
     v[kn.AL_U0] = law.u0
+    v[kn.AL_SV : kn.AL_SV + 5] = np.asarray(law.sensor_std) ** 2
+    v[kn.AL_D0] = 1.0 if delay == 0 else 0.0
     return v
 
 
@@ -110,7 +114,6 @@ class SelfTuningFeedback:
         quantization: float = 0.0,
         outputs: tuple[str, ...] = REDUCED_STATE_NAMES,
     ) -> None:
-        self._lp = law_vector(law)
         self.law = law
         if tuple(_check_outputs(outputs)) != REDUCED_STATE_NAMES:
             raise ParameterError(
@@ -120,6 +123,7 @@ class SelfTuningFeedback:
             )
         if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
             raise ParameterError(f"`delay` must be an integer >= 0: {delay!r}", field="delay")
+        self._lp = law_vector(law, delay)
         self.outputs = REDUCED_STATE_NAMES
         self.rate = law.rate
         self.period = 1.0 / law.rate

@@ -38,7 +38,9 @@ AL_Q = AL_W + 3  # diagonal of the LQR state weight
 AL_R = AL_Q + 5  # LQR input weight
 AL_T = AL_R + 1  # control period, s
 AL_U0 = AL_T + 1  # the supply voltage the law knows, V (the nominal robot's)
-N_AL = AL_U0 + 1
+AL_SV = AL_U0 + 1  # noise variances of the five measured states (0: exact sensors)
+AL_D0 = AL_SV + 5  # 1: the voltage regressed on was commanded from the same sample (delay 0)
+N_AL = AL_D0 + 1
 # Law state, one row per trajectory (kept across calls like the delay buffer):
 AS_G = 0  # Gram matrix of the regressors, 4x4
 AS_BV = 16  # regressors times accelerations, 3 x 4
@@ -339,6 +341,38 @@ def selftuning_update(lp, s, k_start):
 
 
 @kernel_jit()
+def noise_compensation(lp, s, T):
+    """Take out of one sample's sums what the sensor noise adds on average (bias-
+    compensated least squares; :mod:`equilibrist.design.selftuning`, "Noise").
+
+    The voltage is known exactly (the law's own command), but with an unsaturated
+    command u_j = k . m_j of the same sample (delay 0) it carries the noise k . n_j of
+    that sample, which the differenced velocity carries as -n_j / T: E[u acc_r] gains
+    -k_{2+r} v_{2+r} / T and the cross terms of u with the midpoint regressors
+    k_c v_c / 2.  The midpoints of alpha, beta, phi' carry v_c / 2 (errors in variables,
+    whatever the delay).
+    """
+    v0 = lp[AL_SV + 0]
+    v1 = lp[AL_SV + 1]
+    v4 = lp[AL_SV + 4]
+    s[AS_G + 0] -= 0.5 * v0
+    s[AS_G + 5] -= 0.5 * v1
+    s[AS_G + 10] -= 0.5 * v4
+    if lp[AL_D0] > 0.0:
+        c0 = 0.5 * s[AS_K + 0] * v0
+        c1 = 0.5 * s[AS_K + 1] * v1
+        c4 = 0.5 * s[AS_K + 4] * v4
+        s[AS_G + 3] -= c0
+        s[AS_G + 12] -= c0
+        s[AS_G + 7] -= c1
+        s[AS_G + 13] -= c1
+        s[AS_G + 11] -= c4
+        s[AS_G + 14] -= c4
+        for j in range(3):
+            s[AS_BV + 4 * j + 3] += s[AS_K + 2 + j] * lp[AL_SV + 2 + j] / T
+
+
+@kernel_jit()
 def selftuning_step(lp, s, ns, m0, m1, m2, m3, m4, u_prev, k_start):
     """One control sample of the self-tuning law for one trajectory: the commanded
     voltage k . m (before the voltage rule), with the law state ``s`` updated.
@@ -367,6 +401,8 @@ def selftuning_step(lp, s, ns, m0, m1, m2, m3, m4, u_prev, k_start):
                 s[AS_G + 4 * p + q] += r[p] * r[q]
             for j in range(3):
                 s[AS_BV + 4 * j + p] += acc[j] * r[p]
+        if lp[AL_SV + 2] + lp[AL_SV + 3] + lp[AL_SV + 4] > 0.0 and abs(u_prev) < lp[AL_U0]:
+            noise_compensation(lp, s, T)
     nxt = int(s[AS_NEXT])
     if nxt < int(lp[AL_NUPD]) and ns >= lp[AL_UPD + nxt]:
         selftuning_update(lp, s, k_start)
