@@ -14,7 +14,9 @@ encoder).  Run: ``python benchmarks/bench_feedback.py [N]`` (default 200 robots)
 (:func:`~equilibrist.robust.feedback.feedback_analysis`) of ``robust-output`` on N robots
 (default 10,000) x 40 s, timed (the issue's target: <= 60 s on 2 cores);
 ``python benchmarks/bench_feedback.py noisy-state [N]``: the whole state with gyro-class
-noise at 1 kHz, ``robust`` and ``self-tuning`` (default 200 robots).
+noise at 1 kHz, ``robust`` and ``self-tuning`` (default 200 robots);
+``python benchmarks/bench_feedback.py zeroed [N]``: the ``camera`` preset raw and
+zero-calibrated (default 200 robots).
 """
 
 from __future__ import annotations
@@ -93,6 +95,7 @@ def nominal_run(name, suite):
         float(np.std(u)),
         float(np.mean(x[:, 5])),
         float(np.mean(np.abs(x[:, 5]))),
+        float(np.mean(u)),
     )
 
 
@@ -189,9 +192,33 @@ def noisy_state(n: int) -> None:
             print(f"| {label} | {delay} | {cells[0]} | {cells[1]} |")
 
 
+def zeroed(n: int) -> None:
+    """The ``camera`` preset raw and zero-calibrated (:meth:`SensorSuite.zeroed`, what
+    ``equilibrist check`` measures on a clamped run): held among the recoverable robots,
+    and the nominal robot's last 10 s."""
+    raw = get_suite("camera")
+    cal = raw.zeroed(NOMINAL)
+    print(f"camera preset, raw and zero-calibrated: {n} robots (seed 2026), 40 s, 100 Hz")
+    print("| suite | law | +-10 % | +-20 % | nominal: V mean | V RMS | mean|phi'| |")
+    print("|---|---|---|---|---|---|---|")
+    for suite in (raw, cal):
+        for name in ("robust", "robust-output", "robust-integral"):
+            cells = []
+            for p in (0.1, 0.2):
+                share, nr = held_share(name, "robust", suite, p, n)
+                cells.append(f"{100 * share:.1f} % of {nr}")
+            r = nominal_run(name, suite)
+            print(
+                f"| {suite.name} | {name} | {cells[0]} | {cells[1]} | {r[7]:.2f} V | "
+                f"{r[3]:.3f} V | {r[6]:.3f} |"
+            )
+
+
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "scale":
         scale(int(sys.argv[2]) if len(sys.argv) > 2 else 10_000)
+    elif len(sys.argv) > 1 and sys.argv[1] == "zeroed":
+        zeroed(int(sys.argv[2]) if len(sys.argv) > 2 else 200)
     elif len(sys.argv) > 1 and sys.argv[1] == "noisy-state":
         noisy_state(int(sys.argv[2]) if len(sys.argv) > 2 else 200)
     else:

@@ -161,3 +161,25 @@ def test_cli_mistakes_are_one_line(argv, message, capsys, tmp_path, monkeypatch)
 
 def test_faults_one_with_value():
     assert Faults.one("voltage-offset", -0.5) == dataclasses.replace(Faults(), voltage_offset=-0.5)
+
+
+def test_the_zero_calibration_is_the_cameras_reading_at_the_level_pose():
+    """With the ``camera`` preset's misalignment (delta2 = 1 mrad, delta3 = 0.5 mrad) the
+    check prints the zeros a camera suite subtracts: they agree with the suite's own
+    calibration (:meth:`SensorSuite.zeroed`) within three standard errors; with a
+    reversed camera or angle there are none (the sign is fixed first)."""
+    import math
+
+    from equilibrist.sensors import get_suite
+
+    f = dataclasses.replace(Faults(), camera_delta2=1e-3, camera_delta3=5e-4)
+    report = check_log(simulate_held(PAPER, faults=f, seed=3), PAPER)
+    want = get_suite("camera").zeroed(PAPER).camera
+    (a, sa), (b, sb) = report.offsets["alpha"], report.offsets["beta"]
+    assert report.zeros == (a, b)
+    assert abs(a - want.alpha_zero) < 3 * sa and abs(b - want.beta_zero) < 3 * sb
+    assert math.isclose(report.to_dict()["zero_calibration"]["beta_zero"], b)
+    assert any("beta_zero = " in line for line in report.lines())
+    for name in ("alpha-sign", "camera-mirror"):
+        bad = check_log(simulate_held(PAPER, faults=Faults.one(name), seed=3), PAPER)
+        assert bad.zeros is None and bad.to_dict()["zero_calibration"] is None

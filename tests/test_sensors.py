@@ -276,3 +276,74 @@ def test_the_analyses_judge_held_with_the_band_given(tmp_path, capsys):
     assert "into the ball (tol " in printed and "{" not in printed  # no raw dict
     got = json.loads((out / "montecarlo.json").read_text())["held"]["band"]
     assert got["voltage_rms"] == 0.3 and got["window"] == 5.0
+
+
+def test_a_zero_calibrated_camera_reads_zero_at_the_level_pose():
+    """``SensorSuite.zeroed``: alpha_zero, beta_zero are the camera's noise-free reading
+    at the level pose (the preset's misalignment: -1 mrad, 15 mrad, section 6), which
+    the measurement then subtracts; the table round-trips and refuses a large zero."""
+    import dataclasses
+
+    raw = get_suite("camera")
+    cal = raw.zeroed(P)
+    assert cal.name == "camera-zeroed" and cal.zeroed(P) == cal
+    assert cal.camera.alpha_zero == pytest.approx(-math.atan(1e-3), rel=1e-3)
+    assert cal.camera.beta_zero == pytest.approx(0.015, rel=0.01)
+    quiet = dataclasses.replace(
+        cal,
+        camera=dataclasses.replace(cal.camera, alpha_noise=0.0, beta_noise=0.0),
+        encoder=dataclasses.replace(cal.encoder, noise=0.0),
+    )
+    y = measurement(P, quiet)(0.0, np.zeros((1, 6)))
+    assert np.abs(y[0, :2]).max() < 1e-12
+    # near the level pose the residual bias is second order: 0.01 rad of tilt reads
+    # within 1e-4 rad of the truth (the raw camera: 1e-3 and 15e-3 off)
+    x = np.zeros((1, 6))
+    x[0, :2] = 0.01, 0.005
+    y = measurement(P, quiet)(0.0, x)
+    assert np.abs(y[0, :2] - [0.01, 0.005]).max() < 1e-4
+    assert get_suite("ideal").zeroed(P) is get_suite("ideal")
+    again = suite_from_mapping({**cal.to_toml(), "preset": "camera"})
+    assert again.camera == cal.camera
+    with pytest.raises(ParameterError, match="`alpha_zero` must be a small angle"):
+        suite_from_mapping({"preset": "camera", "camera": {"alpha_zero": 0.5}})
+
+
+def test_the_zero_calibration_removes_the_misalignments_voltage():
+    """The camera preset costs the nominal robot 6.6 V of constant voltage (the law holds
+    the flywheel at a constant speed against the biases, E4); zero-calibrated, the mean
+    voltage over the last 10 s of 30 s is below 0.5 V, and 20 robots within +-20 %
+    (seed 2026) are held at least as often as with the raw camera."""
+    from equilibrist.design.robust import ROBUST_PARAMETERS
+    from equilibrist.registry import make_controller
+    from equilibrist.robust.analysis import recoverable
+    from equilibrist.sim.loop import simulate_loop
+    from equilibrist.sim.options import Sampling
+    from equilibrist.tolerance import sample_robots, uniform_tolerances
+
+    def loop(suite, robots, x0):
+        m = measurement(P, suite, seed=3)
+        c = make_controller(
+            "robust-output", P, rate=100.0, delay=1, outputs=m.outputs,
+            measurement_std=suite.noise_std(P, 100.0),
+        )  # fmt: skip
+        return simulate_loop(
+            robots, x0, c, measurement=m, duration=30.0,
+            sampling=Sampling(rate=100.0, delay=1), record_samples=True,
+        )  # fmt: skip
+
+    raw, cal = get_suite("camera"), get_suite("camera").zeroed(P)
+    means = {}
+    for suite in (raw, cal):
+        b = loop(suite, P, [0.01, 0, 0, 0, 0, 0])
+        last = b.samples.t >= 20.0
+        means[suite.name] = float(np.mean(b.samples.u[0, last]))
+    assert means["camera"] < -5.0 and abs(means["camera-zeroed"]) < 0.5, means
+    robots = sample_robots(P, uniform_tolerances(0.2, ROBUST_PARAMETERS), 20, seed=2026)
+    x0 = np.tile([0.01, 0, 0, 0, 0, 0], (20, 1))
+    rec = recoverable(robots, x0, dead_time=0.01)
+    held = {}
+    for suite in (raw, cal):
+        names = np.array(loop(suite, robots, x0).outcome_names)
+        held[suite.name] = int(np.isin(names[rec], ["converged", "timeout"]).sum())
+    assert held["camera-zeroed"] >= max(held["camera"], int(0.95 * rec.sum())), held

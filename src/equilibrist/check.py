@@ -93,6 +93,11 @@ class CheckReport:
         ``{name: (value, standard error)}`` of the zeros.
     camera
         The camera's misalignment estimated from the rest images (None without images).
+    zeros
+        ``(alpha_zero, beta_zero)``, rad: the camera's angle readings at the level pose,
+        the zero calibration of a camera suite (``[sensors.camera]`` of the robot file,
+        :class:`~equilibrist.sensors.Camera`); None when the angles do not come from
+        the camera or a sign of alpha, beta or the camera is wrong (fix that first).
     """
 
     findings: tuple[Finding, ...]
@@ -100,6 +105,7 @@ class CheckReport:
     offsets: dict[str, tuple[float, float]]
     camera: CameraSetup | None = None
     notes: tuple[str, ...] = field(default=())
+    zeros: tuple[float, float] | None = None
 
     @property
     def passed(self) -> bool:
@@ -119,6 +125,9 @@ class CheckReport:
             if self.camera is None
             else [self.camera.delta1, self.camera.delta2, self.camera.delta3],
             "notes": list(self.notes),
+            "zero_calibration": None
+            if self.zeros is None
+            else {"alpha_zero": self.zeros[0], "beta_zero": self.zeros[1]},
         }
 
     def lines(self) -> list[str]:
@@ -130,6 +139,13 @@ class CheckReport:
         for k, (v, s) in self.offsets.items():
             out.append(f"{k:>16} {v:11.4g} {s:9.2g}")
         out.extend(self.notes)
+        if self.zeros is not None:
+            out.append(
+                f"zero calibration of the camera ([sensors.camera] of the robot file): "
+                f"alpha_zero = {self.zeros[0]:.4g}, beta_zero = {self.zeros[1]:.4g} (rad; "
+                "subtracted from its angles, it removes the misalignment's biases at the "
+                "level pose; docs/sensors.md)"
+            )
         if self.passed:
             out.append(
                 "PASS: the voltage, encoder, camera and angle signs and zeros agree with the model"
@@ -410,4 +426,8 @@ def check_log(log: RunLog, params: RobotParams) -> CheckReport:
                     f"{ch} reads {v:.4g} rad at the level pose{extra}: subtract {rest_v:.4g} rad",
                 )
             )
-    return CheckReport(tuple(findings), gains, offsets, cam, tuple(notes))
+    signs = {f.channel for f in findings if f.kind == "sign"}
+    zeros = None
+    if from_camera and not signs & {"alpha", "beta", "camera"}:
+        zeros = (offsets["alpha"][0], offsets["beta"][0])
+    return CheckReport(tuple(findings), gains, offsets, cam, tuple(notes), zeros)

@@ -103,7 +103,7 @@ def _check_fields(obj: Any, where: str, *, strict: tuple[str, ...] = ()) -> None
                     f"{where}: `{f.name}` must be an integer >= 0: {v!r}", field=f.name, value=v
                 )
             object.__setattr__(obj, f.name, int(v))
-        elif f.name.startswith("delta"):
+        elif f.name.startswith("delta") or f.name.endswith("_zero"):
             if not (isinstance(v, int | float) and not isinstance(v, bool) and abs(v) < 0.1):
                 raise ParameterError(
                     f"{where}: `{f.name}` must be a small angle |.| < 0.1 rad: {v!r}",
@@ -134,6 +134,11 @@ class Camera:
     delta1, delta2, delta3
         Misalignment of the camera (small rotations of (6.2), rad); the estimate
         assumes an aligned camera, so they leave the biases of section 6.
+    alpha_zero, beta_zero
+        Zero calibration, rad: subtracted from the estimated alpha and beta - what the
+        camera reads with the robot held at the level pose (``equilibrist check`` of a
+        clamped run prints them; :meth:`SensorSuite.zeroed` sets them for a model
+        robot).  0: no calibration, the biases of section 6 stay.
     """
 
     rate: float = 100.0
@@ -145,6 +150,8 @@ class Camera:
     delta1: float = 0.0
     delta2: float = 1e-3
     delta3: float = 5e-4
+    alpha_zero: float = 0.0
+    beta_zero: float = 0.0
 
     def __post_init__(self) -> None:
         _check_fields(self, "[sensors.camera]", strict=("rate", "distance", "scale"))
@@ -362,6 +369,35 @@ class SensorSuite:
             d_beta=float(b[1]),
             dbar_alpha=float(b[2]) if self.gyro is not None else 0.0,
         )
+
+    def zeroed(self, params: RobotParams) -> SensorSuite:
+        """The suite with its camera zero-calibrated on ``params``: ``alpha_zero`` and
+        ``beta_zero`` set to what the camera reads, without noise, with the robot at the
+        level pose (what ``equilibrist check`` measures on a clamped run of the built
+        robot, to its standard error).  A suite without a camera is returned as it is.
+
+        The misalignment's biases of section 6 then vanish at the level pose (to first
+        order near it), and with them the constant voltage and flywheel speed they
+        cost (E4; docs/sensors.md).
+
+        Examples
+        --------
+        >>> from equilibrist import RobotParams
+        >>> s = get_suite("camera").zeroed(RobotParams())
+        >>> round(s.camera.beta_zero, 4), s.name
+        (0.015, 'camera-zeroed')
+        >>> bool(abs(s.static_errors(RobotParams()).d_beta) < 1e-12)
+        True
+        """
+        from dataclasses import replace
+
+        if self.camera is None:
+            return self
+        raw = replace(self, camera=replace(self.camera, alpha_zero=0.0, beta_zero=0.0))
+        b = SuiteMeasurement(params, raw).static_bias()
+        cam = replace(self.camera, alpha_zero=float(b[0]), beta_zero=float(b[1]))
+        name = self.name if self.name.endswith("-zeroed") else f"{self.name}-zeroed"
+        return replace(self, name=name, camera=cam)
 
     def engine_errors(self) -> Any:
         """None for the noise-free ``ideal`` suite (the engine measures it exactly).
@@ -619,8 +655,8 @@ class SuiteMeasurement:
         assert e is not None
         cols = []
         alpha, beta = self._angles(x)
-        cols.append(alpha + c.alpha_noise * self._rng.standard_normal(n))
-        cols.append(beta + c.beta_noise * self._rng.standard_normal(n))
+        cols.append(alpha - c.alpha_zero + c.alpha_noise * self._rng.standard_normal(n))
+        cols.append(beta - c.beta_zero + c.beta_noise * self._rng.standard_normal(n))
         if s.gyro is not None:
             g = s.gyro
             if self._bias is None:
@@ -647,7 +683,8 @@ class SuiteMeasurement:
         if self.suite.camera is None:
             return np.zeros(5)
         a, b = self._angles(np.zeros((1, 6)))
-        out = [float(a[0]), float(b[0])]
+        c = self.suite.camera
+        out = [float(a[0]) - c.alpha_zero, float(b[0]) - c.beta_zero]
         if self.suite.gyro is not None:
             out.append(self.suite.gyro.bias)
         out.append(0.0)
