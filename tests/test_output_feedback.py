@@ -12,6 +12,7 @@ from scipy.linalg import solve_discrete_lyapunov
 from equilibrist import RobotParams
 from equilibrist.design.output_feedback import (
     CAMERA_DESIGN,
+    ROBUST_FILTER,
     _kalman,
     discrete_plant,
     loop_matrices,
@@ -114,8 +115,8 @@ def test_default_estimator_under_a_partial_measurement_is_the_robust_filter():
             rate=100.0,
             delay=1,
             measurement_std=std,
-            process_std=CAMERA_DESIGN.process_std,
-            acceleration_std=np.array(CAMERA_DESIGN.acceleration_std),
+            process_std=ROBUST_FILTER[0],
+            acceleration_std=np.array(ROBUST_FILTER[1]),
         ).M,
     )
     fd = make_controller(
@@ -148,13 +149,13 @@ def test_held_under_camera_noise_and_not_for_differences():
         outputs=("alpha", "beta", "phi_dot"),
         measurement_std=std,
     )
-    h = held(_run(ok, "camera"), band)
+    h = held(_run(ok, "camera", duration=8.0), band)  # beta settles in about 5 s
     assert h["held"].all()
     assert np.all(h["alpha_max"] < band.alpha_band)
     fd = make_controller(
         "robust", P, rate=100.0, delay=1, outputs=("alpha", "beta", "phi_dot"), estimator="fd"
     )
-    h = held(_run(fd, "camera"), band)
+    h = held(_run(fd, "camera", duration=8.0), band)
     assert not h["held"].any()
 
 
@@ -281,7 +282,7 @@ def test_held_from_records_when_the_first_run_falls():
         np.tile([0.01, 0, 0, 0, 0, 0], (2, 1)),
         c,
         measurement=measurement(P, get_suite("camera"), seed=1),
-        duration=4.0,
+        duration=8.0,  # beta settles in about 5 s through the misaligned camera
         sampling=Sampling(rate=100.0, delay=1),
         save_every=100,
     )

@@ -124,7 +124,7 @@ def test_the_controller_assembly_follows_what_the_sensors_deliver():
     assert isinstance(obs, ObserverFeedback)
     # exact sensors of part of the state: the filter is told the floors, not zero noise;
     # by default it is the robust filter (tuned for the model error over the tolerance)
-    from equilibrist.design.output_feedback import CAMERA_DESIGN
+    from equilibrist.design.output_feedback import ROBUST_FILTER
 
     k = make_controller("lqr", P, rate=200.0).gains
     by_hand = ObserverFeedback(
@@ -133,8 +133,8 @@ def test_the_controller_assembly_follows_what_the_sensors_deliver():
         rate=200.0,
         delay=2,
         measurement_std=STD_FLOOR,
-        process_std=CAMERA_DESIGN.process_std,
-        acceleration_std=np.array(CAMERA_DESIGN.acceleration_std),
+        process_std=ROBUST_FILTER[0],
+        acceleration_std=np.array(ROBUST_FILTER[1]),
     )
     np.testing.assert_array_equal(obs.M, by_hand.M)
     nominal = loop_controller("lqr", P, partial, sampling, estimator="observer")

@@ -161,7 +161,7 @@ def _robust_observer(
     """The robust-tuned Kalman filter of the law k (``make_controller``'s default)."""
     import numpy as np
 
-    from .design.output_feedback import CAMERA_DESIGN
+    from .design.output_feedback import ROBUST_FILTER
     from .sim.controllers import ObserverFeedback
 
     return ObserverFeedback(
@@ -172,8 +172,8 @@ def _robust_observer(
         quantization=float(options.get("quantization", 0.0)),
         outputs=tuple(options["outputs"]),
         measurement_std=options.get("measurement_std"),
-        process_std=CAMERA_DESIGN.process_std,
-        acceleration_std=np.asarray(CAMERA_DESIGN.acceleration_std),
+        process_std=ROBUST_FILTER[0],
+        acceleration_std=np.asarray(ROBUST_FILTER[1]),
         reference=reference,
     )
 
@@ -447,7 +447,7 @@ def make_controller(
     ``estimator``: ``"robust"`` (the default: the steady-state Kalman filter
     :class:`~equilibrist.sim.controllers.ObserverFeedback` with the model-error tuning
     designed over the tolerance, :data:`~equilibrist.design.output_feedback.
-    CAMERA_DESIGN` - its voltage disturbance and unmodelled accelerations), ``"observer"``
+    ROBUST_FILTER` - its voltage disturbance and unmodelled accelerations), ``"observer"``
     (the same filter tuned for the nominal robot only: 0.3 V, no accelerations) or
     ``"fd"`` (:class:`~equilibrist.sim.controllers.FiniteDifferenceFeedback`, backward
     differences; never a default: under noise it multiplies the noise by sqrt(2)/T).

@@ -54,6 +54,8 @@ from ..params import RobotParams
 
 __all__ = [
     "CAMERA_DESIGN",
+    "CAMERA_DESIGN_LINEAR",
+    "ROBUST_FILTER",
     "OutputFeedbackDesign",
     "design_output_feedback",
     "discrete_plant",
@@ -115,14 +117,16 @@ class OutputFeedbackDesign:
         return asdict(self)
 
 
-#: The shipped design for the section 7 robot and the ``camera`` suite (100 Hz, one
+#: The linear-scored design for the section 7 robot and the ``camera`` suite (100 Hz, one
 #: frame, noise 2.8e-4 rad, 1.7e-3 rad, 1e-3 rad/s on alpha, beta, phi'), over +-20 %
 #: uniform on :data:`~equilibrist.design.robust.ROBUST_PARAMETERS`:
 #: ``design_output_feedback(RobotParams(), default_tolerances(), ...)`` with 150
 #: training robots (seed 11), Nelder-Mead from the sampled robust gains (850 s on the
 #: 2-core machine before the batched score; training: 98.7 % of robots linearly stable,
-#: worst spectral radius 1.0066, nominal noise voltage 0.39 V RMS).
-CAMERA_DESIGN = OutputFeedbackDesign(
+#: worst spectral radius 1.0066, nominal noise voltage 0.39 V RMS).  The start of
+#: :data:`CAMERA_DESIGN`; its filter tuning is the registry's default robust filter
+#: (:data:`ROBUST_FILTER`).
+CAMERA_DESIGN_LINEAR = OutputFeedbackDesign(
     gains=(
         -1346.62677093419,
         68.38153543555627,
@@ -142,6 +146,47 @@ CAMERA_DESIGN = OutputFeedbackDesign(
     measurement_std=(2.8e-4, 1.7e-3, 1e-3),
     tolerance="+-20 % uniform on M, m, J, J_m, J_u, J0, m0, c1, c2, l, a, R",
     score=(0.9868, 1.0066, 0.39),
+)
+
+#: The filter tuning (voltage disturbance, V; unmodelled accelerations, rad/s^2) of the
+#: registry's default robust filter for any linear law on a partial measurement: the
+#: tuning of :data:`CAMERA_DESIGN_LINEAR`.
+ROBUST_FILTER: tuple[float, tuple[float, float, float]] = (
+    CAMERA_DESIGN_LINEAR.process_std,
+    CAMERA_DESIGN_LINEAR.acceleration_std,
+)
+
+#: The shipped ``robust-output`` design: :data:`CAMERA_DESIGN_LINEAR` refined by
+#: Nelder-Mead on the nonlinear, sampled, delayed, saturated loop with the noise
+#: (``python benchmarks/refine_camera_design.py``, 400 evaluations, 472 s): nine
+#: log-scales of the gains and the filter tuning, scored by the failures (weighted by how
+#: early) of 400 robots within +-20 % (seed 77) through the zero-calibrated ``camera``
+#: preset over 15 s and of 200 robots within +-10 % plus the nominal robot through the
+#: raw preset over 30 s, the nominal linear noise voltage kept under 0.42 V.  On
+#: held-out robots (seed 2026, 2000 per level, 40 s; docs/sensors.md) it holds 100 % /
+#: 98.7 % at +-10 / +-20 % on the issue's noise where the linear-scored design holds
+#: 100 % / 95.1 %.  Linear training figures (150 robots, seed 11): 97.3 % stable, worst
+#: spectral radius 1.0006, nominal noise voltage 0.413 V RMS.
+CAMERA_DESIGN = OutputFeedbackDesign(
+    gains=(
+        -2241.2276232051927,
+        113.6478050213993,
+        -527.7277629862286,
+        44.93204485135976,
+        -1.6036084963346762,
+    ),
+    process_std=0.7650604771475537,
+    acceleration_std=(
+        0.030640115203750835,
+        0.013159301693914369,
+        0.36405350744548814,
+    ),
+    rate=100.0,
+    delay=1,
+    outputs=("alpha", "beta", "phi_dot"),
+    measurement_std=(2.8e-4, 1.7e-3, 1e-3),
+    tolerance="+-20 % uniform on M, m, J, J_m, J_u, J0, m0, c1, c2, l, a, R",
+    score=(0.9733, 1.0006, 0.413),
 )
 
 

@@ -63,7 +63,7 @@ __all__ = [
 #: The estimators the generator writes (names as in ``equilibrist export-c --estimator``).
 ESTIMATORS: tuple[str, ...] = EXPORT_ESTIMATORS
 #: The estimators that are the Kalman observer (``robust``: tuned for the model error
-#: over the tolerance, :data:`~equilibrist.design.output_feedback.CAMERA_DESIGN`); the
+#: over the tolerance, :data:`~equilibrist.design.output_feedback.ROBUST_FILTER`); the
 #: generator writes both as the same observer with their own gain M.
 OBSERVERS: tuple[str, ...] = ("observer", "robust")
 #: Every file :func:`c_sources` may write, in the order it reports them.
@@ -571,9 +571,9 @@ def controller_for_export(
 
     The registered design ``name`` (or ``gains``) at ``rate`` with ``estimator``:
     ``"state"`` (:class:`StateFeedback`), ``"fd"`` (:class:`FiniteDifferenceFeedback`
-    on alpha, beta, phi'), ``"robust"`` (the observer with the model-error tuning of
-    :data:`~equilibrist.design.output_feedback.CAMERA_DESIGN`; ``robust-output`` takes
-    its own gains with it) or ``"observer"`` (:class:`ObserverFeedback` on alpha, beta,
+    on alpha, beta, phi'), ``"robust"`` (the observer with the model-error tuning
+    :data:`~equilibrist.design.output_feedback.ROBUST_FILTER`; ``robust-output`` takes
+    its own gains and filter tuning) or ``"observer"`` (:class:`ObserverFeedback` on alpha, beta,
     phi', modelling ``delay`` and ``quantization``).  ``outputs`` names the measured
     columns of ``fd`` and the observers (default alpha, beta, phi'; a sensor suite's
     :attr:`~equilibrist.sensors.SensorSuite.outputs`, e.g. with a rate gyro).
@@ -593,11 +593,11 @@ def controller_for_export(
     y = CAMERA_OUTPUTS if outputs is None else tuple(outputs)
     tuning: dict[str, Any] = {"process_std": process_std}
     if estimator == "robust" or name == "robust-output":
-        from ..design.output_feedback import CAMERA_DESIGN
+        from ..design.output_feedback import ROBUST_FILTER
 
         tuning = {
-            "process_std": CAMERA_DESIGN.process_std,
-            "acceleration_std": np.asarray(CAMERA_DESIGN.acceleration_std),
+            "process_std": ROBUST_FILTER[0],
+            "acceleration_std": np.asarray(ROBUST_FILTER[1]),
         }
     if gains is None and name == "robust-output":
         from ..design.output_feedback import shipped_design
@@ -605,7 +605,12 @@ def controller_for_export(
         require(
             "estimator", estimator, estimator == "robust", "robust for robust-output (its filter)"
         )
-        k = np.asarray(shipped_design(params, rate, delay).gains, dtype=float)
+        d = shipped_design(params, rate, delay)
+        k = np.asarray(d.gains, dtype=float)
+        tuning = {
+            "process_std": d.process_std,
+            "acceleration_std": np.asarray(d.acceleration_std),
+        }  # its own filter, designed with its gains
     elif gains is None:
         if name is None:
             raise ParameterError(f"`{option}` or `gains` must be given", field=option)
