@@ -3,9 +3,11 @@
 Robots drawn uniformly within +-p on the twelve uncertain parameters
 (:data:`~equilibrist.design.robust.ROBUST_PARAMETERS`, seed 2026, not a training seed),
 alpha0 = 0.01 rad from rest, 40 s, 100 Hz, one frame of delay, in the Python loop
-(:func:`~equilibrist.sim.loop.simulate_loop`).  "held" = no failure over 40 s
+(:func:`~equilibrist.sim.loop.simulate_loop`).  "not failed" = no failure over 40 s
 (``converged`` or ``timeout``), counted among the recoverable robots
-(:func:`~equilibrist.robust.analysis.recoverable` with the 10 ms dead time).
+(:func:`~equilibrist.robust.analysis.recoverable` with the 10 ms dead time); beside it
+the share *held* in the sense of :func:`~equilibrist.sim.held.held` (also within
+5 mrad / 30 mrad and at most 1 V of voltage fluctuation over the last 10 s).
 
 Suites: ``noise`` = the issue's camera-level noise (2.8e-4 rad, 1.7e-3 rad, 1e-3 rad/s,
 aligned camera, ideal encoder); ``camera`` = the preset (misaligned, 4096-count
@@ -32,6 +34,7 @@ from equilibrist.design.robust import ROBUST_PARAMETERS
 from equilibrist.registry import make_controller
 from equilibrist.robust.analysis import recoverable
 from equilibrist.sensors import Camera, Encoder, get_suite, measurement
+from equilibrist.sim.held import held
 from equilibrist.sim.loop import simulate_loop
 from equilibrist.sim.options import Sampling
 from equilibrist.tolerance import sample_robots, uniform_tolerances
@@ -60,9 +63,10 @@ def held_share(name, estimator, suite, p, n):
         measurement_std=suite.noise_std(NOMINAL, 100.0),
         estimator=estimator,
     )
-    b = simulate_loop(robots, x0, c, measurement=m, duration=40.0, sampling=SAMPLING)
-    held = np.isin(np.array(b.outcome_names), ["converged", "timeout"])
-    return held[rec].mean(), int(rec.sum())
+    b = simulate_loop(robots, x0, c, measurement=m, duration=40.0, sampling=SAMPLING, save_every=10)
+    standing = np.isin(np.array(b.outcome_names), ["converged", "timeout"])
+    banded = held(b)["held"]  # and in the band, quiet, over the last 10 s
+    return standing[rec].mean(), int(rec.sum()), banded[rec].mean()
 
 
 def nominal_run(name, suite):
@@ -101,7 +105,10 @@ def nominal_run(name, suite):
 
 def main(n: int) -> None:
     t0 = time.perf_counter()
-    print(f"held among recoverable robots, {n} robots, 40 s, 100 Hz, 1 frame")
+    print(
+        f"not failed / held (sim.held: and in the band, quiet, over the last 10 s) among "
+        f"the recoverable robots, {n} robots, 40 s, 100 Hz, 1 frame"
+    )
     print("| suite | law | estimator | +-10 % | +-20 % |")
     print("|---|---|---|---|---|")
     for suite in (NOISE, get_suite("camera"), get_suite("camera+gyro")):
@@ -115,8 +122,8 @@ def main(n: int) -> None:
                 continue
             cells = []
             for p in (0.1, 0.2):
-                share, nr = held_share(name, est, suite, p, n)
-                cells.append(f"{100 * share:.1f} % of {nr}")
+                share, nr, banded = held_share(name, est, suite, p, n)
+                cells.append(f"{100 * share:.1f} % / {100 * banded:.1f} % of {nr}")
             print(f"| {suite.name} | {name} | {est} | {cells[0]} | {cells[1]} |")
     print("\nnominal robot, last 10 s of 40 s")
     print(
@@ -205,8 +212,8 @@ def zeroed(n: int) -> None:
         for name in ("robust", "robust-output", "robust-integral"):
             cells = []
             for p in (0.1, 0.2):
-                share, nr = held_share(name, "robust", suite, p, n)
-                cells.append(f"{100 * share:.1f} % of {nr}")
+                share, nr, banded = held_share(name, "robust", suite, p, n)
+                cells.append(f"{100 * share:.1f} % / {100 * banded:.1f} % of {nr}")
             r = nominal_run(name, suite)
             print(
                 f"| {suite.name} | {name} | {cells[0]} | {cells[1]} | {r[7]:.2f} V | "

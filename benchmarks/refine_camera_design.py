@@ -4,25 +4,31 @@
 sampled loop; the robots it loses at +-20 % fall in the nonlinear, saturated, delayed
 loop.  This script starts from it and lets Nelder-Mead change nine log-scales (the five
 gains, the voltage disturbance and the three unmodelled accelerations of the filter),
-scored by what the nonlinear loop does with the noise:
+scored by what the nonlinear loop does with the noise, in two stages:
 
-* 400 robots within +-20 % (seed 77, the recoverable ones) through the zero-calibrated
-  ``camera`` preset over 15 s, and 200 within +-10 % plus the nominal robot through the
-  raw (misaligned) preset over 30 s: each failure counts 1 - t_fail / T (an early fall
-  more), the nominal robot's fall on the raw preset 50;
-* the nominal linear loop's noise voltage (:func:`~equilibrist.design.output_feedback.
-  score`) kept under 0.42 V (20 per 0.05 V above).
+1. *not falling* (400 evaluations): 400 robots within +-20 % (seed 77, the recoverable
+   ones) through the zero-calibrated ``camera`` preset over 15 s, and 200 within +-10 %
+   plus the nominal robot through the raw (misaligned) preset over 30 s: each failure
+   counts 2 - t_fail / T (an early fall more), the nominal robot's fall on the raw
+   preset 50 more;
+2. *held* (250 evaluations, from stage 1's result): the same robots over 30 s, and each
+   run that did not fail but is not held (:func:`~equilibrist.sim.held.held`: within
+   5 mrad / 30 mrad and at most 1 V of voltage fluctuation over the last 10 s) counts 1
+   (stage 1 alone trades falls for robots that never settle or chatter: 98.7 % not
+   failed but 89.6 % held at +-20 %).
 
-Run: ``python benchmarks/refine_camera_design.py [EVALUATIONS]`` (default 400, about
-8 minutes on the 2-core machine); it prints the best design as it improves and, at the
-end, the ``OutputFeedbackDesign`` fields shipped as ``CAMERA_DESIGN``.  Held-out
-robots judge it (``python benchmarks/bench_feedback.py``; docs/sensors.md), not these.
+In both the nominal linear loop's noise voltage (:func:`~equilibrist.design.
+output_feedback.score`) is kept under 0.42 V (20 per 0.05 V above).
+
+Run: ``python benchmarks/refine_camera_design.py`` (about 16 minutes on the 2-core
+machine); it prints the best design as it improves and, at the end, the
+``OutputFeedbackDesign`` fields shipped as ``CAMERA_DESIGN``.  Held-out robots judge it
+(``python benchmarks/bench_feedback.py``; docs/sensors.md), not these.
 """
 
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import replace
 
@@ -35,6 +41,7 @@ from equilibrist.design.robust import ROBUST_PARAMETERS
 from equilibrist.robust.analysis import recoverable
 from equilibrist.sensors import get_suite, measurement
 from equilibrist.sim.controllers import ObserverFeedback
+from equilibrist.sim.held import HeldBand, held
 from equilibrist.sim.loop import simulate_loop
 from equilibrist.sim.options import Sampling
 from equilibrist.tolerance import sample_robots, uniform_tolerances
@@ -65,16 +72,14 @@ def design(th: np.ndarray):
     )
 
 
-def main(evaluations: int) -> None:
+def main() -> None:
     wide, x_wide = training(0.2, 400)
     narrow, x_narrow = training(0.1, 200)
     narrow, x_narrow = [*narrow, NOMINAL], np.vstack([x_narrow, START])
     std = ZEROED.noise_std(NOMINAL, 100.0)
-    sets = ((wide, x_wide, ZEROED, 15.0), (narrow, x_narrow, RAW, 30.0))
-    best = [math.inf]
     t0 = time.perf_counter()
 
-    def objective(th: np.ndarray) -> float:
+    def objective(th: np.ndarray, sets, count_held: bool, best: list[float]) -> float:
         if np.any(np.abs(th) > 1.5):
             return 1e6
         d = design(th)
@@ -86,42 +91,54 @@ def main(evaluations: int) -> None:
             measurement_std=std, process_std=d.process_std,
             acceleration_std=np.asarray(d.acceleration_std),
         )  # fmt: skip
-        total, fails = 20.0 * max(0.0, v - 0.42) / 0.05, []
+        total, counts = 20.0 * max(0.0, v - 0.42) / 0.05, []
         for robots, x0, suite, horizon in sets:
             b = simulate_loop(
                 robots, x0, law, measurement=measurement(NOMINAL, suite, seed=5),
-                duration=horizon, sampling=SAMPLING,
+                duration=horizon, sampling=SAMPLING, save_every=10,
             )  # fmt: skip
             fail = ~np.isin(np.array(b.outcome_names), ["converged", "timeout"])
-            total += float(np.sum(1.0 - np.asarray(b.t_event)[fail] / horizon))
+            total += float(np.sum(2.0 - np.asarray(b.t_event)[fail] / horizon))
             if suite is RAW and fail[-1]:
                 total += 50.0  # the nominal robot must stand on the raw camera
-            fails.append(int(fail.sum()))
+            counts.append(int(fail.sum()))
+            if count_held:
+                loose = ~held(b, HeldBand(window=10.0))["held"] & ~fail
+                total += float(loose.sum())
+                counts.append(int(loose.sum()))
         if total < best[0]:
             best[0] = total
             print(
-                f"{time.perf_counter() - t0:5.0f} s: score {total:.3f}, failures {fails} of "
-                f"{len(wide)}, {len(narrow)}; nominal noise voltage {v:.3f} V",
+                f"{time.perf_counter() - t0:5.0f} s: score {total:.3f}, failures (and not "
+                f"held) {counts} of {len(wide)}, {len(narrow)}; nominal noise voltage "
+                f"{v:.3f} V",
                 flush=True,
             )
         return total
 
-    th0 = np.zeros(9)
-    res = minimize(
-        objective,
-        th0,
-        method="Nelder-Mead",
-        options={
-            "maxfev": evaluations,
-            "initial_simplex": np.vstack([th0, th0 + 0.25 * np.eye(9)]),
-            "xatol": 1e-3,
-            "fatol": 0.01,
-        },
+    th = np.zeros(9)
+    stages = (
+        (((wide, x_wide, ZEROED, 15.0), (narrow, x_narrow, RAW, 30.0)), False, 400),
+        (((wide, x_wide, ZEROED, 30.0), (narrow, x_narrow, RAW, 30.0)), True, 250),
     )
-    d = design(res.x)
-    print(f"log-scales {res.x.tolist()}")
+    for sets, count_held, evaluations in stages:
+        res = minimize(
+            objective,
+            th,
+            args=(sets, count_held, [math.inf]),
+            method="Nelder-Mead",
+            options={
+                "maxfev": evaluations,
+                "initial_simplex": np.vstack([th, th + 0.25 * np.eye(9)]),
+                "xatol": 1e-3,
+                "fatol": 0.01,
+            },
+        )
+        th = res.x
+        print(f"stage done: log-scales {th.tolist()}")
+    d = design(th)
     print(f"gains={d.gains}, process_std={d.process_std!r}, acceleration_std={d.acceleration_std}")
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 400)
+    main()

@@ -158,35 +158,35 @@ ROBUST_FILTER: tuple[float, tuple[float, float, float]] = (
 
 #: The shipped ``robust-output`` design: :data:`CAMERA_DESIGN_LINEAR` refined by
 #: Nelder-Mead on the nonlinear, sampled, delayed, saturated loop with the noise
-#: (``python benchmarks/refine_camera_design.py``, 400 evaluations, 472 s): nine
-#: log-scales of the gains and the filter tuning, scored by the failures (weighted by how
-#: early) of 400 robots within +-20 % (seed 77) through the zero-calibrated ``camera``
-#: preset over 15 s and of 200 robots within +-10 % plus the nominal robot through the
-#: raw preset over 30 s, the nominal linear noise voltage kept under 0.42 V.  On
-#: held-out robots (seed 2026, 2000 per level, 40 s; docs/sensors.md) it holds 100 % /
-#: 98.7 % at +-10 / +-20 % on the issue's noise where the linear-scored design holds
-#: 100 % / 95.1 %.  Linear training figures (150 robots, seed 11): 97.3 % stable, worst
-#: spectral radius 1.0006, nominal noise voltage 0.413 V RMS.
+#: (``python benchmarks/refine_camera_design.py``: nine log-scales of the gains and the
+#: filter tuning; 400 robots within +-20 % (seed 77) through the zero-calibrated
+#: ``camera`` preset, 200 within +-10 % plus the nominal robot through the raw preset;
+#: first scored by their falls, then by the runs not held over 30 s), the nominal linear
+#: noise voltage kept under 0.42 V.  On held-out robots (1000 per level, seeds 2026 and
+#: 12345, 40 s; docs/sensors.md) it holds 100 % / 93.9 % at +-10 / +-20 % on the issue's
+#: noise where the linear-scored design holds 100 % / 91.4 %, and 98.3 % / 79.2 % through
+#: the raw misaligned camera (91.7 % / -).  Linear training figures (150 robots, seed
+#: 11): 97.3 % stable, worst spectral radius 1.0029, nominal noise voltage 0.37 V RMS.
 CAMERA_DESIGN = OutputFeedbackDesign(
     gains=(
-        -2241.2276232051927,
-        113.6478050213993,
-        -527.7277629862286,
-        44.93204485135976,
-        -1.6036084963346762,
+        -2293.0056670964395,
+        119.27769258687086,
+        -509.66391451768385,
+        49.03795167908174,
+        -1.6016758372015798,
     ),
-    process_std=0.7650604771475537,
+    process_std=0.6701190742337905,
     acceleration_std=(
-        0.030640115203750835,
-        0.013159301693914369,
-        0.36405350744548814,
+        0.02501712805661163,
+        0.014727774860429381,
+        0.5080867019313383,
     ),
     rate=100.0,
     delay=1,
     outputs=("alpha", "beta", "phi_dot"),
     measurement_std=(2.8e-4, 1.7e-3, 1e-3),
     tolerance="+-20 % uniform on M, m, J, J_m, J_u, J0, m0, c1, c2, l, a, R",
-    score=(0.9733, 1.0006, 0.413),
+    score=(0.9733, 1.0029, 0.37),
 )
 
 
