@@ -167,7 +167,7 @@ def noisy_state(n: int) -> None:
     delay and with one sample; ``self-tuning`` is told the noise (its bias-compensated
     estimate, docs/robustness.md), ``self-tuning (plain sums)`` is the same law without
     the compensation (what the issue measured)."""
-    from equilibrist.sim.kernel import selftuning as kn
+    from equilibrist.sim.selftuning import SelfTuningFeedback
 
     suite = get_suite("noisy-state")
     std = suite.noise_std(NOMINAL, 1000.0)
@@ -187,8 +187,8 @@ def noisy_state(n: int) -> None:
                     name, NOMINAL, rate=1000.0, delay=delay, outputs=m.outputs,
                     measurement_std=std,
                 )  # fmt: skip
-                if plain:
-                    c._lp[kn.AL_SV : kn.AL_SV + 5] = 0.0
+                if plain:  # the same law told no sensor noise to take out
+                    c = SelfTuningFeedback(replace(c.law, sensor_std=(0.0,) * 5), delay=delay)
                 b = simulate_loop(
                     robots, x0, c, measurement=m, duration=40.0,
                     sampling=Sampling(rate=1000.0, delay=delay),

@@ -294,6 +294,8 @@ def test_gyro_class_noise_is_taken_out_of_the_estimate():
     (bias-compensated least squares, kernel ``noise_compensation``) every recoverable
     robot of 16 within +-20 % (all recoverable) is held for 10 s, and after 1 s the estimate of the
     alpha'' row's voltage entry is close to the truth where the plain sums are not."""
+    from dataclasses import replace
+
     from equilibrist.sensors import get_suite, measurement
 
     suite = get_suite("noisy-state")
@@ -306,8 +308,8 @@ def test_gyro_class_noise_is_taken_out_of_the_estimate():
         c = make_controller(
             "self-tuning", P, rate=1000.0, delay=0, outputs=m.outputs, measurement_std=std
         )
-        if not compensate:
-            c._lp[kn.AL_SV : kn.AL_SV + 5] = 0.0  # the plain sums
+        if not compensate:  # the plain sums: the same law told no sensor noise to take out
+            c = SelfTuningFeedback(replace(c.law, sensor_std=(0.0,) * 5))
         b = simulate_loop(
             robots, x0, c, measurement=m, duration=duration, sampling=Sampling(rate=1000.0)
         )

@@ -80,6 +80,7 @@ __all__ = [
     "assignments",
     "box",
     "camera_lists",
+    "camera_sampling",
     "check_alpha",
     "check_initial_state",
     "check_step_once",
@@ -488,13 +489,7 @@ def sampling_of(args: argparse.Namespace, params: RobotParams, *, suite: Any = N
     rate and latency: ``--rate`` and ``--delay`` at the command's defaults stand for
     "not given", any other value must equal the camera's (:func:`suite_sampling`).
     """
-    if suite is not None and suite.camera is not None:
-        rate0, delay0 = getattr(args, "run_defaults", (None, 0))
-        args.rate, args.delay = suite_sampling(
-            suite,
-            None if args.rate is None or args.rate == rate0 else args.rate,
-            None if args.delay == delay0 else args.delay,
-        )
+    camera_sampling(args, suite)
     require(
         "--dt", args.dt, math.isfinite(args.dt) and 0 < args.dt <= MAX_DT, f"in (0, {MAX_DT:g}] s"
     )
@@ -1066,9 +1061,10 @@ def add_held_option(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> Non
     )
 
 
-def held_band_of(args: argparse.Namespace) -> Any:
+def held_band_of(args: argparse.Namespace, *, through_suite: bool = True) -> Any:
     """The :class:`~equilibrist.sim.held.HeldBand` of ``--held-band`` (its defaults when
-    not given).
+    not given).  ``through_suite`` False: the run sees no sensor suite, so the option
+    has nothing to judge and is refused when given.
 
     Raises
     ------
@@ -1080,6 +1076,11 @@ def held_band_of(args: argparse.Namespace) -> Any:
     text = getattr(args, "held_band", None)
     if text is None:
         return HeldBand()
+    if not through_suite:
+        raise ParameterError(
+            "`--held-band` is used with --sensors only (held is judged through a suite)",
+            field="--held-band",
+        )
     what = "(ALPHA rad, BETA rad, VRMS V, WINDOW s, each > 0)"
     values = _floats("--held-band", str(text), 4, what)
     if not all(v > 0 for v in values):
@@ -1122,6 +1123,27 @@ def suite_of(args: argparse.Namespace, flag: str = "--sensors") -> Any:
     from ..sensors import resolve_suite
 
     return resolve_suite(name, getattr(args, "params", None), option=flag)
+
+
+def camera_sampling(args: argparse.Namespace, suite: Any) -> None:
+    """Set ``args.rate`` and ``args.delay`` to a camera ``suite``'s frame rate and
+    latency: the command's defaults of ``--rate`` and ``--delay`` (``run_defaults`` of
+    :func:`add_run_options`) stand for "not given", any other value must equal the
+    camera's (:func:`suite_sampling`).  Nothing changes without a camera suite.
+
+    Raises
+    ------
+    ParameterError
+        For a rate or delay other than the camera's, naming both.
+    """
+    if suite is None or suite.camera is None:
+        return
+    rate0, delay0 = getattr(args, "run_defaults", (None, 0))
+    args.rate, args.delay = suite_sampling(
+        suite,
+        None if args.rate is None or args.rate == rate0 else args.rate,
+        None if args.delay == delay0 else args.delay,
+    )
 
 
 def suite_sampling(

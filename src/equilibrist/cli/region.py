@@ -36,6 +36,7 @@ from ._common import (
     announce_compile,
     assignments,
     box,
+    camera_sampling,
     check_alpha,
     check_step_once,
     controller_law,
@@ -48,7 +49,6 @@ from ._common import (
     sampling_of,
     step_checked,
     suite_of,
-    suite_sampling,
 )
 
 if TYPE_CHECKING:
@@ -601,26 +601,15 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
     if args.seed < 0:
         raise ParameterError(f"`--seed` must be >= 0: {args.seed}", field="--seed", value=args.seed)
     suite = suite_of(args)
-    held_band_of(args)  # checked before any work
-    if suite is None and args.held_band is not None:
-        raise ParameterError(
-            "`--held-band` is used with --sensors only (held is judged through a suite)",
-            field="--held-band",
-        )
-    if suite is not None and suite.camera is not None:
-        # the defaults (shared with the other sub-commands) stand for "not given"
-        args.rate, args.delay = suite_sampling(
-            suite,
-            None if args.rate == _DEFAULT_RATE else args.rate,
-            None if args.delay == 0 else args.delay,
-        )
+    band = held_band_of(args, through_suite=suite is not None)  # before any work
+    camera_sampling(args, suite)
     if suite is not None and suite.full_state and not suite.noisy:
         suite = None  # exact whole-state sensors: the engine measures them
     cfg = _config(args, params)
     tolerances = _montecarlo_tolerances(args, params)
     out = Outputs(args.out, ("montecarlo.json",))
     if suite is not None:
-        return _sensed_montecarlo(args, params, cfg, tolerances, suite, out)
+        return _sensed_montecarlo(args, params, cfg, tolerances, suite, out, band)
     budget_check(
         engine_estimate(args.n, cfg.steps, bytes_per_trajectory=120),
         option="--n",
@@ -670,7 +659,7 @@ def _cmd_montecarlo(args: argparse.Namespace, params: RobotParams) -> int:
     return 0
 
 
-def _sensed_montecarlo(args, params, cfg, tolerances, suite, out) -> int:
+def _sensed_montecarlo(args, params, cfg, tolerances, suite, out, band) -> int:
     """``region montecarlo --sensors NAME``: :func:`~equilibrist.region.tasks.sensed_fraction`."""
     import numpy as np
 
@@ -702,7 +691,7 @@ def _sensed_montecarlo(args, params, cfg, tolerances, suite, out) -> int:
             seed=args.seed,
             robots=robots,
             progress=not args.no_progress,
-            band=held_band_of(args),
+            band=band,
         )
     print(
         f"through {suite.name}: held {held['share']:.4f} ({held['count']}/{held['n']}), "

@@ -29,6 +29,7 @@ from ._common import (
     add_run_options,
     add_suite_option,
     box,
+    camera_sampling,
     check_step_once,
     count,
     float_list,
@@ -244,11 +245,7 @@ def run(args: argparse.Namespace) -> int:
     check_seed(args.seed, "--seed")
     if args.sensors is not None:
         return _run_sensors(args, params, tol)
-    if args.held_band is not None:
-        raise ParameterError(
-            "`--held-band` is used with --sensors only (held is judged through a suite)",
-            field="--held-band",
-        )
+    held_band_of(args, through_suite=False)
     if args.controllers is None:
         args.controllers = list(DEFAULT_CONTROLLERS)
     not_engine = [c for c in args.controllers if c not in controller_names(engine_only=True)]
@@ -383,19 +380,7 @@ def _run_sensors(args: argparse.Namespace, params, tol) -> int:
                 "is --alpha0)",
                 field=option,
             )
-    if suite.camera is not None:
-        for option, value, want in (
-            ("--rate", args.rate, suite.camera.rate),
-            ("--delay", args.delay, suite.camera.latency_frames),
-        ):
-            default = 1000.0 if option == "--rate" else 0  # the command's defaults
-            if value not in (None, want, default):
-                raise ParameterError(
-                    f"`{option}` must be {want:g} for --sensors {suite.name} (its camera), "
-                    f"got {value!r}",
-                    field=option,
-                    value=value,
-                )
+    camera_sampling(args, suite)
     from ..names import MAX_STATES
     from ..robust.analysis import check_robots
 

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -156,18 +156,20 @@ ROBUST_FILTER: tuple[float, tuple[float, float, float]] = (
     CAMERA_DESIGN_LINEAR.acceleration_std,
 )
 
-#: The shipped ``robust-output`` design: :data:`CAMERA_DESIGN_LINEAR` refined by
-#: Nelder-Mead on the nonlinear, sampled, delayed, saturated loop with the noise
-#: (``python benchmarks/refine_camera_design.py``: nine log-scales of the gains and the
-#: filter tuning; 400 robots within +-20 % (seed 77) through the zero-calibrated
+#: The shipped ``robust-output`` design: :data:`CAMERA_DESIGN_LINEAR` (the same loop and
+#: noise) refined by Nelder-Mead on the nonlinear, sampled, delayed, saturated loop with
+#: the noise (``python benchmarks/refine_camera_design.py``: nine log-scales of the gains
+#: and the filter tuning; 400 robots within +-20 % (seed 77) through the zero-calibrated
 #: ``camera`` preset, 200 within +-10 % plus the nominal robot through the raw preset;
 #: first scored by their falls, then by the runs not held over 30 s), the nominal linear
-#: noise voltage kept under 0.42 V.  On held-out robots (1000 per level, seeds 2026 and
-#: 12345, 40 s; docs/sensors.md) it holds 100 % / 93.9 % at +-10 / +-20 % on the issue's
-#: noise where the linear-scored design holds 100 % / 91.4 %, and 98.3 % / 79.2 % through
-#: the raw misaligned camera (91.7 % / -).  Linear training figures (150 robots, seed
-#: 11): 97.3 % stable, worst spectral radius 1.0029, nominal noise voltage 0.37 V RMS.
-CAMERA_DESIGN = OutputFeedbackDesign(
+#: noise voltage kept under 0.42 V.  On held-out robots (docs/sensors.md, 40 s) it holds
+#: 100 % [99.8, 100] / 94.5 % [93.4, 95.4] at +-10 / +-20 % on the issue's noise (2000
+#: robots, seed 12345; the linear-scored design 91.6 % at +-20 %), and through the raw
+#: misaligned camera 98.8 % / 78.1 % (2000 robots, seed 2026).  Linear training figures
+#: (150 robots, seed 11): 97.3 % stable, worst spectral radius 1.0029, nominal noise
+#: voltage 0.37 V RMS.
+CAMERA_DESIGN = replace(
+    CAMERA_DESIGN_LINEAR,
     gains=(
         -2293.0056670964395,
         119.27769258687086,
@@ -181,11 +183,6 @@ CAMERA_DESIGN = OutputFeedbackDesign(
         0.014727774860429381,
         0.5080867019313383,
     ),
-    rate=100.0,
-    delay=1,
-    outputs=("alpha", "beta", "phi_dot"),
-    measurement_std=(2.8e-4, 1.7e-3, 1e-3),
-    tolerance="+-20 % uniform on M, m, J, J_m, J_u, J0, m0, c1, c2, l, a, R",
     score=(0.9733, 1.0029, 0.37),
 )
 

@@ -350,7 +350,7 @@ def noise_compensation(lp, s, T):
     that sample, which the differenced velocity carries as -n_j / T: E[u acc_r] gains
     -k_{2+r} v_{2+r} / T and the cross terms of u with the midpoint regressors
     k_c v_c / 2.  The midpoints of alpha, beta, phi' carry v_c / 2 (errors in variables,
-    whatever the delay).
+    whatever the delay).  Called for the samples whose applied voltage is unsaturated.
     """
     v0 = lp[AL_SV + 0]
     v1 = lp[AL_SV + 1]
